@@ -1,0 +1,197 @@
+"""The simulation's data: what is chosen once (``Model``, ``Domain``), what may be
+differentiated or swept (``Params``), and what evolves (``State``); a ``Case`` bundles them.
+
+Every array is SI: positions in m, velocities in m/s, densities in kg/m^3, masses in kg,
+accelerations in m/s^2, times in s. ``State`` and ``Params`` are pytrees (jax-md dataclasses),
+so they pass through ``jit``, ``grad``, ``vmap`` and HDF5 round trips unchanged.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+from jax_md import dataclasses
+
+VISCOSITY_MODELS = ("artificial", "laminar", "artificial+laminar", "none")
+DENSITY_SCHEMES = ("continuity", "summation")
+DENSITY_DIFFUSIONS = ("fourtakas", "molteni_colagrossi", "none")
+WALL_MODELS = ("lennard_jones", "monaghan_kos", "no_slip")
+
+
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """Physics choices fixed when the step is compiled (never branched on in the hot loop).
+
+    Attributes:
+      dimension: 2 or 3.
+      kernel: "wendland_c2" or "cubic_spline".
+      viscosity: one of VISCOSITY_MODELS. "laminar" is Lo & Shao (2002), which equals
+        Morris et al. (1997) for a uniform density.
+      density_scheme: "continuity" (the continuity equation) or "summation".
+      density_diffusion: "fourtakas" (Fourtakas et al. 2019, dynamic density only),
+        "molteni_colagrossi" (2009) or "none"; only used with the continuity scheme.
+      wall: one of WALL_MODELS. "no_slip" is the Adami et al. (2012) generalised wall.
+      wall_viscous: with repulsive walls (lennard_jones, monaghan_kos), also let boundary
+        particles enter the laminar viscous sum as fixed particles at rest. Off by default,
+        as in the reference study: repulsive walls then act on the fluid only through the
+        repulsion.
+    """
+
+    dimension: int = 2
+    kernel: str = "wendland_c2"
+    viscosity: str = "artificial"
+    density_scheme: str = "continuity"
+    density_diffusion: str = "fourtakas"
+    wall: str = "no_slip"
+    wall_viscous: bool = False
+
+    @property
+    def artificial_viscosity(self) -> bool:
+        return self.viscosity in ("artificial", "artificial+laminar")
+
+    @property
+    def laminar_viscosity(self) -> bool:
+        return self.viscosity in ("laminar", "artificial+laminar")
+
+    @property
+    def repulsive_wall(self) -> bool:
+        return self.wall in ("lennard_jones", "monaghan_kos")
+
+
+@dataclasses.dataclass(frozen=True)
+class Domain:
+    """The simulation box [0, box_d) in each axis; ``periodic[d]`` says whether axis d wraps.
+
+    The box is periodic in jax-md's sense in every axis; along a non-periodic axis the box
+    is made wider than the particles plus the neighbour cutoff, so nothing interacts
+    across it, and the walls inside the box hold the fluid.
+    """
+
+    box: tuple[float, ...]
+    periodic: tuple[bool, ...]
+
+    @property
+    def dimension(self) -> int:
+        return len(self.box)
+
+
+@dataclasses.dataclass
+class Boundary:
+    """Fixed boundary particles: inputs of the step, traced (differentiable) arrays.
+
+    Attributes:
+      position: (Nb, d) m.
+      normal: (Nb, d) unit wall normal pointing into the fluid (Monaghan-Kos walls).
+      mass: (Nb,) kg, rest density times the particle's volume (no-slip walls).
+    """
+
+    position: Any
+    normal: Any
+    mass: Any
+
+
+@dataclasses.dataclass
+class Params:
+    """Physical parameters, all traced scalars or arrays (jax.grad and vmap see them).
+
+    Attributes:
+      gravity: (d,) body force per unit mass, m/s^2 (gravity at any tilt, or a driving force).
+      rest_density: rho0, kg/m^3.
+      sound_speed: c0, m/s.
+      smoothing_length: h, m.
+      kinematic_viscosity: nu, m^2/s (laminar viscosity).
+      alpha: Monaghan artificial-viscosity coefficient (dimensionless).
+      delta: density-diffusion coefficient (dimensionless, about 0.1).
+      wall_strength: Lennard-Jones D, m^2/s^2.
+      wall_range: Lennard-Jones r0 (and Monaghan-Kos r0), m.
+      wall_p1, wall_p2: Lennard-Jones exponents, p1 > p2.
+      boundary_spacing: spacing of boundary particles along the wall, m (Monaghan-Kos dp).
+      dt: time step, s.
+      boundary: the boundary particles.
+    """
+
+    gravity: Any
+    rest_density: Any
+    sound_speed: Any
+    smoothing_length: Any
+    kinematic_viscosity: Any
+    alpha: Any
+    delta: Any
+    wall_strength: Any
+    wall_range: Any
+    wall_p1: Any
+    wall_p2: Any
+    boundary_spacing: Any
+    dt: Any
+    boundary: Boundary
+
+
+@dataclasses.dataclass
+class State:
+    """Everything that evolves, for the fluid particles only.
+
+    Attributes:
+      position: (N, d) m, inside [0, box).
+      velocity: (N, d) m/s.
+      density: (N,) kg/m^3.
+      mass: (N,) kg (constant).
+      acceleration: (N, d) m/s^2 at the current position (kept for the leapfrog kick).
+      density_rate: (N,) kg/m^3/s at the current position.
+      wall_acceleration: (N, d) m/s^2, the part of ``acceleration`` the boundary particles
+        exert; sum(mass * wall_acceleration) is the force of the walls on the fluid, N.
+      time: s.
+      step: number of steps taken.
+    """
+
+    position: Any
+    velocity: Any
+    density: Any
+    mass: Any
+    acceleration: Any
+    density_rate: Any
+    wall_acceleration: Any
+    time: Any
+    step: Any
+
+
+@dataclasses.dataclass
+class Case:
+    """A simulation ready to run: physics choices, domain, parameters and initial state.
+
+    ``cutoff`` (m) is the neighbour-search radius (kernel support, wall range) and ``skin``
+    (m) the neighbour list's extra margin; both are static. ``info`` holds descriptive
+    numbers of the builder (spacing, depth, ...), written to the output's metadata.
+    """
+
+    model: Model = dataclasses.static_field()
+    domain: Domain = dataclasses.static_field()
+    cutoff: float = dataclasses.static_field()
+    skin: float = dataclasses.static_field()
+    params: Params
+    state: State
+    info: tuple = dataclasses.static_field(default=())
+
+    @property
+    def n_fluid(self) -> int:
+        return int(self.state.position.shape[0])
+
+    @property
+    def n_boundary(self) -> int:
+        return int(self.params.boundary.position.shape[0])
+
+    @property
+    def dtype(self):
+        return self.state.position.dtype
+
+
+def make_params(dtype, boundary_position, boundary_normal, boundary_mass, **scalars) -> Params:
+    """Build ``Params`` with every entry cast to ``dtype`` (no silent float64 creep)."""
+    cast = lambda x: jnp.asarray(x, dtype=dtype)  # noqa: E731
+    boundary = Boundary(
+        position=cast(np.asarray(boundary_position).reshape(-1, np.shape(boundary_position)[-1])),
+        normal=cast(np.asarray(boundary_normal).reshape(-1, np.shape(boundary_position)[-1])),
+        mass=cast(np.asarray(boundary_mass).reshape(-1)),
+    )
+    return Params(boundary=boundary, **{k: cast(v) for k, v in scalars.items()})

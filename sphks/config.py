@@ -1,0 +1,321 @@
+"""TOML configuration: schema, validation and the mapping onto a ``Case``.
+
+Every key has a type, a default, an allowed range and a unit, declared once in ``SCHEMA``
+(the README's config reference is generated from it by ``reference_markdown``). A bad
+value raises ``ConfigError`` naming the key, the value and what is allowed; the CLI turns
+it into one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from .case import DENSITY_DIFFUSIONS, DENSITY_SCHEMES, VISCOSITY_MODELS, WALL_MODELS, Model
+from .physics.kernels import KERNELS
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, malformed or out of range."""
+
+    def __init__(self, key: str, value: Any, allowed: str):
+        self.key, self.value, self.allowed = key, value, allowed
+        super().__init__(f"{key} = {value!r}: {allowed}")
+
+
+@dataclass(frozen=True)
+class Key:
+    """One configuration key: Python type, default (None: optional/automatic), check, doc."""
+
+    kind: type | tuple
+    default: Any
+    doc: str
+    unit: str = ""
+    check: Callable[[Any], bool] | None = None
+    allowed: str = ""
+
+
+def _positive(unit="", doc=""):
+    return dict(check=lambda v: v > 0 and math.isfinite(v), allowed="a number > 0", unit=unit)
+
+
+def _choice(options):
+    return dict(check=lambda v: v in options, allowed="one of " + ", ".join(map(repr, options)))
+
+
+def _range(lo, hi, lo_open=False, hi_open=False):
+    def check(v):
+        above = v > lo if lo_open else v >= lo
+        below = v < hi if hi_open else v <= hi
+        return above and below and math.isfinite(v)
+
+    lb, rb = ("(" if lo_open else "["), (")" if hi_open else "]")
+    return dict(check=check, allowed=f"a number in {lb}{lo}, {hi}{rb}")
+
+
+NUMBER = (int, float)
+
+GEOMETRY_KEYS = {
+    "hydrostatic_tank": {
+        "width": Key(NUMBER, 0.4, "tank width along x", **_positive("m")),
+        "breadth": Key(NUMBER, 0.2, "tank breadth along y (3D only)", **_positive("m")),
+        "fluid_depth": Key(NUMBER, 0.3, "still-water depth", **_positive("m")),
+    },
+    "falling_block": {
+        "width": Key(NUMBER, 0.4, "tank width along x", **_positive("m")),
+        "breadth": Key(NUMBER, 0.2, "tank breadth along y (3D only)", **_positive("m")),
+        "block_width": Key(NUMBER, 0.1, "width of the water block", **_positive("m")),
+        "block_height": Key(NUMBER, 0.1, "height of the water block", **_positive("m")),
+        "drop_height": Key(NUMBER, 0.3, "height of the block's base above the bed", **_positive("m")),
+    },
+    "poiseuille": {
+        "channel_width": Key(NUMBER, 1.0, "distance between the plates", **_positive("m")),
+        "length": Key(NUMBER, 0.4, "periodic length along x", **_positive("m")),
+        "breadth": Key(NUMBER, 0.2, "periodic breadth along y (3D only)", **_positive("m")),
+        "body_force": Key(NUMBER, 0.8, "driving body force along x", **_positive("m/s^2")),
+    },
+    "periodic_box": {
+        "side": Key(NUMBER, 0.2, "side of the periodic box", **_positive("m")),
+        "velocity_amplitude": Key(NUMBER, 0.5, "amplitude of the random initial velocities",
+                                  **_positive("m/s")),
+        "seed": Key(int, 0, "random seed of the initial velocities",
+                    check=lambda v: v >= 0, allowed="an integer >= 0"),
+    },
+}
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "case": {
+        "geometry": Key(str, None, "which case builder to use", **_choice(tuple(GEOMETRY_KEYS))),
+        "dimension": Key(int, 2, "spatial dimension", **_choice((2, 3))),
+        "spacing": Key(NUMBER, 0.02, "fluid particle spacing dx", **_positive("m")),
+        "boundary_spacing": Key(NUMBER, None, "boundary particle spacing along the walls "
+                                "(default: dx/2 for repulsive walls, dx for no-slip)",
+                                **_positive("m")),
+        "dtype": Key(str, "float32", "floating-point precision", **_choice(("float32", "float64"))),
+    },
+    "model": {
+        "kernel": Key(str, "wendland_c2", "smoothing kernel", **_choice(tuple(KERNELS))),
+        "viscosity": Key(str, "artificial", "viscosity model", **_choice(VISCOSITY_MODELS)),
+        "density_scheme": Key(str, "continuity", "density evolution", **_choice(DENSITY_SCHEMES)),
+        "density_diffusion": Key(str, "fourtakas", "density diffusion term (continuity only)",
+                                 **_choice(DENSITY_DIFFUSIONS)),
+        "wall": Key(str, "no_slip", "wall model", **_choice(WALL_MODELS)),
+        "wall_viscous": Key(bool, False, "repulsive walls also enter the laminar viscous sum"),
+    },
+    "physics": {
+        "rest_density": Key(NUMBER, 1000.0, "rest density rho0", **_positive("kg/m^3")),
+        "sound_speed": Key(NUMBER, None, "numerical sound speed c0 (default: "
+                           "max(10 U, 10 sqrt(g H)) of the case)", **_positive("m/s")),
+        "smoothing_ratio": Key(NUMBER, 1.5, "smoothing length h / dx", **_range(1.0, 3.0)),
+        "kinematic_viscosity": Key(NUMBER, 1.0e-6, "laminar kinematic viscosity nu",
+                                   **_range(0.0, 1e3), unit="m^2/s"),
+        "alpha": Key(NUMBER, 0.01, "Monaghan artificial viscosity coefficient", **_range(0.0, 10.0)),
+        "delta": Key(NUMBER, 0.1, "density diffusion coefficient", **_range(0.0, 1.0)),
+        "gravity": Key(list, None, "body force per unit mass, one component per axis "
+                       "(default: the case's)", unit="m/s^2",
+                       check=lambda v: all(isinstance(c, NUMBER) and not isinstance(c, bool)
+                                           and math.isfinite(c) for c in v),
+                       allowed="a list of finite numbers, one per axis"),
+        "wall_strength": Key(NUMBER, 10.0, "Lennard-Jones strength D", **_range(0.0, 1e6),
+                             unit="m^2/s^2"),
+        "wall_range": Key(NUMBER, None, "Lennard-Jones range r0 (default: dx)", **_positive("m")),
+        "wall_p1": Key(NUMBER, 4.0, "Lennard-Jones repulsive exponent p1 (> p2)", **_range(0.0, 24.0)),
+        "wall_p2": Key(NUMBER, 2.0, "Lennard-Jones attractive exponent p2 (< p1)", **_range(0.0, 24.0)),
+    },
+    "run": {
+        "end_time": Key(NUMBER, 1.0, "simulated time (rounded up to whole chunks)", **_positive("s")),
+        "cfl": Key(NUMBER, 0.2, "Courant number of the time step", **_range(0.0, 1.0, lo_open=True)),
+        "dt": Key(NUMBER, None, "fixed time step (default: from CFL, viscous and force limits)",
+                  **_positive("s")),
+        "steps_per_chunk": Key(int, 100, "steps per compiled chunk (one host check per chunk)",
+                               check=lambda v: 1 <= v <= 100000, allowed="an integer in [1, 100000]"),
+        "snapshot_every": Key(int, 1, "write a snapshot every this many chunks",
+                              check=lambda v: v >= 1, allowed="an integer >= 1"),
+        "neighbor_skin": Key(NUMBER, 0.3, "neighbour-list margin in units of dx", **_range(0.0, 2.0)),
+        "output": Key(str, "run.h5", "HDF5 output file", check=lambda v: len(v) > 0,
+                      allowed="a non-empty path"),
+    },
+}
+
+
+def _check_value(name: str, key: Key, value: Any) -> Any:
+    kinds = key.kind if isinstance(key.kind, tuple) else (key.kind,)
+    if isinstance(value, bool) and bool not in kinds:
+        raise ConfigError(name, value, f"expected {_type_name(key.kind)}")
+    if not isinstance(value, kinds):
+        raise ConfigError(name, value, f"expected {_type_name(key.kind)}")
+    if key.check is not None and not key.check(value):
+        raise ConfigError(name, value, key.allowed)
+    return float(value) if key.kind is NUMBER else value
+
+
+def _type_name(kind) -> str:
+    if kind is NUMBER:
+        return "a number"
+    return {int: "an integer", str: "a string", bool: "true or false", list: "a list"}[kind]
+
+
+def validate(raw: dict) -> dict:
+    """A complete, checked config (defaults filled in) from a parsed TOML mapping."""
+    if not isinstance(raw, dict):
+        raise ConfigError("<config>", raw, "expected a TOML table")
+    allowed_sections = set(SCHEMA) | {"geometry"}
+    for section in raw:
+        if section not in allowed_sections:
+            raise ConfigError(section, raw[section], "unknown section; allowed: "
+                              + ", ".join(sorted(allowed_sections)))
+        if not isinstance(raw[section], dict):
+            raise ConfigError(section, raw[section], "expected a table of keys")
+    case = dict(raw.get("case", {}))
+    if "geometry" not in case:
+        raise ConfigError("case.geometry", None, "required; " + SCHEMA["case"]["geometry"].allowed)
+    out: dict[str, dict] = {}
+    schemas = dict(SCHEMA)
+    geometry = case["geometry"]
+    _check_value("case.geometry", SCHEMA["case"]["geometry"], geometry)
+    schemas["geometry"] = GEOMETRY_KEYS[geometry]
+    for section, keys in schemas.items():
+        given = dict(raw.get(section, {}))
+        for name in given:
+            if name not in keys:
+                raise ConfigError(f"{section}.{name}", given[name],
+                                  "unknown key; allowed: " + ", ".join(sorted(keys)))
+        out[section] = {}
+        for name, key in keys.items():
+            if name in given:
+                out[section][name] = _check_value(f"{section}.{name}", key, given[name])
+            else:
+                out[section][name] = key.default
+    _check_consistency(out)
+    return out
+
+
+def _check_consistency(cfg: dict) -> None:
+    phys, case, geo = cfg["physics"], cfg["case"], cfg["geometry"]
+    if phys["wall_p1"] <= phys["wall_p2"]:
+        raise ConfigError("physics.wall_p1", phys["wall_p1"],
+                          f"must exceed physics.wall_p2 = {phys['wall_p2']}")
+    g = phys["gravity"]
+    if g is not None and len(g) != case["dimension"]:
+        raise ConfigError("physics.gravity", g, f"expected {case['dimension']} components")
+    dx = case["spacing"]
+    for name, value in geo.items():
+        key = GEOMETRY_KEYS[case["geometry"]][name]
+        if key.unit == "m" and value < 2 * dx:
+            raise ConfigError(f"geometry.{name}", value,
+                              f"must be at least two particle spacings (2 dx = {2 * dx:g} m)")
+    if case["geometry"] == "falling_block" and geo["block_width"] > geo["width"] - 4 * dx:
+        raise ConfigError("geometry.block_width", geo["block_width"],
+                          f"the block must fit inside the tank (< width - 4 dx = "
+                          f"{geo['width'] - 4 * dx:g} m): particles would lie outside the domain")
+    if cfg["model"]["viscosity"] in ("laminar", "artificial+laminar") and phys["kinematic_viscosity"] <= 0:
+        raise ConfigError("physics.kinematic_viscosity", phys["kinematic_viscosity"],
+                          "must be > 0 with a laminar viscosity model")
+
+
+def load(path: str, overrides: list[str] = ()) -> tuple[dict, str]:
+    """(validated config, TOML text) from a file plus ``section.key=value`` overrides."""
+    try:
+        with open(path, "rb") as f:
+            text = f.read().decode()
+    except OSError as err:
+        raise ConfigError("<config file>", path, f"cannot be read ({err.strerror})") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError("<config file>", path, f"is not valid TOML ({err})") from None
+    for item in overrides:
+        apply_override(raw, item)
+    return validate(raw), text
+
+
+def apply_override(raw: dict, item: str) -> None:
+    """Apply ``section.key=value`` (value in TOML syntax; bare words are strings)."""
+    if "=" not in item or "." not in item.split("=", 1)[0]:
+        raise ConfigError("--set", item, "expected section.key=value")
+    dotted, text = item.split("=", 1)
+    section, name = dotted.strip().split(".", 1)
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    raw.setdefault(section, {})
+    if not isinstance(raw[section], dict):
+        raise ConfigError(section, raw[section], "expected a table of keys")
+    raw[section][name] = value
+
+
+def build_case(cfg: dict):
+    """The ``Case`` a validated config describes."""
+    import jax
+    import jax.numpy as jnp
+
+    from .geometry import BUILDERS, PhysicsOptions
+
+    case, phys, run = cfg["case"], cfg["physics"], cfg["run"]
+    if case["dtype"] == "float64":
+        jax.config.update("jax_enable_x64", True)
+    dtype = jnp.float64 if case["dtype"] == "float64" else jnp.float32
+    model = Model(dimension=case["dimension"], **cfg["model"])
+    options = PhysicsOptions(
+        rest_density=phys["rest_density"], sound_speed=phys["sound_speed"],
+        smoothing_ratio=phys["smoothing_ratio"], kinematic_viscosity=phys["kinematic_viscosity"],
+        alpha=phys["alpha"], delta=phys["delta"],
+        gravity=tuple(float(g) for g in phys["gravity"]) if phys["gravity"] is not None else None,
+        wall_strength=phys["wall_strength"], wall_range=phys["wall_range"],
+        wall_p1=phys["wall_p1"], wall_p2=phys["wall_p2"], cfl=run["cfl"], dt=run["dt"],
+        neighbor_skin=run["neighbor_skin"],
+    )
+    kwargs = dict(cfg["geometry"])
+    if case["boundary_spacing"] is not None and case["geometry"] in ("hydrostatic_tank", "falling_block"):
+        kwargs["boundary_spacing"] = case["boundary_spacing"]
+    built = BUILDERS[case["geometry"]](dimension=case["dimension"], spacing=case["spacing"],
+                                       model=model, options=options, dtype=dtype, **kwargs)
+    check_case(built)
+    return built
+
+
+def check_case(case) -> None:
+    """Particles must lie inside the box; along non-periodic axes with room for the cutoff."""
+    box = np.asarray(case.domain.box)
+    for label, pos in (("fluid", case.state.position), ("boundary", case.params.boundary.position)):
+        pos = np.asarray(pos)
+        if pos.size == 0:
+            continue
+        if not np.all(np.isfinite(pos)):
+            raise ConfigError(f"{label} positions", "non-finite", "finite coordinates")
+        for d, periodic in enumerate(case.domain.periodic):
+            lo, hi = pos[:, d].min(), pos[:, d].max()
+            margin = 0.0 if periodic else case.cutoff
+            if lo < margin or hi >= box[d] - margin:
+                raise ConfigError(f"{label} positions (axis {d})", f"[{lo:g}, {hi:g}] m",
+                                  f"particles must lie inside the domain [0, {box[d]:g}) m"
+                                  + ("" if periodic else f" at least one cutoff ({margin:g} m) "
+                                     "from its edge"))
+
+
+def reference_markdown() -> str:
+    """The config reference table (README), generated from ``SCHEMA``."""
+    lines = []
+    sections = dict(SCHEMA)
+    for section, keys in sections.items():
+        lines += [f"**[{section}]**", "", "| key | default | unit | allowed | meaning |",
+                  "|---|---|---|---|---|"]
+        for name, key in keys.items():
+            lines.append(f"| `{name}` | {_fmt(key.default)} | {key.unit} | {key.allowed} | {key.doc} |")
+        lines.append("")
+    for geometry, keys in GEOMETRY_KEYS.items():
+        lines += [f"**[geometry]** for `geometry = \"{geometry}\"`", "",
+                  "| key | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
+        for name, key in keys.items():
+            lines.append(f"| `{name}` | {_fmt(key.default)} | {key.unit} | {key.allowed} | {key.doc} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _fmt(value) -> str:
+    return "automatic" if value is None else f"`{value!r}`".replace("'", '"')

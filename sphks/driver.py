@@ -1,0 +1,169 @@
+"""The time loop: chunks of steps in ``lax.scan``, with host checks only between chunks.
+
+After each chunk the neighbour list's overflow flag is read once; an overflowed chunk is
+thrown away, the list is reallocated larger from the chunk's starting state, and the chunk
+is redone, so a result never depends on a truncated list. Finite-ness is checked at the
+same point; a run that goes non-finite stops with ``SimulationUnstable`` carrying the last
+good state.
+"""
+
+from __future__ import annotations
+
+import time as wallclock
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from .case import Case, Params, State
+from .step import Simulation, make_simulation
+
+
+class SimulationUnstable(RuntimeError):
+    """The run produced non-finite values; ``last_good`` is the state before the chunk."""
+
+    def __init__(self, message: str, last_good: State):
+        super().__init__(message)
+        self.last_good = last_good
+
+
+class ChunkReport(NamedTuple):
+    """What the driver tells ``on_chunk`` after each accepted chunk."""
+
+    state: State
+    chunk: int
+    n_chunks: int
+    steps_per_chunk: int
+    wall_seconds: float
+    reallocations: int
+
+
+def advance_fn(sim: Simulation, n_steps: int) -> Callable:
+    """A pure function (state, nbrs, params) -> (state, nbrs) taking ``n_steps`` steps."""
+
+    def advance(state, nbrs, params):
+        def body(carry, _):
+            return sim.step(*carry, params), None
+
+        (state, nbrs), _ = lax.scan(body, (state, nbrs), None, length=n_steps)
+        return state, nbrs
+
+    return advance
+
+
+def steps_for(case: Case, end_time: float, steps_per_chunk: int) -> tuple[int, int]:
+    """(number of chunks, steps per chunk) covering ``end_time`` s in whole chunks."""
+    dt = float(case.params.dt)
+    n_steps = max(int(-(-end_time // dt)), 1)
+    n_chunks = -(-n_steps // steps_per_chunk)
+    return n_chunks, steps_per_chunk
+
+
+def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None = None,
+        params: Params | None = None, nbrs=None, on_chunk: Callable | None = None,
+        sim: Simulation | None = None, growth: float = 1.5,
+        max_reallocations: int = 4):
+    """Run ``n_chunks`` chunks of ``steps_per_chunk`` steps; returns (state, nbrs, reallocations).
+
+    ``state`` defaults to the case's initial state (its derivatives filled in), ``params`` to
+    the case's; ``nbrs`` to a list allocated on the starting state (pass an undersized one
+    to exercise the overflow path). ``on_chunk(ChunkReport)`` runs after every accepted chunk.
+    """
+    sim = sim or make_simulation(case)
+    params = case.params if params is None else params
+    advance = jax.jit(advance_fn(sim, steps_per_chunk))
+    if state is None:
+        nbrs = nbrs if nbrs is not None else sim.allocate(case.state, params)
+        state = jax.jit(sim.init)(case.state, nbrs, params)
+    elif nbrs is None:
+        nbrs = sim.allocate(state, params)
+    reallocations = 0
+    chunk = 0
+    started = wallclock.perf_counter()
+    retries = 0
+    while chunk < n_chunks:
+        new_state, new_nbrs = advance(state, nbrs, params)
+        if not bool(jnp.all(jnp.isfinite(new_state.position))
+                    & jnp.all(jnp.isfinite(new_state.velocity))
+                    & jnp.all(jnp.isfinite(new_state.density))):
+            raise SimulationUnstable(
+                f"non-finite values in chunk {chunk + 1} (steps {int(state.step)}-"
+                f"{int(state.step) + steps_per_chunk}, t = {float(state.time):.6g} s); "
+                "likely cause: time step too large for the sound speed or wall forces",
+                state)
+        if bool(new_nbrs.did_buffer_overflow):
+            retries += 1
+            if retries > max_reallocations:
+                raise SimulationUnstable(
+                    f"neighbour list still overflows after {max_reallocations} reallocations "
+                    f"in chunk {chunk + 1} (t = {float(state.time):.6g} s, capacity "
+                    f"{nbrs.max_occupancy} per particle); particles are clustering: the run "
+                    "is unstable or the wall/pressure forces are too weak", state)
+            extra = max(int(growth * nbrs.max_occupancy) - nbrs.max_occupancy, 1)
+            nbrs = sim.allocate(state, params, extra_capacity=extra)
+            reallocations += 1
+            continue
+        retries = 0
+        state, nbrs = new_state, new_nbrs
+        chunk += 1
+        if on_chunk is not None:
+            on_chunk(ChunkReport(state, chunk, n_chunks, steps_per_chunk,
+                                 wallclock.perf_counter() - started, reallocations))
+    return state, nbrs, reallocations
+
+
+class Progress:
+    """A one-line progress bar on a stream: steps, simulated time, particle-steps/s, ETA."""
+
+    def __init__(self, stream, n_particles: int, dt: float, width: int = 24):
+        self.stream, self.n_particles, self.dt, self.width = stream, n_particles, dt, width
+
+    def __call__(self, report: ChunkReport) -> None:
+        done = report.chunk / report.n_chunks
+        steps = report.chunk * report.steps_per_chunk
+        rate = self.n_particles * steps / max(report.wall_seconds, 1e-9)
+        eta = report.wall_seconds * (1.0 - done) / max(done, 1e-9)
+        bar = "#" * int(self.width * done)
+        self.stream.write(
+            f"\r[{bar:<{self.width}}] step {steps:>8d}  t = {steps * self.dt:9.4f} s  "
+            f"{rate:9.3e} particle-steps/s  ETA {eta:6.0f} s")
+        if report.chunk == report.n_chunks:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def simulate(case: Case, end_time: float, *, steps_per_chunk: int = 100, output: str | None = None,
+             snapshot_every: int = 1, config_text: str = "", progress=None):
+    """Run ``case`` for ``end_time`` s (whole chunks) and return the final ``State``.
+
+    With ``output``, writes the run file described in ``sphks.io`` (atomically: nothing is
+    left at ``output`` if the run fails). ``progress`` is a stream for the progress bar.
+    """
+    from .io import RunWriter
+
+    n_chunks, steps_per_chunk = steps_for(case, end_time, steps_per_chunk)
+    sim = make_simulation(case)
+    callbacks = []
+    if progress is not None:
+        callbacks.append(Progress(progress, case.n_fluid + case.n_boundary, float(case.params.dt)))
+
+    def run_with(writer):
+        def on_chunk(report: ChunkReport):
+            if writer is not None and report.chunk % snapshot_every == 0:
+                writer.snapshot(report.state, case.params)
+            for cb in callbacks:
+                cb(report)
+
+        if writer is not None:
+            init_nbrs = sim.allocate(case.state, case.params)
+            writer.snapshot(jax.jit(sim.init)(case.state, init_nbrs, case.params), case.params)
+        state, _, _ = run(case, n_chunks, steps_per_chunk, on_chunk=on_chunk, sim=sim)
+        if writer is not None:
+            writer.final(state, case.params)
+        return state
+
+    if output is None:
+        return run_with(None)
+    with RunWriter(output, case, config_text) as writer:
+        return run_with(writer)

@@ -1,0 +1,173 @@
+"""HDF5 output: run files, snapshots and pytree round trips.
+
+Schema of a run file (all SI units; N fluid particles, Nb boundary particles, d axes,
+T snapshots):
+
+    /                       attrs: format = "sphks-run", format_version, sphks_version,
+                            jax_version, jax_md_version, dtype, device, created (UTC ISO),
+                            config (the TOML text), n_fluid, n_boundary, dimension,
+                            box (d,), periodic (d,), cutoff, dt, model (JSON of the Model),
+                            info (JSON of the builder's numbers, e.g. origin_offset)
+    /boundary/position      (Nb, d) m     boundary particles (box frame)
+    /boundary/normal        (Nb, d)       their inward normals
+    /boundary/mass          (Nb,)   kg
+    /snapshots/time         (T,)    s
+    /snapshots/step         (T,)
+    /snapshots/position     (T, N, d) m   fluid positions in the box frame
+    /snapshots/velocity     (T, N, d) m/s
+    /snapshots/density      (T, N) kg/m^3
+    /snapshots/pressure     (T, N) Pa
+    /snapshots/wall_force   (T, d) N      force of the walls on the fluid, sum m a_wall
+    /state/...              the final State, one dataset per field (restart)
+    /params/...             the Params used, one dataset per leaf (restart)
+
+Physical coordinates are box-frame positions minus ``info["origin_offset"]``.
+Files are written to ``PATH.partial`` and renamed to ``PATH`` only when complete, so an
+interrupted or failed run leaves no file that looks finished.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+from importlib import metadata
+
+import h5py
+import jax
+import numpy as np
+
+from .physics.eos import tait_pressure
+
+FORMAT_VERSION = 1
+
+
+def _version(package: str) -> str:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _leaves_with_names(tree):
+    flat, treedef = jax.tree_util.tree_flatten_with_path(tree)
+    names = ["/".join(_key_name(k) for k in path) for path, _ in flat]
+    return names, [leaf for _, leaf in flat], treedef
+
+
+def _key_name(key) -> str:
+    for attr in ("name", "key", "idx"):
+        if hasattr(key, attr):
+            return str(getattr(key, attr))
+    return str(key)
+
+
+def save_pytree(group: h5py.Group, tree) -> None:
+    """Write every leaf of ``tree`` as a dataset named by its path."""
+    names, leaves, _ = _leaves_with_names(tree)
+    for name, leaf in zip(names, leaves):
+        group.create_dataset(name, data=np.asarray(leaf))
+
+
+def load_pytree(group: h5py.Group, template):
+    """A pytree shaped like ``template`` with the leaves stored in ``group``."""
+    names, leaves, treedef = _leaves_with_names(template)
+    loaded = []
+    for name, leaf in zip(names, leaves):
+        if name not in group:
+            raise KeyError(f"{group.name}/{name} missing from {group.file.filename}")
+        data = group[name][()]
+        loaded.append(jax.numpy.asarray(data, dtype=np.asarray(leaf).dtype))
+    return jax.tree_util.tree_unflatten(treedef, loaded)
+
+
+class RunWriter:
+    """Writes one run file atomically: ``with RunWriter(path, case, config_text) as w: ...``."""
+
+    def __init__(self, path: str, case, config_text: str = "", extra_attrs: dict | None = None):
+        self.path = path
+        self.partial = path + ".partial"
+        self.case = case
+        self.config_text = config_text
+        self.extra_attrs = extra_attrs or {}
+        self.file: h5py.File | None = None
+
+    def __enter__(self):
+        directory = os.path.dirname(os.path.abspath(self.path))
+        os.makedirs(directory, exist_ok=True)
+        self.file = h5py.File(self.partial, "w")
+        self._write_header()
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.file.close()
+        if exc_type is None:
+            os.replace(self.partial, self.path)
+        else:
+            os.remove(self.partial)
+        return False
+
+    def _write_header(self) -> None:
+        case, f = self.case, self.file
+        attrs = f.attrs
+        attrs["format"] = "sphks-run"
+        attrs["format_version"] = FORMAT_VERSION
+        attrs["sphks_version"] = _version("sphks")
+        attrs["jax_version"] = jax.__version__
+        attrs["jax_md_version"] = _version("jax-md")
+        attrs["dtype"] = str(case.dtype)
+        attrs["device"] = str(jax.devices()[0])
+        attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat()
+        attrs["config"] = self.config_text
+        attrs["n_fluid"] = case.n_fluid
+        attrs["n_boundary"] = case.n_boundary
+        attrs["dimension"] = case.model.dimension
+        attrs["box"] = np.asarray(case.domain.box)
+        attrs["periodic"] = np.asarray(case.domain.periodic)
+        attrs["cutoff"] = case.cutoff
+        attrs["dt"] = float(case.params.dt)
+        attrs["model"] = json.dumps(case.model.__dict__)
+        attrs["info"] = json.dumps(dict(case.info), default=float)
+        for key, value in self.extra_attrs.items():
+            attrs[key] = value
+        b = f.create_group("boundary")
+        b["position"] = np.asarray(case.params.boundary.position)
+        b["normal"] = np.asarray(case.params.boundary.normal)
+        b["mass"] = np.asarray(case.params.boundary.mass)
+        n, d = case.n_fluid, case.model.dimension
+        s = f.create_group("snapshots")
+        dtype = np.dtype(str(case.dtype))
+        for name, shape in (("position", (n, d)), ("velocity", (n, d)), ("density", (n,)),
+                            ("pressure", (n,)), ("wall_force", (d,))):
+            s.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype,
+                             chunks=(1,) + shape)
+        s.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8")
+        s.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8")
+
+    def snapshot(self, state, params) -> None:
+        """Append the fluid's state as one snapshot."""
+        s = self.file["snapshots"]
+        pressure = tait_pressure(state.density, params.rest_density, params.sound_speed)
+        wall_force = (state.mass[:, None] * state.wall_acceleration).sum(axis=0)
+        values = dict(position=state.position, velocity=state.velocity, density=state.density,
+                      pressure=pressure, wall_force=wall_force, time=state.time, step=state.step)
+        for name, value in values.items():
+            ds = s[name]
+            ds.resize(ds.shape[0] + 1, axis=0)
+            ds[-1] = np.asarray(value)
+
+    def final(self, state, params) -> None:
+        """Store the final state and parameters (for restart and analysis)."""
+        for name, tree in (("state", state), ("params", params)):
+            if name in self.file:
+                del self.file[name]
+            save_pytree(self.file.create_group(name), tree)
+
+
+def read_snapshots(path: str) -> dict:
+    """All snapshot arrays and the root attributes of a run file, as NumPy."""
+    with h5py.File(path, "r") as f:
+        out = {name: f["snapshots"][name][()] for name in f["snapshots"]}
+        out["attrs"] = {k: f.attrs[k] for k in f.attrs}
+        out["boundary_position"] = f["boundary/position"][()]
+    return out

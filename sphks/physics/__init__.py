@@ -1,0 +1,1 @@
+"""Physics terms of the SPH equations: kernels, equation of state, density, viscosity, walls."""

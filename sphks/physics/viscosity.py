@@ -1,0 +1,34 @@
+"""Viscous accelerations (m/s^2) per pair; see ``density`` for the pair conventions
+(vectors are (d, n, K), component axis first)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .vectors import dot
+
+
+def artificial_viscosity(alpha, h, sound_speed, density_i, density_j, mass_j, v_ij, r_ij,
+                         r2_eta, grad_w):
+    """Monaghan (1992) artificial viscosity, acting only on approaching pairs.
+
+    Pi_ij = -alpha c0 mu_ij / rho_bar with mu_ij = h v_ij.r_ij / (r^2 + eta^2);
+    a_i = -sum_j m_j Pi_ij grad_i W_ij.
+    """
+    v_dot_r = dot(v_ij, r_ij)
+    mu = h * jnp.minimum(v_dot_r, 0.0) / r2_eta
+    rho_bar = 0.5 * (density_i[:, None] + density_j)
+    pi_ij = -alpha * sound_speed * mu / rho_bar
+    return -(mass_j * pi_ij) * grad_w
+
+
+def laminar_viscosity(kinematic_viscosity, density_i, density_j, mass_j, v_ij,
+                      r_dot_grad_over_r2):
+    """Lo & Shao (2002) laminar viscosity.
+
+    a_i = sum_j m_j 4 nu (r_ij . grad_i W_ij) / ((rho_i + rho_j)(r^2 + eta^2)) v_ij.
+    For equal densities this is Morris et al. (1997). ``kinematic_viscosity`` may be a
+    per-pair array (an eddy viscosity nu + nu_t).
+    """
+    coeff = mass_j * 4.0 * kinematic_viscosity * r_dot_grad_over_r2 / (density_i[:, None] + density_j)
+    return coeff * v_ij

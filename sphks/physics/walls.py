@@ -1,0 +1,61 @@
+"""Wall models: Lennard-Jones and Monaghan-Kos repulsion, and the Adami no-slip wall.
+
+Repulsive walls act on a fluid particle i from each boundary particle j in range; the
+functions return accelerations (force per unit mass, m/s^2) per pair, with r_ij = x_i - x_j
+pointing from the wall particle to the fluid particle. Vectors are (d, n, K), component
+axis first.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .vectors import dot, norm2
+
+
+def lennard_jones(r_ij, dist, strength, wall_range, p1, p2):
+    """Monaghan (1994), the reference study's eq. 1, per unit mass (m/s^2).
+
+    f = D [(r0/r)^p1 - (r0/r)^p2] r_ij / r^2 for r < r0, else 0. D in m^2/s^2, r0 in m.
+    """
+    log_ratio = jnp.log(wall_range / dist)
+    magnitude = strength * (jnp.exp(p1 * log_ratio) - jnp.exp(p2 * log_ratio)) / dist**2
+    return jnp.where(dist < wall_range, magnitude, 0.0) * r_ij
+
+
+def monaghan_kos(r_ij, normal_j, velocity_i, sound_speed, h, wall_range, boundary_spacing):
+    """Monaghan & Kos (1999), the reference study's eqs. 2-5, per unit mass (m/s^2).
+
+    F = R(y) P(x) n with y = r_ij . n (normal distance), x the distance along the wall,
+    q = y / (2 r0), R = A (1 - q)/sqrt(q) for 0 < q < 1, P = (1 + cos(pi x/dp))/2 for x < dp,
+    A = (0.01 c0^2 + beta c0 v_n)/h with v_n = max(-v_i . n, 0) the approach speed
+    (beta = 1 when approaching, 0 when separating).
+    """
+    y = dot(r_ij, normal_j)
+    x = jnp.sqrt(norm2(r_ij - y * normal_j) + (1e-12 * wall_range) ** 2)
+    q = y / (2.0 * wall_range)
+    q_safe = jnp.clip(q, 1e-3, 1.0)
+    approach = jnp.maximum(-dot(velocity_i, normal_j), 0.0)
+    a = (0.01 * sound_speed**2 + sound_speed * approach) / h
+    r_term = jnp.where((q > 0.0) & (q < 1.0), a * (1.0 - q_safe) / jnp.sqrt(q_safe), 0.0)
+    p_term = jnp.where(x < boundary_spacing, 0.5 * (1.0 + jnp.cos(jnp.pi * x / boundary_spacing)), 0.0)
+    return (r_term * p_term) * normal_j
+
+
+def adami_wall_state(w_wf, pressure_f, density_f, velocity_f, r_wf, body_force):
+    """Pressure (Pa) and no-slip velocity (m/s) of wall particles, Adami et al. (2012).
+
+    Per wall particle w over its fluid neighbours f (arrays over (w, k)):
+    p_w = [sum_f p_f W_wf + g . sum_f rho_f r_wf W_wf] / sum_f W_wf and
+    v_w = -sum_f v_f W_wf / sum_f W_wf (a wall at rest: 2 v_wall - v_tilde).
+    A wall particle with no fluid neighbour gets p_w = 0, v_w = 0. Returns p_w (n_wall,)
+    and v_w (d, n_wall).
+    """
+    w_sum = jnp.sum(w_wf, axis=-1)
+    safe = jnp.where(w_sum > 0.0, w_sum, 1.0)
+    weighted_r = jnp.sum(density_f * w_wf * r_wf, axis=-1)  # (d, n_wall)
+    head = sum(body_force[k] * weighted_r[k] for k in range(r_wf.shape[0]))
+    pressure = (jnp.sum(pressure_f * w_wf, axis=-1) + head) / safe
+    velocity = -jnp.sum(w_wf * velocity_f, axis=-1) / safe
+    has_fluid = w_sum > 0.0
+    return jnp.where(has_fluid, pressure, 0.0), jnp.where(has_fluid, velocity, 0.0)

@@ -1,0 +1,262 @@
+"""The compiled physics: a case's choices become one pure ``step(state, nbrs, params)``.
+
+The fluid and boundary particles share one jax-md neighbour list (Dense format) over
+the concatenated positions ``[fluid; boundary]``. Boundary-boundary pairs are masked out
+when the list is built; with repulsive walls the boundary rows are empty, with the
+no-slip wall they list the fluid neighbours used to extrapolate the wall's pressure and
+velocity. Each fluid particle sums over its own row, so no scatter is needed.
+
+Integrator: kick-drift-kick leapfrog (velocity Verlet) with one pass over the pairs per
+step: v_half = v + dt/2 a; x' = x + dt v_half; rho' = rho + dt drho/dt(x', v_half, rho);
+a' = a(x', v_half, rho'); v' = v_half + dt/2 a'. Density is updated with the positions
+(drift), so the acoustic (rho, v) pair is integrated symplectically. Positions stay
+wrapped in the periodic box.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax_md import partition, space
+
+from .case import Case, Params, State
+from .physics import density as density_terms
+from .physics import viscosity as viscous_terms
+from .physics import walls
+from .physics.eos import tait_density, tait_pressure
+from .physics.vectors import norm2
+from .physics.kernels import kernel as make_kernel
+
+
+class Derivatives(NamedTuple):
+    """Time derivatives at one configuration.
+
+    acceleration (N, d) m/s^2; density_rate (N,) kg/m^3/s; wall_acceleration (N, d) m/s^2
+    (the part due to boundary particles); density (N,) kg/m^3 (the density used, which
+    differs from the input only with density summation).
+    """
+
+    acceleration: jax.Array
+    density_rate: jax.Array
+    wall_acceleration: jax.Array
+    density: jax.Array
+
+
+class Simulation(NamedTuple):
+    """The compiled pieces of a case (all pure functions; jit/vmap/grad them freely).
+
+    neighbor_fn: jax-md ``NeighborListFns`` over ``[fluid; boundary]`` positions.
+    allocate(state, params): a neighbour list for the state.
+    derivatives(position, velocity, density, mass, nbrs, params) -> Derivatives.
+    init(state, nbrs, params) -> state with its derivatives filled in.
+    step(state, nbrs, params) -> (state, nbrs): one leapfrog step.
+    displacement, shift: jax-md space functions of the domain.
+    """
+
+    neighbor_fn: partition.NeighborListFns
+    allocate: Callable
+    derivatives: Callable
+    init: Callable
+    step: Callable
+    displacement: Callable
+    shift: Callable
+
+
+def _boundary_mask(n_fluid: int, keep_boundary_rows: bool):
+    """A jax-md custom mask that removes boundary-boundary pairs (or all boundary rows)."""
+
+    def mask(idx):
+        n_total = idx.shape[0]
+        row = jnp.arange(n_total)[:, None]
+        if keep_boundary_rows:
+            drop = (row >= n_fluid) & (idx >= n_fluid)
+        else:
+            drop = row >= n_fluid
+        return jnp.where(drop, n_total, idx)
+
+    return mask
+
+
+def make_simulation(case: Case) -> Simulation:
+    """Compile-ready functions for ``case`` (its model, domain and static sizes)."""
+    model, domain = case.model, case.domain
+    n_fluid, n_boundary = case.n_fluid, case.n_boundary
+    n_total = n_fluid + n_boundary
+    kern = make_kernel(model.kernel, model.dimension)
+    box = jnp.asarray(domain.box, dtype=case.dtype)
+    displacement, shift = space.periodic(box)
+    dim = model.dimension
+    periodic_axes = jnp.asarray(domain.periodic)
+    no_slip = model.wall == "no_slip"
+    far = 4.0 * case.cutoff
+
+    neighbor_fn = partition.neighbor_list(
+        displacement,
+        box,
+        r_cutoff=case.cutoff,
+        dr_threshold=case.skin,
+        custom_mask_function=_boundary_mask(n_fluid, keep_boundary_rows=no_slip),
+        format=partition.Dense,
+    )
+
+    def all_positions(position, params):
+        return jnp.concatenate([position, params.boundary.position], axis=0)
+
+    def gather(table, idx):
+        """Columns ``table[:, idx]`` of an (F, n_total + 1) table; column n_total pads."""
+        return table.at[:, idx].get(mode="promise_in_bounds")
+
+    def soa(*arrays):
+        """Stack per-particle arrays, (n,) or (n, d), into one (F, n) table."""
+        return jnp.concatenate([a.T if a.ndim == 2 else a[None] for a in arrays], axis=0)
+
+    def pair_geometry(centre, neighbour_position, valid):
+        """r_ij = x_i - x_j ((d, n, K)), r^2 and r; padded pairs sit far away.
+
+        The minimum image of jax-md's periodic space, applied only along periodic axes
+        (the box is wide enough along the others that no pair wraps there); written as
+        ``r - L round(r / L)``, which is cheaper than ``mod`` in the hot loop.
+        """
+        r_ij = centre[:, :, None] - neighbour_position
+        r_ij = jnp.stack([r_ij[k] - box[k] * jnp.round(r_ij[k] / box[k]) if domain.periodic[k]
+                          else r_ij[k] for k in range(dim)])
+        r2 = jnp.where(valid, norm2(r_ij), far**2)
+        return r_ij, r2, jnp.sqrt(r2)
+
+    def derivatives(position, velocity, density, mass, nbrs, params: Params,
+                    density_dt=0.0) -> Derivatives:
+        """Density rate, new density and accelerations in one pass over the pairs.
+
+        The density is advanced first, rho' = rho + density_dt * drho/dt (or summed), and
+        the pressure forces use rho'. With the leapfrog below this makes the (rho, v)
+        acoustic pair a Stormer-Verlet update; evaluating both rates at the same state
+        instead is a forward-Euler oscillator that slowly amplifies sound waves.
+        """
+        h, rho0, c0 = params.smoothing_length, params.rest_density, params.sound_speed
+        boundary = params.boundary
+        x_i, v_i = position.T, velocity.T  # (d, n)
+        idx = nbrs.idx[:n_fluid]
+        valid = idx < n_total
+        from_fluid = idx < n_fluid
+        from_wall = valid & ~from_fluid
+        sph = valid if no_slip else from_fluid
+        pad = lambda table: jnp.pad(table, ((0, 0), (0, 1)))  # noqa: E731
+
+        # Stage 1: geometry and kinematics of every pair, rows [x, v, rho, V, m].
+        # Walls enter the continuity equation at rest with their nominal volume m/rho0.
+        kinematics = gather(pad(jnp.concatenate([
+            soa(position, velocity, density, mass / density, mass),
+            soa(boundary.position, jnp.zeros_like(boundary.position),
+                jnp.full((n_boundary,), rho0, density.dtype), boundary.mass / rho0,
+                boundary.mass)], axis=1)), idx)
+        r_ij, r2, dist = pair_geometry(x_i, kinematics[:dim], valid)
+        v_ij = v_i[:, :, None] - kinematics[dim:2 * dim]
+        rho_j, volume_j, m_j = kinematics[2 * dim], kinematics[2 * dim + 1], kinematics[2 * dim + 2]
+        dw_over_r = kern.derivative_over_r(dist, h)
+        grad_w = dw_over_r * r_ij
+        r2_eta = r2 + 0.01 * h**2
+        r_dot_grad_over_r2 = dw_over_r * r2 / r2_eta
+
+        if model.density_scheme == "summation":
+            in_sum = valid if no_slip else from_fluid
+            new_density = density_terms.summation_density(
+                jnp.where(in_sum, m_j, 0.0), kern.value(dist, h), mass, kern.value(0.0, h))
+            density_rate = jnp.zeros_like(density)
+        else:
+            rate = density_terms.continuity_rate(density, volume_j, v_ij, grad_w)
+            density_rate = jnp.sum(jnp.where(sph, rate, 0.0), axis=-1)
+            if model.density_diffusion != "none":
+                hydro = None
+                if model.density_diffusion == "fourtakas":
+                    hydro_gravity = jnp.where(periodic_axes, 0.0, params.gravity)
+                    hydro = density_terms.hydrostatic_density_difference(
+                        r_ij, hydro_gravity, rho0, c0)
+                diff = density_terms.diffusion_rate(
+                    density, rho_j, volume_j, r_dot_grad_over_r2, params.delta, h, c0, hydro)
+                density_rate = density_rate + jnp.sum(jnp.where(from_fluid, diff, 0.0), axis=-1)
+            new_density = density + density_dt * density_rate
+        pressure = tait_pressure(new_density, rho0, c0)
+
+        # Stage 2: the walls' state and the pressure-dependent neighbour rows.
+        if no_slip:
+            # Wall rows list fluid neighbours only (the mask drops boundary-boundary pairs).
+            idx_w = jnp.minimum(nbrs.idx[n_fluid:], n_fluid)
+            fluid_w = idx_w < n_fluid
+            f = gather(pad(soa(position, velocity, new_density, pressure)), idx_w)
+            r_wf, _, dist_w = pair_geometry(boundary.position.T, f[:dim], fluid_w)
+            w_wf = jnp.where(fluid_w, kern.value(dist_w, h), 0.0)
+            wall_pressure, wall_velocity = walls.adami_wall_state(
+                w_wf, f[2 * dim + 1], f[2 * dim], f[dim:2 * dim], r_wf, params.gravity)
+            wall_density = tait_density(wall_pressure, rho0, c0)
+        else:
+            wall_pressure = jnp.zeros((n_boundary,), density.dtype)
+            wall_velocity = jnp.zeros((dim, n_boundary), density.dtype)
+            wall_density = jnp.full((n_boundary,), rho0, density.dtype)
+
+        fluid_rows = [new_density, pressure / new_density**2]
+        wall_rows = [wall_density, wall_pressure / wall_density**2]
+        if no_slip:
+            fluid_rows.append(jnp.zeros_like(position))
+            wall_rows.append(wall_velocity.T)
+        if model.wall == "monaghan_kos":
+            fluid_rows.append(jnp.zeros_like(position))
+            wall_rows.append(boundary.normal)
+        dynamics = gather(pad(jnp.concatenate([soa(*fluid_rows), soa(*wall_rows)], axis=1)), idx)
+        rho_j, p_over_rho2_j = dynamics[0], dynamics[1]
+        if no_slip:
+            # No-slip: the viscous terms see the wall's extrapolated velocity 2 v_w - v~.
+            v_ij = v_ij - dynamics[2:2 + dim]
+
+        pressure_term = -m_j * ((pressure / new_density**2)[:, None] + p_over_rho2_j)
+        pair_acc = jnp.where(sph, pressure_term, 0.0) * grad_w
+        if model.artificial_viscosity:
+            art = viscous_terms.artificial_viscosity(
+                params.alpha, h, c0, new_density, rho_j, m_j, v_ij, r_ij, r2_eta, grad_w)
+            pair_acc = pair_acc + jnp.where(sph, art, 0.0)
+        if model.laminar_viscosity:
+            lam = viscous_terms.laminar_viscosity(
+                params.kinematic_viscosity, new_density, rho_j, m_j, v_ij, r_dot_grad_over_r2)
+            viscous_pairs = valid if (no_slip or model.wall_viscous) else from_fluid
+            pair_acc = pair_acc + jnp.where(viscous_pairs, lam, 0.0)
+        if model.wall == "lennard_jones":
+            pair_acc = pair_acc + jnp.where(from_wall, walls.lennard_jones(
+                r_ij, dist, params.wall_strength, params.wall_range, params.wall_p1,
+                params.wall_p2), 0.0)
+        elif model.wall == "monaghan_kos":
+            pair_acc = pair_acc + jnp.where(from_wall, walls.monaghan_kos(
+                r_ij, dynamics[-dim:], v_i[:, :, None], c0, h, params.wall_range,
+                params.boundary_spacing), 0.0)
+        wall_acc = jnp.sum(jnp.where(from_wall, pair_acc, 0.0), axis=-1).T
+        acceleration = jnp.sum(pair_acc, axis=-1).T + params.gravity
+        return Derivatives(acceleration, density_rate, wall_acc, new_density)
+
+    def allocate(state: State, params: Params, extra_capacity: int = 0):
+        return neighbor_fn.allocate(all_positions(state.position, params),
+                                    extra_capacity=extra_capacity)
+
+    def init(state: State, nbrs, params: Params) -> State:
+        d = derivatives(state.position, state.velocity, state.density, state.mass, nbrs, params)
+        return state.set(acceleration=d.acceleration, density_rate=d.density_rate,
+                         wall_acceleration=d.wall_acceleration, density=d.density)
+
+    def step(state: State, nbrs, params: Params):
+        dt = params.dt
+        velocity_half = state.velocity + 0.5 * dt * state.acceleration
+        position = shift(state.position, dt * velocity_half)
+        nbrs = nbrs.update(all_positions(position, params))
+        d = derivatives(position, velocity_half, state.density, state.mass, nbrs, params, dt)
+        new_state = state.set(
+            position=position,
+            velocity=velocity_half + 0.5 * dt * d.acceleration,
+            density=d.density,
+            acceleration=d.acceleration,
+            density_rate=d.density_rate,
+            wall_acceleration=d.wall_acceleration,
+            time=state.time + dt,
+            step=state.step + 1,
+        )
+        return new_state, nbrs
+
+    return Simulation(neighbor_fn, allocate, derivatives, init, step, displacement, shift)
