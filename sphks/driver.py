@@ -73,12 +73,18 @@ def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None 
     sim = sim or make_simulation(case)
     params = case.params if params is None else params
     advance = jax.jit(advance_fn(sim, steps_per_chunk))
-    if state is None:
-        nbrs = nbrs if nbrs is not None else sim.allocate(case.state, params)
-        state = jax.jit(sim.init)(case.state, nbrs, params)
-    elif nbrs is None:
-        nbrs = sim.allocate(state, params)
+    start = case.state if state is None else state
     reallocations = 0
+    if nbrs is None:
+        nbrs = sim.allocate(start, params)
+    else:
+        nbrs = sim.neighbor_fn.update(
+            jnp.concatenate([start.position, params.boundary.position]), nbrs)
+        if bool(nbrs.did_buffer_overflow):
+            nbrs = sim.allocate(start, params)
+            reallocations += 1
+    if state is None:
+        state = jax.jit(sim.init)(case.state, nbrs, params)
     chunk = 0
     started = wallclock.perf_counter()
     retries = 0

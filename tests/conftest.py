@@ -1,0 +1,10 @@
+"""Test-suite settings: float64 is available everywhere; cases still choose their dtype.
+
+Cases are built with an explicit dtype (float32 by default), so enabling x64 here only
+makes float64 possible for the gradient and conservation tests; float32 tests check that
+their results stay float32.
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)

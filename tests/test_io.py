@@ -1,0 +1,129 @@
+"""``sphks.io``: pytree round trips through HDF5 and the atomic ``RunWriter``."""
+
+from __future__ import annotations
+
+import os
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sphks.case import Model
+from sphks.geometry import PhysicsOptions, periodic_box
+from sphks.io import RunWriter, load_pytree, save_pytree
+
+
+@pytest.fixture(scope="module")
+def case():
+    # sphks.periodic_box etc., imported from their modules so that the tests also run where
+    # ``sphks`` resolves as a namespace package (a stale editable install).
+    return periodic_box(dimension=2, side=0.05, spacing=0.01, model=Model(),
+                        options=PhysicsOptions())
+
+
+@pytest.fixture(scope="module")
+def trees(case):
+    """The case's State (with non-trivial time, step and accelerations) and Params."""
+    state = case.state
+    state = state.set(
+        time=jnp.asarray(0.125, dtype=state.time.dtype),
+        step=jnp.asarray(7, dtype=state.step.dtype),
+        acceleration=jnp.arange(state.acceleration.size, dtype=state.acceleration.dtype)
+        .reshape(state.acceleration.shape),
+    )
+    return {"state": state, "params": case.params}
+
+
+def _zeros_like(tree):
+    return jax.tree_util.tree_map(jnp.zeros_like, tree)
+
+
+@pytest.mark.parametrize("name", ["state", "params"])
+def test_pytree_round_trip(tmp_path, trees, name):
+    tree = trees[name]
+    path = tmp_path / "tree.h5"
+    with h5py.File(path, "w") as f:
+        save_pytree(f.create_group(name), tree)
+    # Load into a template of zeros: every value must come from the file, not the template.
+    template = _zeros_like(tree)
+    with h5py.File(path, "r") as f:
+        loaded = load_pytree(f[name], template)
+
+    assert type(loaded) is type(tree)
+    flat, treedef = jax.tree_util.tree_flatten_with_path(tree)
+    flat_loaded, treedef_loaded = jax.tree_util.tree_flatten_with_path(loaded)
+    assert treedef_loaded == treedef
+    assert len(flat) == len(flat_loaded) > 5
+    for (key, original), (key_loaded, value) in zip(flat, flat_loaded):
+        label = jax.tree_util.keystr(key)
+        assert key_loaded == key, label
+        assert isinstance(value, jax.Array), label
+        assert value.dtype == original.dtype, label
+        assert value.shape == original.shape, label
+        np.testing.assert_array_equal(np.asarray(value), np.asarray(original), err_msg=label)
+
+
+def test_round_trip_is_not_trivial(trees):
+    # Guards the round-trip test: the template really differs from the data.
+    state = trees["state"]
+    assert float(state.time) == 0.125 and int(state.step) == 7
+    assert np.any(np.asarray(state.velocity) != 0)
+    assert np.any(np.asarray(trees["params"].dt) != 0)
+
+
+def test_saved_datasets_are_named_by_path(tmp_path, trees):
+    path = tmp_path / "tree.h5"
+    with h5py.File(path, "w") as f:
+        save_pytree(f.create_group("params"), trees["params"])
+        assert f["params/dt"][()] == np.asarray(trees["params"].dt)
+        assert f["params/boundary/position"].shape == (0, 2)
+        assert f["params/gravity"].dtype == np.float32
+
+
+def test_load_pytree_missing_leaf(tmp_path, trees):
+    path = tmp_path / "tree.h5"
+    with h5py.File(path, "w") as f:
+        save_pytree(f.create_group("state"), trees["state"])
+        del f["state/velocity"]
+    with h5py.File(path, "r") as f, pytest.raises(KeyError, match="velocity"):
+        load_pytree(f["state"], trees["state"])
+
+
+class Boom(RuntimeError):
+    pass
+
+
+def test_run_writer_failure_leaves_no_file(tmp_path, case):
+    path = tmp_path / "run.h5"
+    partial = tmp_path / "run.h5.partial"
+    with pytest.raises(Boom):
+        with RunWriter(str(path), case, "x = 1") as writer:
+            writer.snapshot(case.state, case.params)
+            # While the run is in progress only the partial file exists.
+            assert partial.exists()
+            assert not path.exists()
+            raise Boom("simulated failure")
+    assert not path.exists()
+    assert not partial.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_run_writer_success_leaves_complete_file(tmp_path, case):
+    path = tmp_path / "new" / "dir" / "run.h5"  # missing directories are created
+    with RunWriter(str(path), case, "x = 1") as writer:
+        writer.snapshot(case.state, case.params)
+        writer.final(case.state, case.params)
+        assert not path.exists()
+    assert path.exists()
+    assert not os.path.exists(str(path) + ".partial")
+    assert sorted(p.name for p in path.parent.iterdir()) == ["run.h5"]
+    with h5py.File(path, "r") as f:
+        assert f.attrs["format"] == "sphks-run"
+        assert f.attrs["config"] == "x = 1"
+        assert int(f.attrs["n_fluid"]) == case.n_fluid == 25
+        assert f["snapshots/position"].shape == (1, 25, 2)
+        np.testing.assert_array_equal(f["snapshots/position"][0], np.asarray(case.state.position))
+        loaded = load_pytree(f["state"], _zeros_like(case.state))
+    np.testing.assert_array_equal(np.asarray(loaded.velocity), np.asarray(case.state.velocity))
