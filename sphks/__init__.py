@@ -5,6 +5,11 @@ physics into a pure ``step``; ``driver.run``/``simulate`` advance it in chunked 
 ``io`` writes HDF5.
 """
 
+from . import _xla_cpu
+
+_xla_cpu.apply()  # before anything imports jax: see sphks/_xla_cpu.py
+
+
 from .case import Boundary, Case, Domain, Model, Params, State
 from .config import ConfigError, build_case
 from .config import load as load_config

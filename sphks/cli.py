@@ -71,6 +71,7 @@ def _run(args) -> int:
     try:
         simulate(case, cfg["run"]["end_time"], steps_per_chunk=cfg["run"]["steps_per_chunk"],
                  output=output, snapshot_every=cfg["run"]["snapshot_every"], config_text=text,
+                 overrides=tuple(args.overrides),
                  progress=None if args.quiet else sys.stderr)
     except SimulationUnstable as err:
         print(f"sphks: run stopped: {err}", file=sys.stderr)

@@ -9,6 +9,7 @@ it into one line on stderr and exit status 2.
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -208,10 +209,16 @@ def _check_consistency(cfg: dict) -> None:
         if key.unit == "m" and value < 2 * dx:
             raise ConfigError(f"geometry.{name}", value,
                               f"must be at least two particle spacings (2 dx = {2 * dx:g} m)")
-    if case["geometry"] == "falling_block" and geo["block_width"] > geo["width"] - 4 * dx:
-        raise ConfigError("geometry.block_width", geo["block_width"],
-                          f"the block must fit inside the tank (< width - 4 dx = "
-                          f"{geo['width'] - 4 * dx:g} m): particles would lie outside the domain")
+    if case["geometry"] == "falling_block":
+        room = min(geo["width"], geo["breadth"]) if case["dimension"] == 3 else geo["width"]
+        if geo["block_width"] > room - 4 * dx:
+            sides = "width and breadth" if case["dimension"] == 3 else "width"
+            raise ConfigError("geometry.block_width", geo["block_width"],
+                              f"the block must fit inside the tank (< tank {sides} - 4 dx = "
+                              f"{room - 4 * dx:g} m): particles would lie outside the domain")
+    output = cfg["run"]["output"]
+    if os.path.isdir(output):
+        raise ConfigError("run.output", output, "is a directory; give a file path")
     if cfg["model"]["viscosity"] in ("laminar", "artificial+laminar") and phys["kinematic_viscosity"] <= 0:
         raise ConfigError("physics.kinematic_viscosity", phys["kinematic_viscosity"],
                           "must be > 0 with a laminar viscosity model")

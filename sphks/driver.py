@@ -140,7 +140,8 @@ class Progress:
 
 
 def simulate(case: Case, end_time: float, *, steps_per_chunk: int = 100, output: str | None = None,
-             snapshot_every: int = 1, config_text: str = "", progress=None):
+             snapshot_every: int = 1, config_text: str = "", overrides: tuple[str, ...] = (),
+             progress=None):
     """Run ``case`` for ``end_time`` s (whole chunks) and return the final ``State``.
 
     With ``output``, writes the run file described in ``sphks.io`` (atomically: nothing is
@@ -171,5 +172,5 @@ def simulate(case: Case, end_time: float, *, steps_per_chunk: int = 100, output:
 
     if output is None:
         return run_with(None)
-    with RunWriter(output, case, config_text) as writer:
+    with RunWriter(output, case, config_text, overrides=overrides) as writer:
         return run_with(writer)

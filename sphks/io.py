@@ -5,7 +5,8 @@ T snapshots):
 
     /                       attrs: format = "sphks-run", format_version, sphks_version,
                             jax_version, jax_md_version, dtype, device, created (UTC ISO),
-                            config (the TOML text), n_fluid, n_boundary, dimension,
+                            config (the TOML text), overrides (strings: the
+                            --set SECTION.KEY=VALUE applied to it, in order), n_fluid, n_boundary, dimension,
                             box (d,), periodic (d,), cutoff, dt, model (JSON of the Model),
                             info (JSON of the builder's numbers, e.g. origin_offset)
     /boundary/position      (Nb, d) m     boundary particles (box frame)
@@ -84,28 +85,43 @@ def load_pytree(group: h5py.Group, template):
 class RunWriter:
     """Writes one run file atomically: ``with RunWriter(path, case, config_text) as w: ...``."""
 
-    def __init__(self, path: str, case, config_text: str = "", extra_attrs: dict | None = None):
+    def __init__(self, path: str, case, config_text: str = "", extra_attrs: dict | None = None,
+                 overrides: tuple[str, ...] = ()):
         self.path = path
         self.partial = path + ".partial"
         self.case = case
         self.config_text = config_text
         self.extra_attrs = extra_attrs or {}
+        self.overrides = list(overrides)
         self.file: h5py.File | None = None
 
     def __enter__(self):
         directory = os.path.dirname(os.path.abspath(self.path))
         os.makedirs(directory, exist_ok=True)
         self.file = h5py.File(self.partial, "w")
-        self._write_header()
+        try:
+            self._write_header()
+        except BaseException:
+            self._discard()
+            raise
         return self
 
     def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            self._discard()
+            return False
         self.file.close()
-        if exc_type is None:
+        try:
             os.replace(self.partial, self.path)
-        else:
+        except OSError:
             os.remove(self.partial)
+            raise
         return False
+
+    def _discard(self) -> None:
+        self.file.close()
+        if os.path.exists(self.partial):
+            os.remove(self.partial)
 
     def _write_header(self) -> None:
         case, f = self.case, self.file
@@ -119,6 +135,8 @@ class RunWriter:
         attrs["device"] = str(jax.devices()[0])
         attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat()
         attrs["config"] = self.config_text
+        attrs.create("overrides", np.array(self.overrides, dtype=object),
+                     dtype=h5py.string_dtype())
         attrs["n_fluid"] = case.n_fluid
         attrs["n_boundary"] = case.n_boundary
         attrs["dimension"] = case.model.dimension

@@ -5,6 +5,8 @@ makes float64 possible for the gradient and conservation tests; float32 tests ch
 their results stay float32.
 """
 
+import sphks  # noqa: F401  (first: it sets XLA's CPU flags before jax starts)
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
