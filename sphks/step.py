@@ -79,6 +79,28 @@ def _boundary_mask(n_fluid: int, keep_boundary_rows: bool):
     return mask
 
 
+def minimum_image(domain) -> Callable:
+    """Displacement x_a - x_b in ``domain``'s box, wrapped along its periodic axes only.
+
+    The same map as jax-md's ``space.periodic`` displacement, written ``r - L round(r/L)``
+    and skipped on non-periodic axes (the box is wide enough there that no pair wraps):
+    jax-md's ``mod`` form is a scalar libm call on XLA's CPU backend and took 2/3 of a
+    neighbour-list rebuild. ``axis`` is the component axis (-1 for (..., d) vectors as
+    jax-md passes them, 0 for the (d, ...) arrays of the force loop).
+    """
+    box = domain.box
+
+    def displacement(ra, rb, axis=-1, **jax_md_kwargs):  # jax-md passes t=, box=
+        dr = ra - rb
+        parts = []
+        for k in range(len(box)):
+            c = jnp.take(dr, k, axis=axis)
+            parts.append(c - box[k] * jnp.round(c / box[k]) if domain.periodic[k] else c)
+        return jnp.stack(parts, axis=axis)
+
+    return displacement
+
+
 def make_simulation(case: Case) -> Simulation:
     """Compile-ready functions for ``case`` (its model, domain and static sizes)."""
     model, domain = case.model, case.domain
@@ -86,7 +108,8 @@ def make_simulation(case: Case) -> Simulation:
     n_total = n_fluid + n_boundary
     kern = make_kernel(model.kernel, model.dimension)
     box = jnp.asarray(domain.box, dtype=case.dtype)
-    displacement, shift = space.periodic(box)
+    _, shift = space.periodic(box)
+    displacement = minimum_image(domain)
     dim = model.dimension
     periodic_axes = jnp.asarray(domain.periodic)
     no_slip = model.wall == "no_slip"
@@ -113,15 +136,8 @@ def make_simulation(case: Case) -> Simulation:
         return jnp.concatenate([a.T if a.ndim == 2 else a[None] for a in arrays], axis=0)
 
     def pair_geometry(centre, neighbour_position, valid):
-        """r_ij = x_i - x_j ((d, n, K)), r^2 and r; padded pairs sit far away.
-
-        The minimum image of jax-md's periodic space, applied only along periodic axes
-        (the box is wide enough along the others that no pair wraps there); written as
-        ``r - L round(r / L)``, which is cheaper than ``mod`` in the hot loop.
-        """
-        r_ij = centre[:, :, None] - neighbour_position
-        r_ij = jnp.stack([r_ij[k] - box[k] * jnp.round(r_ij[k] / box[k]) if domain.periodic[k]
-                          else r_ij[k] for k in range(dim)])
+        """r_ij = x_i - x_j ((d, n, K)), r^2 and r; padded pairs sit far away."""
+        r_ij = displacement(centre[:, :, None], neighbour_position, axis=0)
         r2 = jnp.where(valid, norm2(r_ij), far**2)
         return r_ij, r2, jnp.sqrt(r2)
 

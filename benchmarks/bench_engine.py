@@ -1,0 +1,152 @@
+"""Engine benchmark: particle-steps per second, peak memory, and the cost of a gradient.
+
+    python benchmarks/bench_engine.py            # all cases, each in its own process
+    python benchmarks/bench_engine.py poiseuille # one case: poiseuille | poiseuille_h13 | box3d | gradient
+
+Cases:
+  poiseuille      2D body-force Poiseuille channel, 0.4 m x 1.0 m of fluid at dx = 0.0167 m
+                  (1,440 fluid + 144 wall = 1,584 particles, three wall layers each side),
+                  float32, 10,000 steps END TO END: case setup, compilation and the run
+                  (the figure JAX-SPH's 71.5 s is compared with). Default h = 1.5 dx.
+  poiseuille_h13  the same with h = 1.3 dx (fewer neighbours, as JAX-SPH-like setups use).
+  box3d           3D periodic box of 97,336 particles (46^3), float32, 20 timed steps after
+                  a compiled warm-up chunk.
+  gradient        jax.grad of the fluid momentum after K = 200 steps of the Poiseuille case
+                  with respect to all Params, against the forward run of the same K steps
+                  in the same process (both compiled first).
+
+Each case runs in a fresh subprocess so that its peak resident memory (ru_maxrss) is
+its own. One pass over the neighbour pairs per step: force evaluations per second equal
+steps per second.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import resource
+import subprocess
+import sys
+import time
+
+
+def _peak_rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def poiseuille(smoothing_ratio=1.5, n_steps=10_000, chunk=1_000):
+    started = time.perf_counter()
+    import jax
+
+    import sphks
+    from sphks.driver import run
+
+    case = sphks.poiseuille(channel_width=1.0, length=0.4, spacing=0.0167, body_force=0.8,
+                            model=sphks.Model(wall="no_slip", viscosity="laminar"),
+                            options=sphks.PhysicsOptions(kinematic_viscosity=0.1,
+                                                         smoothing_ratio=smoothing_ratio))
+    state, nbrs, reallocations = run(case, n_steps // chunk, chunk)
+    jax.block_until_ready(state.position)
+    wall = time.perf_counter() - started
+    n = case.n_fluid + case.n_boundary
+    return dict(case=f"poiseuille 2D h={smoothing_ratio}dx", particles=n, fluid=case.n_fluid,
+                steps=n_steps, seconds_end_to_end=wall,
+                particle_steps_per_s=n * n_steps / wall,
+                fluid_particle_steps_per_s=case.n_fluid * n_steps / wall,
+                force_evaluations_per_s=n_steps / wall, neighbours_per_particle=nbrs.max_occupancy,
+                reallocations=reallocations, simulated_time_s=float(state.time),
+                centreline_velocity=float(abs(state.velocity[:, 0]).max()),
+                peak_rss_mib=_peak_rss_mib())
+
+
+def box3d(n_steps=20):
+    import jax
+
+    import sphks
+    from sphks.driver import advance_fn
+
+    case = sphks.periodic_box(dimension=3, side=0.46, spacing=0.01, velocity_amplitude=0.5,
+                              model=sphks.Model(dimension=3, viscosity="artificial"),
+                              options=sphks.PhysicsOptions(alpha=0.05))
+    sim = sphks.make_simulation(case)
+    nbrs = sim.allocate(case.state, case.params)
+    state = jax.jit(sim.init)(case.state, nbrs, case.params)
+    advance = jax.jit(advance_fn(sim, n_steps))
+    compile_started = time.perf_counter()
+    warm, warm_nbrs = advance(state, nbrs, case.params)
+    jax.block_until_ready(warm.position)
+    compile_and_first = time.perf_counter() - compile_started
+    started = time.perf_counter()
+    final, final_nbrs = advance(warm, warm_nbrs, case.params)
+    jax.block_until_ready(final.position)
+    wall = time.perf_counter() - started
+    assert not bool(final_nbrs.did_buffer_overflow)
+    return dict(case="periodic box 3D", particles=case.n_fluid, steps=n_steps, seconds=wall,
+                compile_and_first_chunk_s=compile_and_first,
+                particle_steps_per_s=case.n_fluid * n_steps / wall,
+                force_evaluations_per_s=n_steps / wall,
+                neighbours_per_particle=nbrs.max_occupancy, peak_rss_mib=_peak_rss_mib())
+
+
+def gradient(k_steps=200):
+    import jax
+    import jax.numpy as jnp
+
+    import sphks
+    from sphks.driver import advance_fn
+
+    case = sphks.poiseuille(channel_width=1.0, length=0.4, spacing=0.0167, body_force=0.8,
+                            model=sphks.Model(wall="no_slip", viscosity="laminar"),
+                            options=sphks.PhysicsOptions(kinematic_viscosity=0.1))
+    sim = sphks.make_simulation(case)
+    nbrs = sim.allocate(case.state, case.params, extra_capacity=4)
+    advance = advance_fn(sim, k_steps)
+
+    def momentum(params):
+        state, _ = advance(sim.init(case.state, nbrs, params), nbrs, params)
+        return jnp.sum(state.mass * state.velocity[:, 0])
+
+    forward = jax.jit(momentum)
+    backward = jax.jit(jax.grad(momentum))
+
+    def timed(fn, repeats=3):
+        jax.block_until_ready(fn(case.params))
+        started = time.perf_counter()
+        for _ in range(repeats):
+            out = fn(case.params)
+        jax.block_until_ready(out)
+        return (time.perf_counter() - started) / repeats
+
+    t_forward = timed(forward)
+    rss_forward = _peak_rss_mib()
+    t_gradient = timed(backward)
+    return dict(case=f"gradient through {k_steps} steps (poiseuille 2D)",
+                particles=case.n_fluid + case.n_boundary, forward_s=t_forward,
+                gradient_s=t_gradient, gradient_over_forward=t_gradient / t_forward,
+                peak_rss_after_forward_mib=rss_forward, peak_rss_mib=_peak_rss_mib())
+
+
+CASES = {"poiseuille": poiseuille, "poiseuille_h13": lambda: poiseuille(1.3),
+         "box3d": box3d, "gradient": gradient}
+
+
+def main(argv):
+    if argv:
+        print(json.dumps(CASES[argv[0]]()))
+        return
+    import jax
+
+    header = dict(machine=platform.processor() or platform.machine(), python=platform.python_version(),
+                  jax=jax.__version__, devices=str(jax.devices()), date=time.strftime("%Y-%m-%d"))
+    print(json.dumps(header))
+    for name in CASES:
+        out = subprocess.run([sys.executable, __file__, name], capture_output=True, text=True)
+        if out.returncode != 0:
+            print(json.dumps(dict(case=name, error=out.stderr[-2000:])))
+        else:
+            print(out.stdout.strip().splitlines()[-1])
+        sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
