@@ -31,15 +31,17 @@ import time
 
 
 def _peak_rss_mib() -> float:
+    """Peak resident memory of this process (MiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def poiseuille(smoothing_ratio=1.5, n_steps=10_000, chunk=1_000):
     started = time.perf_counter()
+    import sphks  # first: it sets XLA's CPU flags
     import jax
-
-    import sphks
     from sphks.driver import run
+
+    imported = time.perf_counter()
 
     case = sphks.poiseuille(channel_width=1.0, length=0.4, spacing=0.0167, body_force=0.8,
                             model=sphks.Model(wall="no_slip", viscosity="laminar"),
@@ -48,10 +50,13 @@ def poiseuille(smoothing_ratio=1.5, n_steps=10_000, chunk=1_000):
     state, nbrs, reallocations = run(case, n_steps // chunk, chunk)
     jax.block_until_ready(state.position)
     wall = time.perf_counter() - started
+    after_import = time.perf_counter() - imported
     n = case.n_fluid + case.n_boundary
     return dict(case=f"poiseuille 2D h={smoothing_ratio}dx", particles=n, fluid=case.n_fluid,
-                steps=n_steps, seconds_end_to_end=wall,
+                steps=n_steps, seconds_end_to_end=wall, seconds_import=imported - started,
+                seconds_setup_compile_run=after_import,
                 particle_steps_per_s=n * n_steps / wall,
+                particle_steps_per_s_after_import=n * n_steps / after_import,
                 fluid_particle_steps_per_s=case.n_fluid * n_steps / wall,
                 force_evaluations_per_s=n_steps / wall, neighbours_per_particle=nbrs.max_occupancy,
                 reallocations=reallocations, simulated_time_s=float(state.time),
@@ -60,9 +65,8 @@ def poiseuille(smoothing_ratio=1.5, n_steps=10_000, chunk=1_000):
 
 
 def box3d(n_steps=20):
+    import sphks  # first: it sets XLA's CPU flags
     import jax
-
-    import sphks
     from sphks.driver import advance_fn
 
     case = sphks.periodic_box(dimension=3, side=0.46, spacing=0.01, velocity_amplitude=0.5,
@@ -89,10 +93,9 @@ def box3d(n_steps=20):
 
 
 def gradient(k_steps=200):
+    import sphks  # first: it sets XLA's CPU flags
     import jax
     import jax.numpy as jnp
-
-    import sphks
     from sphks.driver import advance_fn
 
     case = sphks.poiseuille(channel_width=1.0, length=0.4, spacing=0.0167, body_force=0.8,
@@ -134,6 +137,7 @@ def main(argv):
     if argv:
         print(json.dumps(CASES[argv[0]]()))
         return
+    import sphks  # noqa: F401
     import jax
 
     header = dict(machine=platform.processor() or platform.machine(), python=platform.python_version(),

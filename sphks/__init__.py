@@ -14,14 +14,15 @@ from .case import Boundary, Case, Domain, Model, Params, State
 from .config import ConfigError, build_case
 from .config import load as load_config
 from .driver import SimulationUnstable, run, simulate
-from .geometry import (PhysicsOptions, assemble_case, falling_block, hydrostatic_tank,
-                       periodic_box, poiseuille)
+from .geometry import (PhysicsOptions, RoughnessLayout, RowList, assemble_case, channel,
+                       falling_block, hydrostatic_tank, periodic_box, poiseuille)
 from .step import make_simulation
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Boundary", "Case", "ConfigError", "Domain", "Model", "Params", "PhysicsOptions",
+    "RoughnessLayout", "RowList", "channel",
     "SimulationUnstable", "State", "assemble_case", "build_case", "falling_block",
     "hydrostatic_tank", "load_config", "make_simulation", "periodic_box", "poiseuille", "run",
     "simulate",

@@ -79,6 +79,27 @@ GEOMETRY_KEYS = {
         "breadth": Key(NUMBER, 0.2, "periodic breadth along y (3D only)", **_positive("m")),
         "body_force": Key(NUMBER, 0.8, "driving body force along x", **_positive("m/s^2")),
     },
+    "channel": {
+        "length": Key(NUMBER, 0.32, "periodic (recirculating) length along x", **_positive("m")),
+        "breadth": Key(NUMBER, 0.5, "width between the side walls (3D only)", **_positive("m")),
+        "depth": Key(NUMBER, 0.3, "initial flow depth", **_positive("m")),
+        "slope": Key(NUMBER, 0.01, "bed slope S (gravity tilted by asin S)",
+                     **_range(0.0, 1.0, lo_open=True, hi_open=True)),
+        "initial_velocity": Key(NUMBER, 0.0, "uniform initial velocity along x (start near the "
+                                "expected uniform flow to shorten spin-up)", **_range(0.0, 100.0),
+                                unit="m/s"),
+        "expected_velocity": Key(NUMBER, None, "largest speed expected, for c0 and dt "
+                                 "(default: max(u0, 2 sqrt(g H)))", **_positive("m/s")),
+        "roughness": Key(str, "none", "roughness rows on the bed: a study preset, 'custom' "
+                         "(roughness_elevation, roughness_spacing) or 'none'",
+                         **_choice(("none", "R1", "R2", "R3", "R4", "custom"))),
+        "roughness_elevation": Key(NUMBER, None, "row elevation e above the bed (custom)",
+                                   unit="m", check=lambda v: math.isfinite(v),
+                                   allowed="a number in [0, depth]"),
+        "roughness_spacing": Key(NUMBER, None, "row spacing s along the flow (custom)", unit="m",
+                                 check=lambda v: math.isfinite(v),
+                                 allowed="a number >= the boundary spacing that divides length"),
+    },
     "periodic_box": {
         "side": Key(NUMBER, 0.2, "side of the periodic box", **_positive("m")),
         "velocity_amplitude": Key(NUMBER, 0.5, "amplitude of the random initial velocities",
@@ -206,7 +227,8 @@ def _check_consistency(cfg: dict) -> None:
     dx = case["spacing"]
     for name, value in geo.items():
         key = GEOMETRY_KEYS[case["geometry"]][name]
-        if key.unit == "m" and value < 2 * dx:
+        is_size = key.unit == "m" and key.allowed == "a number > 0"
+        if is_size and value is not None and value < 2 * dx:
             raise ConfigError(f"geometry.{name}", value,
                               f"must be at least two particle spacings (2 dx = {2 * dx:g} m)")
     if case["geometry"] == "falling_block":
@@ -216,12 +238,47 @@ def _check_consistency(cfg: dict) -> None:
             raise ConfigError("geometry.block_width", geo["block_width"],
                               f"the block must fit inside the tank (< tank {sides} - 4 dx = "
                               f"{room - 4 * dx:g} m): particles would lie outside the domain")
+    if case["geometry"] == "channel":
+        _check_channel(cfg)
     output = cfg["run"]["output"]
     if os.path.isdir(output):
         raise ConfigError("run.output", output, "is a directory; give a file path")
     if cfg["model"]["viscosity"] in ("laminar", "artificial+laminar") and phys["kinematic_viscosity"] <= 0:
         raise ConfigError("physics.kinematic_viscosity", phys["kinematic_viscosity"],
                           "must be > 0 with a laminar viscosity model")
+
+
+def _check_channel(cfg: dict) -> None:
+    from .geometry.roughness import PRESETS
+
+    geo, case = cfg["geometry"], cfg["case"]
+    dx = case["spacing"]
+    hc = case["boundary_spacing"] or 0.5 * dx
+    kind = geo["roughness"]
+    given = [k for k in ("roughness_elevation", "roughness_spacing") if geo[k] is not None]
+    if kind != "custom" and given:
+        raise ConfigError(f"geometry.{given[0]}", geo[given[0]],
+                          "only used with geometry.roughness = \"custom\"")
+    if kind == "none":
+        return
+    if kind == "custom":
+        for k in ("roughness_elevation", "roughness_spacing"):
+            if geo[k] is None:
+                raise ConfigError(f"geometry.{k}", None, "required with roughness = \"custom\"")
+        elevation, spacing = geo["roughness_elevation"], geo["roughness_spacing"]
+    else:
+        elevation, spacing = PRESETS[kind]
+    if not 0.0 <= elevation <= geo["depth"]:
+        raise ConfigError("geometry.roughness_elevation", elevation,
+                          f"a number in [0, depth = {geo['depth']:g}] m")
+    if spacing < hc:
+        raise ConfigError("geometry.roughness_spacing", spacing,
+                          f"at least the boundary spacing h_c = {hc:g} m")
+    length = round(geo["length"] / dx) * dx
+    n = round(length / spacing)
+    if n < 1 or abs(n * spacing - length) > 1e-6 * max(length, 1.0):
+        raise ConfigError("geometry.roughness_spacing", spacing,
+                          f"must divide the periodic length {length:g} m a whole number of times")
 
 
 def load(path: str, overrides: list[str] = ()) -> tuple[dict, str]:
@@ -278,8 +335,16 @@ def build_case(cfg: dict):
         neighbor_skin=run["neighbor_skin"],
     )
     kwargs = dict(cfg["geometry"])
-    if case["boundary_spacing"] is not None and case["geometry"] in ("hydrostatic_tank", "falling_block"):
+    if case["boundary_spacing"] is not None and case["geometry"] in (
+            "hydrostatic_tank", "falling_block", "channel"):
         kwargs["boundary_spacing"] = case["boundary_spacing"]
+    if case["geometry"] == "channel":
+        from .geometry.roughness import RoughnessLayout, preset
+
+        kind = kwargs.pop("roughness")
+        e, s = kwargs.pop("roughness_elevation"), kwargs.pop("roughness_spacing")
+        kwargs["roughness"] = (None if kind == "none" else preset(kind, dtype) if kind != "custom"
+                               else RoughnessLayout(jnp.asarray(e, dtype), jnp.asarray(s, dtype)))
     built = BUILDERS[case["geometry"]](dimension=case["dimension"], spacing=case["spacing"],
                                        model=model, options=options, dtype=dtype, **kwargs)
     check_case(built)

@@ -172,7 +172,14 @@ def _f32():
     return jnp.float32
 
 
+def _channel(**kwargs):
+    from .channel import channel
+
+    return channel(**kwargs)
+
+
 BUILDERS = {
+    "channel": _channel,
     "hydrostatic_tank": hydrostatic_tank,
     "falling_block": falling_block,
     "poiseuille": poiseuille,

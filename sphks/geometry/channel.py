@@ -1,0 +1,106 @@
+"""The open channel: periodic (recirculating) in x, bed (and side walls in 3D), free surface.
+
+2D is the vertical slice (the wide-channel limit the study relies on); 3D adds side walls
+at y = 0 and y = breadth without roughness rows, as in the study. The slope S tilts
+gravity: g = 9.81 (sin(theta), [0,] -cos(theta)) with sin(theta) = S. Physical frame: the
+bed surface is z = 0, the flow runs along +x.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..case import Case, Model
+from .cases import GRAVITY, NO_SLIP_LAYERS, _f32, _wall_gap
+from .common import PhysicsOptions, assemble_case, lattice, merge_boundaries, wall_layers
+from .roughness import RoughnessLayout, RowList, roughness_particles, row_count, rows_of
+
+
+def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spacing=0.02,
+            boundary_spacing=None, initial_velocity=0.0, expected_velocity=None,
+            roughness: RoughnessLayout | RowList | None = None, model: Model,
+            options: PhysicsOptions, dtype=None) -> Case:
+    """A uniform-flow channel case.
+
+    length: periodic length along x (m); breadth: width between side walls (3D, m);
+    depth: initial fluid depth above the first fluid row's base (m); slope: bed slope S;
+    spacing: fluid spacing h_f (m); boundary_spacing: wall particle spacing h_c (m;
+    default h_f/2 for repulsive walls, h_f for no-slip); initial_velocity: uniform u0 along
+    x at t = 0 (m/s; set it near the expected uniform-flow velocity to shorten spin-up);
+    expected_velocity: largest speed expected (m/s) for c0 and dt (default:
+    max(u0, 2 sqrt(g H))); roughness: a layout or explicit rows on the bed (fluid
+    particles that would start inside a row's wall range r0 are left out).
+    """
+    if not 0.0 < slope < 1.0:
+        raise ValueError(f"slope must be in (0, 1), got {slope}")
+    repulsive = model.repulsive_wall
+    hc = boundary_spacing or spacing * (0.5 if repulsive else 1.0)
+    layers = 0 if repulsive else NO_SLIP_LAYERS
+    ds = hc if repulsive else spacing
+    gap = _wall_gap(model, options, spacing)
+    n_along = int(round(length / spacing))
+    length = n_along * spacing
+    n_bed = int(round(length / ds))
+    if abs(n_bed * ds - length) > 1e-9:
+        raise ValueError(f"boundary spacing {ds:g} m must divide the channel length {length:g} m")
+
+    if dimension == 2:
+        fluid = lattice([0.0, gap - 0.5 * spacing],
+                        [length, gap - 0.5 * spacing + depth], spacing)
+        bed = wall_layers([0.0, 0.0], [length - ds, 0.0], ds, 1, +1, layers)
+        walls = [bed]
+    else:
+        n_across = int(round((breadth - 2 * gap) / spacing)) + 1
+        y0 = 0.5 * (breadth - (n_across - 1) * spacing)
+        fluid = lattice([0.0, y0 - 0.5 * spacing, gap - 0.5 * spacing],
+                        [length, y0 + (n_across - 0.5) * spacing, gap - 0.5 * spacing + depth],
+                        spacing)
+        height = 1.6 * depth
+        pad = 0.0 if repulsive else (NO_SLIP_LAYERS - 0.5) * spacing
+        bed = wall_layers([0.0, -pad, 0.0], [length - ds, breadth + pad, 0.0], ds, 2, +1, layers)
+        left = wall_layers([0.0, 0.0, -pad], [length - ds, 0.0, height], ds, 1, +1, layers)
+        right = wall_layers([0.0, breadth, -pad], [length - ds, breadth, height], ds, 1, -1, layers)
+        walls = [bed, left, right]
+    boundary, normals = merge_boundaries(walls, ds)
+    boundary[:, 0] += 0.5 * ds  # align with the fluid columns (fluid x = (i + 1/2) h_f)
+
+    n_rough = 0
+    if roughness is not None:
+        rows = roughness
+        if isinstance(roughness, RoughnessLayout):
+            rows = rows_of(roughness, row_count(float(roughness.spacing), length))
+        rough, rough_normals = roughness_particles(
+            rows, bed_level=0.0, boundary_spacing=hc,
+            breadth=None if dimension == 2 else breadth)
+        rough, rough_normals = np.asarray(rough), np.asarray(rough_normals)
+        n_rough = len(rough)
+        # Fluid starts clear of the rows: drop fluid particles inside a row's wall range
+        # (periodic in x), as if the rows had been there when the channel was filled.
+        reach = options.wall_range if options.wall_range is not None else spacing
+        dxr = fluid[:, None, 0] - rough[None, :, 0]
+        dxr -= length * np.round(dxr / length)
+        dist2 = dxr**2 + np.sum((fluid[:, None, 1:] - rough[None, :, 1:]) ** 2, axis=-1)
+        fluid = fluid[np.min(dist2, axis=1) >= reach**2]
+        boundary = np.concatenate([boundary, rough])
+        normals = np.concatenate([normals, rough_normals])
+
+    theta = math.asin(slope)
+    g = (GRAVITY * math.sin(theta),) + (0.0,) * (dimension - 2) + (-GRAVITY * math.cos(theta),)
+    velocity = np.zeros_like(fluid)
+    velocity[:, 0] = initial_velocity
+    u_expected = expected_velocity or max(initial_velocity, 2.0 * math.sqrt(GRAVITY * depth))
+    surface = fluid[:, -1].max() + 0.5 * spacing
+    periodic = (True,) + (False,) * (dimension - 1)
+    return assemble_case(
+        model=model, options=options, fluid_position=fluid, boundary_position=boundary,
+        boundary_normal=normals, spacing=spacing, boundary_spacing=hc, periodic=periodic,
+        periodic_length=(length,) + (0.0,) * (dimension - 1), gravity=g,
+        expected_velocity=u_expected, depth=depth,
+        free_surface=np.r_[np.zeros(dimension - 1), surface], fluid_velocity=velocity,
+        dtype=dtype or _f32(),
+        info=dict(geometry="channel", bed_level=0.0, slope=slope, length=length,
+                  breadth=breadth if dimension == 3 else 0.0, depth=depth,
+                  n_roughness_particles=n_rough, free_surface_level=surface),
+    )
