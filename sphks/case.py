@@ -18,6 +18,7 @@ VISCOSITY_MODELS = ("artificial", "laminar", "artificial+laminar", "none")
 DENSITY_SCHEMES = ("continuity", "summation")
 DENSITY_DIFFUSIONS = ("fourtakas", "molteni_colagrossi", "none")
 WALL_MODELS = ("lennard_jones", "monaghan_kos", "no_slip")
+TURBULENCE_MODELS = ("none", "sps", "mixing_length")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +38,8 @@ class Model:
         particles enter the laminar viscous sum as fixed particles at rest. Off by default,
         as in the reference study: repulsive walls then act on the fluid only through the
         repulsion.
+      turbulence: one of TURBULENCE_MODELS: "sps" (Smagorinsky sub-particle stress,
+        Dalrymple & Rogers 2006) or "mixing_length" (nu_t = l_m^2 |S|, l_m from the bed).
     """
 
     dimension: int = 2
@@ -46,6 +49,7 @@ class Model:
     density_diffusion: str = "fourtakas"
     wall: str = "no_slip"
     wall_viscous: bool = False
+    turbulence: str = "none"
 
     @property
     def artificial_viscosity(self) -> bool:
@@ -108,6 +112,12 @@ class Params:
       wall_range: Lennard-Jones r0 (and Monaghan-Kos r0), m.
       wall_p1, wall_p2: Lennard-Jones exponents, p1 > p2.
       boundary_spacing: spacing of boundary particles along the wall, m (Monaghan-Kos dp).
+      smagorinsky: SPS Cs (dimensionless, 0.12).
+      blin: SPS C_I (dimensionless, 0.0066).
+      filter_width: SPS/mixing-length filter width Delta, m (the particle spacing).
+      mixing_length_cap: largest mixing length l_cap, m.
+      bed_level: height of the bed surface in the box frame (last axis), m; the mixing
+        length grows from it.
       dt: time step, s.
       boundary: the boundary particles.
     """
@@ -124,6 +134,11 @@ class Params:
     wall_p1: Any
     wall_p2: Any
     boundary_spacing: Any
+    smagorinsky: Any
+    blin: Any
+    filter_width: Any
+    mixing_length_cap: Any
+    bed_level: Any
     dt: Any
     boundary: Boundary
 

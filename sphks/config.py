@@ -16,7 +16,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .case import DENSITY_DIFFUSIONS, DENSITY_SCHEMES, VISCOSITY_MODELS, WALL_MODELS, Model
+from .case import (DENSITY_DIFFUSIONS, DENSITY_SCHEMES, TURBULENCE_MODELS, VISCOSITY_MODELS,
+                   WALL_MODELS, Model)
 from .physics.kernels import KERNELS
 
 
@@ -127,6 +128,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  **_choice(DENSITY_DIFFUSIONS)),
         "wall": Key(str, "no_slip", "wall model", **_choice(WALL_MODELS)),
         "wall_viscous": Key(bool, False, "repulsive walls also enter the laminar viscous sum"),
+        "turbulence": Key(str, "none", "turbulence closure: SPS Smagorinsky or mixing length",
+                          **_choice(TURBULENCE_MODELS)),
     },
     "physics": {
         "rest_density": Key(NUMBER, 1000.0, "rest density rho0", **_positive("kg/m^3")),
@@ -147,6 +150,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wall_range": Key(NUMBER, None, "Lennard-Jones range r0 (default: dx)", **_positive("m")),
         "wall_p1": Key(NUMBER, 4.0, "Lennard-Jones repulsive exponent p1 (> p2)", **_range(0.0, 24.0)),
         "wall_p2": Key(NUMBER, 2.0, "Lennard-Jones attractive exponent p2 (< p1)", **_range(0.0, 24.0)),
+        "smagorinsky": Key(NUMBER, 0.12, "SPS Smagorinsky constant Cs", **_range(0.0, 1.0)),
+        "blin": Key(NUMBER, 0.0066, "SPS isotropic constant C_I", **_range(0.0, 1.0)),
+        "mixing_length_cap": Key(NUMBER, None, "largest mixing length l_cap (default: 0.09 x "
+                                 "the case's depth)", **_positive("m")),
     },
     "run": {
         "end_time": Key(NUMBER, 1.0, "simulated time (rounded up to whole chunks)", **_positive("s")),
@@ -331,7 +338,8 @@ def build_case(cfg: dict):
         alpha=phys["alpha"], delta=phys["delta"],
         gravity=tuple(float(g) for g in phys["gravity"]) if phys["gravity"] is not None else None,
         wall_strength=phys["wall_strength"], wall_range=phys["wall_range"],
-        wall_p1=phys["wall_p1"], wall_p2=phys["wall_p2"], cfl=run["cfl"], dt=run["dt"],
+        wall_p1=phys["wall_p1"], wall_p2=phys["wall_p2"], smagorinsky=phys["smagorinsky"],
+        blin=phys["blin"], mixing_length_cap=phys["mixing_length_cap"], cfl=run["cfl"], dt=run["dt"],
         neighbor_skin=run["neighbor_skin"],
     )
     kwargs = dict(cfg["geometry"])

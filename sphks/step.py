@@ -23,6 +23,7 @@ from jax_md import partition, space
 
 from .case import Case, Params, State
 from .physics import density as density_terms
+from .physics import turbulence
 from .physics import viscosity as viscous_terms
 from .physics import walls
 from .physics.eos import tait_density, tait_pressure
@@ -195,6 +196,19 @@ def make_simulation(case: Case) -> Simulation:
             new_density = density + density_dt * density_rate
         pressure = tait_pressure(new_density, rho0, c0)
 
+        # Turbulence: the eddy viscosity (and SPS stress) from this pass's velocity gradient.
+        if model.turbulence != "none":
+            gradient = turbulence.velocity_gradient(volume_j, -v_ij, grad_w, sph)
+            strain, strain_magnitude = turbulence.strain_rate(gradient)
+            if model.turbulence == "sps":
+                eddy = turbulence.smagorinsky_viscosity(
+                    strain_magnitude, params.smagorinsky, params.filter_width)
+                sps = turbulence.sps_stress_over_density(
+                    strain, strain_magnitude, eddy, params.blin, params.filter_width)
+            else:
+                eddy = turbulence.mixing_length_viscosity(
+                    strain_magnitude, x_i[-1] - params.bed_level, params.mixing_length_cap)
+
         # Stage 2: the walls' state and the pressure-dependent neighbour rows.
         if no_slip:
             # Wall rows list fluid neighbours only (the mask drops boundary-boundary pairs).
@@ -216,10 +230,17 @@ def make_simulation(case: Case) -> Simulation:
         if no_slip:
             fluid_rows.append(jnp.zeros_like(position))
             wall_rows.append(wall_velocity.T)
+        if model.turbulence == "mixing_length":
+            fluid_rows.append(eddy)
+            wall_rows.append(jnp.zeros((n_boundary,), density.dtype))
+        if model.turbulence == "sps":
+            fluid_rows.append((sps / new_density).reshape(dim * dim, n_fluid).T)
+            wall_rows.append(jnp.zeros((n_boundary, dim * dim), density.dtype))
         if model.wall == "monaghan_kos":
             fluid_rows.append(jnp.zeros_like(position))
             wall_rows.append(boundary.normal)
         dynamics = gather(pad(jnp.concatenate([soa(*fluid_rows), soa(*wall_rows)], axis=1)), idx)
+        column = 2 + (dim if no_slip else 0)  # next unread row of ``dynamics``
         rho_j, p_over_rho2_j = dynamics[0], dynamics[1]
         if no_slip:
             # No-slip: the viscous terms see the wall's extrapolated velocity 2 v_w - v~.
@@ -231,18 +252,31 @@ def make_simulation(case: Case) -> Simulation:
             art = viscous_terms.artificial_viscosity(
                 params.alpha, h, c0, new_density, rho_j, m_j, v_ij, r_ij, r2_eta, grad_w)
             pair_acc = pair_acc + jnp.where(sph, art, 0.0)
-        if model.laminar_viscosity:
+        nu = params.kinematic_viscosity if model.laminar_viscosity else 0.0
+        if model.turbulence == "mixing_length":
+            nu = nu + 0.5 * (eddy[:, None] + dynamics[column])
+            column += 1
+        if model.laminar_viscosity or model.turbulence == "mixing_length":
             lam = viscous_terms.laminar_viscosity(
-                params.kinematic_viscosity, new_density, rho_j, m_j, v_ij, r_dot_grad_over_r2)
+                nu, new_density, rho_j, m_j, v_ij, r_dot_grad_over_r2)
             viscous_pairs = valid if (no_slip or model.wall_viscous) else from_fluid
             pair_acc = pair_acc + jnp.where(viscous_pairs, lam, 0.0)
+        if model.turbulence == "sps":
+            # sum_j m_j (tau_i/rho_i^2 + tau_j/rho_j^2) . grad_i W, with rows tau/rho^2.
+            own = (sps / new_density).reshape(dim, dim, n_fluid, 1)
+            theirs = dynamics[column:column + dim * dim].reshape(dim, dim, n_fluid, -1)
+            column += dim * dim
+            stress = own + theirs
+            sps_acc = jnp.stack([sum(stress[a, b] * grad_w[b] for b in range(dim))
+                                 for a in range(dim)])
+            pair_acc = pair_acc + jnp.where(sph, m_j * sps_acc, 0.0)
         if model.wall == "lennard_jones":
             pair_acc = pair_acc + jnp.where(from_wall, walls.lennard_jones(
                 r_ij, dist, params.wall_strength, params.wall_range, params.wall_p1,
                 params.wall_p2), 0.0)
         elif model.wall == "monaghan_kos":
             pair_acc = pair_acc + jnp.where(from_wall, walls.monaghan_kos(
-                r_ij, dynamics[-dim:], v_i[:, :, None], c0, h, params.wall_range,
+                r_ij, dynamics[column:column + dim], v_i[:, :, None], c0, h, params.wall_range,
                 params.boundary_spacing), 0.0)
         wall_acc = jnp.sum(jnp.where(from_wall, pair_acc, 0.0), axis=-1).T
         acceleration = jnp.sum(pair_acc, axis=-1).T + params.gravity

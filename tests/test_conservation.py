@@ -9,11 +9,13 @@ import sphks
 from sphks.driver import run
 
 
-@pytest.mark.parametrize("dimension", [2, 3])
-def test_total_momentum_is_conserved(dimension):
+@pytest.mark.parametrize("dimension, closure", [(2, "none"), (3, "none"), (2, "sps"),
+                                                (2, "mixing_length"), (3, "sps")])
+def test_total_momentum_is_conserved(dimension, closure):
     side = 0.1 if dimension == 2 else 0.05
     case = sphks.periodic_box(dimension=dimension, side=side, spacing=0.01, velocity_amplitude=0.5,
-                              model=sphks.Model(dimension=dimension, viscosity="artificial+laminar"),
+                              model=sphks.Model(dimension=dimension, viscosity="artificial+laminar",
+                                                turbulence=closure),
                               options=sphks.PhysicsOptions(alpha=0.1, kinematic_viscosity=1e-3),
                               dtype=jnp.float64)
     momentum = lambda s: np.asarray(jnp.sum(s.mass[:, None] * s.velocity, axis=0))  # noqa: E731

@@ -28,7 +28,9 @@ class PhysicsOptions:
     smoothing_ratio: h / dx. kinematic_viscosity: nu, m^2/s. alpha: artificial viscosity.
     delta: density diffusion. gravity: body force per unit mass (m/s^2); None uses the
     builder's default. wall_strength: LJ D, m^2/s^2. wall_range: LJ r0, m (None: dx).
-    wall_p1, wall_p2: LJ exponents. cfl: Courant number. dt: fixed time step, s (None:
+    wall_p1, wall_p2: LJ exponents. smagorinsky, blin: SPS Cs and C_I.
+    mixing_length_cap: largest mixing length, m (None: 0.09 times the case's depth).
+    cfl: Courant number. dt: fixed time step, s (None:
     from the CFL, viscous and body-force limits). neighbor_skin: neighbour-list margin
     in units of dx.
     """
@@ -44,6 +46,9 @@ class PhysicsOptions:
     wall_range: float | None = None
     wall_p1: float = 4.0
     wall_p2: float = 2.0
+    smagorinsky: float = 0.12
+    blin: float = 0.0066
+    mixing_length_cap: float | None = None
     cfl: float = 0.2
     dt: float | None = None
     neighbor_skin: float = 0.3
@@ -192,7 +197,11 @@ def assemble_case(
         kinematic_viscosity=options.kinematic_viscosity, alpha=options.alpha,
         delta=options.delta, wall_strength=options.wall_strength, wall_range=r0,
         wall_p1=options.wall_p1, wall_p2=options.wall_p2,
-        boundary_spacing=boundary_spacing, dt=dt,
+        boundary_spacing=boundary_spacing, smagorinsky=options.smagorinsky, blin=options.blin,
+        filter_width=spacing,
+        mixing_length_cap=(options.mixing_length_cap if options.mixing_length_cap is not None
+                           else 0.09 * depth),
+        bed_level=offset[-1] + float((info or {}).get("bed_level", 0.0)), dt=dt,
     )
     cast = lambda x: jnp.asarray(x, dtype=dtype)  # noqa: E731
     n = len(fluid_position)

@@ -1,0 +1,90 @@
+"""Turbulence closures on an imposed linear shear u = gamma z: gradient, |S|, nu_t, SPS stress."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import sphks
+from sphks.geometry import assemble_case
+from sphks.geometry.common import lattice
+from sphks.physics import turbulence
+
+GAMMA, DX = 2.0, 0.01
+
+
+def shear_case(turbulence_model):
+    fluid = lattice([0.0, 0.0], [0.3, 0.3], DX)
+    velocity = np.zeros_like(fluid)
+    velocity[:, 0] = GAMMA * fluid[:, 1]
+    return assemble_case(
+        model=sphks.Model(viscosity="laminar", turbulence=turbulence_model),
+        options=sphks.PhysicsOptions(kinematic_viscosity=1e-6, mixing_length_cap=0.02),
+        fluid_position=fluid, boundary_position=np.zeros((0, 2)),
+        boundary_normal=np.zeros((0, 2)), spacing=DX, boundary_spacing=DX,
+        periodic=(False, False), periodic_length=(0.0, 0.0), gravity=(0.0, 0.0),
+        expected_velocity=1.0, depth=0.3, fluid_velocity=velocity, dtype=jnp.float64,
+        info=dict(bed_level=0.0))
+
+
+def interior(case):
+    x = np.asarray(case.state.position) - np.asarray(dict(case.info)["origin_offset"])
+    return (x[:, 0] > 0.05) & (x[:, 0] < 0.25) & (x[:, 1] > 0.05) & (x[:, 1] < 0.25), x
+
+
+def test_velocity_gradient_and_strain_of_a_linear_shear():
+    case = shear_case("none")
+    sim = sphks.make_simulation(case)
+    nbrs = sim.allocate(case.state, case.params)
+    # Rebuild the pair arrays the step uses and apply the closure's building blocks.
+    idx = nbrs.idx
+    x, v = case.state.position, case.state.velocity
+    n = x.shape[0]
+    valid = idx < n
+    xj = jnp.take(x, jnp.minimum(idx, n - 1), axis=0)
+    vj = jnp.take(v, jnp.minimum(idx, n - 1), axis=0)
+    r = jnp.moveaxis(x[:, None, :] - xj, -1, 0)
+    dist = jnp.sqrt(jnp.where(valid, jnp.sum(r**2, axis=0), 1.0))
+    from sphks.physics.kernels import kernel
+    k = kernel("wendland_c2", 2)
+    grad_w = k.derivative_over_r(dist, case.params.smoothing_length) * r
+    volume = jnp.where(valid, (case.state.mass / case.state.density)[0], 0.0)
+    g = turbulence.velocity_gradient(volume, jnp.moveaxis(vj - v[:, None, :], -1, 0), grad_w, valid)
+    s, magnitude = turbulence.strain_rate(g)
+    inside, _ = interior(case)
+    np.testing.assert_allclose(np.asarray(g[0, 1])[inside], GAMMA, rtol=0.01)
+    np.testing.assert_allclose(np.asarray(g[1, 0])[inside], 0.0, atol=0.01 * GAMMA)
+    np.testing.assert_allclose(np.asarray(magnitude)[inside], GAMMA, rtol=0.01)
+    nu_t = turbulence.smagorinsky_viscosity(magnitude, 0.12, DX)
+    np.testing.assert_allclose(np.asarray(nu_t)[inside], (0.12 * DX) ** 2 * GAMMA, rtol=0.02)
+    tau = turbulence.sps_stress_over_density(s, magnitude, nu_t, 0.0066, DX)
+    # shear stress tau_xz / rho = 2 nu_t S_xz = nu_t gamma; normal stress = -(2/3) C_I D^2 |S|^2
+    np.testing.assert_allclose(np.asarray(tau[0, 1])[inside], (0.12 * DX) ** 2 * GAMMA**2, rtol=0.03)
+    np.testing.assert_allclose(np.asarray(tau[0, 0])[inside],
+                               -(2 / 3) * 0.0066 * DX**2 * GAMMA**2, rtol=0.03)
+
+
+def test_mixing_length_grows_from_the_bed_and_is_capped():
+    z = jnp.array([0.0, 0.01, 0.06, 0.2])   # kappa z = 0, 0.0041, 0.0246 (> cap), 0.082
+    nu_t = turbulence.mixing_length_viscosity(jnp.full(4, GAMMA), z, cap=0.02)
+    np.testing.assert_allclose(nu_t, [0.0, (0.41 * 0.01) ** 2 * GAMMA, 0.02**2 * GAMMA,
+                                      0.02**2 * GAMMA], rtol=1e-12)
+
+
+@pytest.mark.parametrize("closure", ["sps", "mixing_length"])
+def test_uniform_shear_feels_no_net_force_in_the_bulk(closure):
+    """A linear shear has zero divergence of a uniform stress: interior accelerations vanish
+    (the closures' sums are consistent), and total momentum is conserved."""
+    case = shear_case(closure)
+    sim = sphks.make_simulation(case)
+    nbrs = sim.allocate(case.state, case.params)
+    d = jax.jit(sim.derivatives)(case.state.position, case.state.velocity, case.state.density,
+                                 case.state.mass, nbrs, case.params)
+    inside, x = interior(case)
+    if closure == "mixing_length":  # nu_t is uniform only above the cap height 0.02/0.41
+        inside = inside & (x[:, 1] > 0.1)
+    a = np.asarray(d.acceleration)[inside]
+    scale = (0.12 * DX) ** 2 * GAMMA**2 / DX if closure == "sps" else 0.02**2 * GAMMA**2 / DX
+    assert np.abs(a).max() < 0.05 * scale
+    total = np.asarray(jnp.sum(case.state.mass[:, None] * d.acceleration, axis=0))
+    assert np.abs(total).max() < 1e-10 * float(jnp.sum(case.state.mass)) * scale
