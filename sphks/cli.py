@@ -31,6 +31,26 @@ def _parser() -> argparse.ArgumentParser:
                      help="HDF5 output file (default: the config's run.output)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    ana = sub.add_parser("analyze", help="the channel table of a run: H, R, V, q, Fr, u*, d, ks, n",
+                         description="Analyse a channel run: time-averaged profile in the control "
+                         "volume, steady-state check, log-law and parabola fits, Manning n, ks. "
+                         "Prints the table, writes RUN.csv and an /analysis group into RUN.h5.")
+    ana.add_argument("run", help="HDF5 run file of a channel case")
+    ana.add_argument("--window", type=float, default=None,
+                     help="averaging window at the end of the run, s (default: last half)")
+    ana.add_argument("--band", type=float, nargs=2, default=None, metavar=("ZMIN", "ZMAX"),
+                     help="heights of the log-law fit, m above the bed (default: 0 to 0.9 H)")
+    ana.add_argument("--tolerance", type=float, default=0.02,
+                     help="steady when V and kinetic energy drift less than this over the window "
+                     "(relative, default 0.02)")
+
+    plo = sub.add_parser("plot", help="draw the profile with its log law and a particle snapshot",
+                         description="Draw RUN_profile.png (velocity profile, fitted log law at the "
+                         "pseudo-bottom) and RUN_snapshot.png (particles coloured by speed).")
+    plo.add_argument("run", help="HDF5 run file")
+    plo.add_argument("--pdf", action="store_true", help="also write PDF files")
+    plo.add_argument("--window", type=float, default=None, help="averaging window, s")
+
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
     val.add_argument("config", help="TOML config file")
@@ -42,10 +62,100 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"run": _run, "validate": _validate}[args.command](args)
+        return {"run": _run, "validate": _validate, "analyze": _analyze,
+                "plot": _plot}[args.command](args)
     except ConfigError as err:
         print(f"sphks: config error: {err}", file=sys.stderr)
         return EXIT_CONFIG
+
+
+def _analysis_of(path: str, window=None, band=None, tolerance=0.02):
+    import json
+    import os
+
+    import numpy as np
+
+    from .analysis.channel_run import analyze_channel
+    from .io import read_snapshots
+
+    if not os.path.isfile(path):
+        raise ConfigError("run", path, "no such file")
+    try:
+        data = read_snapshots(path)
+    except (OSError, KeyError) as err:
+        raise ConfigError("run", path, f"is not an sphks run file ({err})") from None
+    info = json.loads(data["attrs"]["info"])
+    if info.get("geometry") != "channel":
+        raise ConfigError("run", path, f"is a {info.get('geometry')!r} run; analyze needs a "
+                          "channel run")
+    offset = np.asarray(info["origin_offset"])
+    with __import__("h5py").File(path, "r") as f:
+        mass = f["state/mass"][()]
+    result = analyze_channel(
+        data["time"], data["position"] - offset, data["velocity"], mass, data["wall_force"],
+        slope=info["slope"], length=info["length"], spacing=info["spacing"],
+        breadth=info.get("breadth") or None, window=window, band=band, tolerance=tolerance)
+    return data, info, result
+
+
+TABLE_KEYS = ("depth", "hydraulic_radius", "bulk_velocity", "unit_discharge", "froude", "regime",
+              "friction_velocity", "bed_shear_stress", "energy_slope", "bed_slope", "manning_n",
+              "ks_fit", "zero_plane_displacement", "ks_loglaw_from_n", "ks_strickler_from_n",
+              "loglaw_r_squared", "parabola_r_squared", "profile_shape", "steady",
+              "velocity_drift", "energy_drift", "window")
+
+
+def _analyze(args) -> int:
+    import csv
+    import os
+    import shutil
+
+    import h5py
+
+    _, _, result = _analysis_of(args.run, args.window, args.band, args.tolerance)
+    for key in TABLE_KEYS:
+        value = result[key]
+        print(f"{key:>24s}  {value:.6g}" if isinstance(value, float) else f"{key:>24s}  {value}")
+    if result["profile_shape"] != "log-law":
+        print("note: the profile is closer to a parabola than to the log law: the resistance "
+              "is viscous (laminar or numerical), not set by the wall roughness")
+    if not result["steady"]:
+        print(f"note: not steady over the window (drift above {args.tolerance:g}); run longer")
+    csv_path = args.run.rsplit(".", 1)[0] + ".csv"
+    with open(csv_path + ".partial", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(TABLE_KEYS)
+        writer.writerow([result[k] for k in TABLE_KEYS])
+    os.replace(csv_path + ".partial", csv_path)
+    partial = args.run + ".partial"
+    shutil.copyfile(args.run, partial)
+    with h5py.File(partial, "a") as f:
+        if "analysis" in f:
+            del f["analysis"]
+        group = f.create_group("analysis")
+        for key in TABLE_KEYS:
+            group.attrs[key] = result[key]
+        group["profile_z"] = result["profile"].z
+        group["profile_velocity"] = result["profile"].velocity
+        group["profile_spread"] = result["profile"].spread
+    os.replace(partial, args.run)
+    print(csv_path)
+    return 0
+
+
+def _plot(args) -> int:
+    from .plots import plot_profile, plot_snapshot
+
+    data, info, result = _analysis_of(args.run, args.window)
+    offset = data["boundary_position"].min(axis=0) * 0 + __import__("numpy").asarray(
+        info["origin_offset"])
+    stem = args.run.rsplit(".", 1)[0]
+    written = plot_profile(result, stem + "_profile.png", args.pdf)
+    written += plot_snapshot(data["position"][-1] - offset, data["velocity"][-1],
+                             data["boundary_position"] - offset, stem + "_snapshot.png", args.pdf,
+                             title=f"t = {data['time'][-1]:.2f} s")
+    print("\n".join(written))
+    return 0
 
 
 def _validate(args) -> int:

@@ -1,0 +1,141 @@
+"""From a channel run's snapshots to the study's table: profile, steady state, H, R, V, q, n, ks.
+
+All inputs are in the physical frame (bed surface at z = 0, flow along +x), SI units.
+2D masses are per unit width, so 2D forces are per unit width (N/m).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .hydraulics import (GRAVITY, flow_regime, froude_number, ks_from_n_loglaw,
+                         ks_from_n_strickler, manning_n)
+from .loglaw import compare_profiles, fit_log_law, fit_parabola
+
+
+class Profile(NamedTuple):
+    """Time-averaged streamwise velocity in z bins of the control volume."""
+
+    z: np.ndarray          # bin centres, m
+    velocity: np.ndarray   # mean u, m/s
+    spread: np.ndarray     # standard deviation of u in the bin (particles and time), m/s
+    count: np.ndarray      # particle samples per bin
+
+
+class SteadyState(NamedTuple):
+    """Relative drift of the bulk velocity and kinetic energy over the averaging window."""
+
+    velocity_drift: float
+    energy_drift: float
+    tolerance: float
+
+    @property
+    def steady(self) -> bool:
+        return self.velocity_drift < self.tolerance and self.energy_drift < self.tolerance
+
+
+def control_volume_mask(position, length, breadth=None, cv_length=None, cv_breadth=None):
+    """Particles inside the control volume: centred in x (and y in 3D) (boolean, (..., N)).
+
+    2D default: the whole periodic length. 3D default: the study's prism, 0.5 m long and
+    0.1 m wide, centred (the whole length if it is shorter than 0.5 m).
+    """
+    x = position[..., 0]
+    cv_length = length if cv_length is None else min(cv_length, length)
+    inside = np.abs(x - 0.5 * length) <= 0.5 * cv_length
+    if position.shape[-1] == 3:
+        cv_breadth = 0.1 if cv_breadth is None else cv_breadth
+        inside &= np.abs(position[..., 1] - 0.5 * breadth) <= 0.5 * cv_breadth
+    return inside
+
+
+def velocity_profile(position, velocity, mask, bin_width, top) -> Profile:
+    """Time- and space-averaged u(z) over the masked samples ((T, N, d) arrays)."""
+    edges = np.arange(0.0, top + bin_width, bin_width)
+    z = position[..., -1][mask]
+    u = velocity[..., 0][mask]
+    which = np.digitize(z, edges) - 1
+    centres, means, spreads, counts = [], [], [], []
+    for k in range(len(edges) - 1):
+        sel = which == k
+        if sel.sum() >= 3:
+            centres.append(0.5 * (edges[k] + edges[k + 1]))
+            means.append(u[sel].mean())
+            spreads.append(u[sel].std())
+            counts.append(int(sel.sum()))
+    return Profile(np.array(centres), np.array(means), np.array(spreads), np.array(counts))
+
+
+def steady_state(time, bulk_velocity, kinetic_energy, tolerance=0.02) -> SteadyState:
+    """Drift = |linear trend over the window| x window / mean, for V and kinetic energy."""
+
+    def drift(y):
+        slope = np.polyfit(time, y, 1)[0]
+        return float(abs(slope) * (time[-1] - time[0]) / max(abs(np.mean(y)), 1e-30))
+
+    return SteadyState(drift(bulk_velocity), drift(kinetic_energy), tolerance)
+
+
+def free_surface_level(position, spacing, length):
+    """Mean over x-columns and snapshots of the highest particle's z plus dx/2 (m)."""
+    n_columns = max(int(length / (2 * spacing)), 1)
+    levels = []
+    for snapshot in position:
+        column = np.minimum((snapshot[:, 0] / length * n_columns).astype(int), n_columns - 1)
+        tops = [snapshot[column == c, -1].max() for c in range(n_columns) if np.any(column == c)]
+        levels.append(np.mean(tops) + 0.5 * spacing)
+    return float(np.mean(levels))
+
+
+def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length, spacing,
+                    breadth=None, rest_density=1000.0, window=None, band=None,
+                    friction_velocity=None, tolerance=0.02) -> dict:
+    """The study's quantities from snapshots of a channel run (see module docstring).
+
+    time (T,), position/velocity (T, N, d) physical frame, mass (N,), wall_force (T, d).
+    ``window`` (s): average over the last ``window`` seconds (default: the last half).
+    ``band`` = (z_min, z_max) of the log-law fit (default: the whole profile below 0.9 H).
+    """
+    time = np.asarray(time, float)
+    window = 0.5 * (time[-1] - time[0]) if window is None else window
+    late = time >= time[-1] - window - 1e-12
+    if late.sum() < 2:
+        raise ValueError(f"the averaging window {window:g} s holds {late.sum()} snapshots; "
+                         "at least 2 are needed")
+    t, x, u, f = time[late], position[late], velocity[late], wall_force[late]
+    dim = x.shape[-1]
+    depth = free_surface_level(x, spacing, length)
+    hydraulic_radius = depth if dim == 2 else breadth * depth / (breadth + 2 * depth)
+    bulk = (u[..., 0] * mass).sum(axis=1) / mass.sum()
+    energy = 0.5 * (mass * (u**2).sum(axis=-1)).sum(axis=1)
+    steady = steady_state(t, bulk, energy, tolerance)
+    v = float(bulk.mean())
+    width = 1.0 if dim == 2 else breadth
+    wetted = 1.0 if dim == 2 else breadth + 2 * depth
+    shear = float(-f[:, 0].mean() / (length * wetted))          # Pa (N/m^2)
+    energy_slope = shear / (rest_density * GRAVITY * hydraulic_radius)
+    n = float(manning_n(hydraulic_radius, slope, v))
+    u_star = friction_velocity or float(np.sqrt(GRAVITY * hydraulic_radius * slope))
+    mask = control_volume_mask(x, length, breadth)
+    profile = velocity_profile(x, u, mask, spacing, depth)
+    band = band or (0.0, 0.9 * depth)
+    loglaw = fit_log_law(profile.z, profile.velocity, friction_velocity=u_star, band=band)
+    parabola = fit_parabola(profile.z, profile.velocity, band=band)
+    froude = float(froude_number(v, depth))
+    return dict(
+        depth=depth, hydraulic_radius=hydraulic_radius, bulk_velocity=v,
+        unit_discharge=v * depth, discharge=v * depth * width, froude=froude,
+        regime=flow_regime(froude), friction_velocity=u_star, bed_shear_stress=shear,
+        energy_slope=energy_slope, bed_slope=slope, manning_n=n,
+        ks_loglaw_from_n=float(ks_from_n_loglaw(n, hydraulic_radius)),
+        ks_strickler_from_n=float(ks_from_n_strickler(n)),
+        ks_fit=loglaw.ks, zero_plane_displacement=loglaw.displacement,
+        loglaw_r_squared=loglaw.r_squared, loglaw_rms=loglaw.rms_residual,
+        parabola_r_squared=parabola.r_squared, parabola_rms=parabola.rms_residual,
+        profile_shape=compare_profiles(loglaw, parabola),
+        steady=steady.steady, velocity_drift=steady.velocity_drift,
+        energy_drift=steady.energy_drift, window=float(window),
+        profile=profile, loglaw=loglaw, parabola=parabola,
+    )

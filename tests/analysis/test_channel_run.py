@@ -1,0 +1,58 @@
+"""analyze_channel on synthetic uniform flow with a known log-law profile and force balance."""
+
+import numpy as np
+import pytest
+
+from sphks.analysis.channel_run import analyze_channel, steady_state
+from sphks.analysis.hydraulics import manning_n
+
+KAPPA, G, RHO = 0.41, 9.81, 1000.0
+DX, LENGTH, H, S = 0.01, 0.32, 0.2, 0.01
+KS, D = 0.003, 0.02
+
+
+def synthetic_run(n_snapshots=10, noise=0.0, seed=0):
+    rng = np.random.default_rng(seed)
+    xs = (np.arange(round(LENGTH / DX)) + 0.5) * DX
+    zs = D + 0.01 + np.arange(round((H - D - 0.01) / DX)) * DX + 0.5 * DX
+    zs = zs[zs < H]
+    grid = np.stack(np.meshgrid(xs, zs, indexing="ij"), -1).reshape(-1, 2)
+    u_star = np.sqrt(G * H * S)
+    u = u_star / KAPPA * np.log((grid[:, 1] - D) / KS) + 8.5 * u_star
+    mass = np.full(len(grid), RHO * DX**2)
+    position = np.repeat(grid[None], n_snapshots, axis=0)
+    velocity = np.zeros_like(position)
+    velocity[..., 0] = u * (1 + noise * rng.standard_normal((n_snapshots, len(grid))))
+    weight = mass.sum() * G
+    wall_force = np.tile([-weight * S, weight], (n_snapshots, 1))  # uniform-flow balance
+    time = np.linspace(10.0, 11.0, n_snapshots)
+    return time, position, velocity, mass, wall_force, u_star
+
+
+def test_recovers_the_imposed_flow():
+    time, position, velocity, mass, wall_force, u_star = synthetic_run()
+    top = position[0, :, 1].max() + 0.5 * DX
+    r = analyze_channel(time, position, velocity, mass, wall_force, slope=S, length=LENGTH,
+                        spacing=DX, window=1.0)
+    assert r["depth"] == pytest.approx(top, abs=1e-9)
+    v = float(np.mean(velocity[0, :, 0]))
+    assert r["bulk_velocity"] == pytest.approx(v)
+    assert r["manning_n"] == pytest.approx(float(manning_n(top, S, v)))
+    assert r["friction_velocity"] == pytest.approx(np.sqrt(G * top * S))
+    # the fluid's weight component balanced by the bed: S_f = S (mass occupies H - D - ...)
+    assert r["energy_slope"] == pytest.approx(S * mass.sum() / (RHO * top * LENGTH), rel=1e-9)
+    assert r["zero_plane_displacement"] == pytest.approx(D, abs=2e-3)
+    assert r["profile_shape"] == "log-law"
+    assert r["steady"] and r["velocity_drift"] < 1e-12
+    assert r["froude"] == pytest.approx(v / np.sqrt(G * top))
+    assert r["regime"] == "supercritical"  # V/u* = 16 at u* = 0.14 m/s: V = 2.2 m/s, Fr = 1.6
+
+
+def test_noisy_profile_still_fits_and_drift_detects_acceleration():
+    time, position, velocity, mass, wall_force, _ = synthetic_run(noise=0.06)
+    r = analyze_channel(time, position, velocity, mass, wall_force, slope=S, length=LENGTH,
+                        spacing=DX)
+    assert r["profile_shape"] == "log-law"
+    assert abs(r["zero_plane_displacement"] - D) < 0.01
+    accelerating = steady_state(time, 1.0 + 0.1 * (time - time[0]), np.ones_like(time))
+    assert not accelerating.steady and accelerating.velocity_drift == pytest.approx(0.1 / 1.05, rel=0.01)

@@ -1,0 +1,54 @@
+"""sphks analyze and sphks plot on a tiny channel run; clear errors on the wrong input."""
+
+from pathlib import Path
+
+import h5py
+import pytest
+
+from sphks.cli import main
+
+ROOT = Path(__file__).parent.parent
+
+
+@pytest.fixture(scope="module")
+def channel_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("channel") / "r4.h5"
+    code = main(["run", str(ROOT / "configs/study/R4_S001.toml"), "--set", "run.end_time=0.02",
+                 "--set", "run.steps_per_chunk=110", "--set", "run.snapshot_every=1",
+                 "--set", "geometry.depth=0.1", "-o", str(out), "--quiet"])
+    assert code == 0
+    return out
+
+
+def test_analyze_writes_table_csv_and_hdf5_group(channel_run, capsys):
+    assert main(["analyze", str(channel_run)]) == 0
+    printed = capsys.readouterr().out
+    for key in ("manning_n", "ks_fit", "zero_plane_displacement", "froude", "profile_shape"):
+        assert key in printed
+    csv = channel_run.with_suffix(".csv")
+    header, row = csv.read_text().strip().splitlines()
+    assert header.split(",")[0] == "depth" and len(row.split(",")) == len(header.split(","))
+    with h5py.File(channel_run, "r") as f:
+        assert 0.05 < f["analysis"].attrs["depth"] < 0.15
+        assert f["analysis/profile_z"].shape == f["analysis/profile_velocity"].shape
+        assert "snapshots" in f  # the run data is still there
+    assert not Path(str(channel_run) + ".partial").exists()
+
+
+def test_plot_writes_png_and_pdf(channel_run):
+    assert main(["plot", str(channel_run), "--pdf"]) == 0
+    stem = str(channel_run).rsplit(".", 1)[0]
+    for name in ("_profile.png", "_profile.pdf", "_snapshot.png", "_snapshot.pdf"):
+        assert Path(stem + name).stat().st_size > 1000
+
+
+def test_analyze_refuses_a_non_channel_run(tmp_path, capsys):
+    out = tmp_path / "box.h5"
+    assert main(["run", str(ROOT / "configs/validation/periodic_box.toml"), "--set",
+                 "run.end_time=0.001", "--set", "run.steps_per_chunk=5", "--set",
+                 "geometry.side=0.05", "-o", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "analyze needs a channel run" in err and len(err.strip().splitlines()) == 1
+    assert main(["analyze", str(tmp_path / "missing.h5")]) == 2
