@@ -51,6 +51,14 @@ def _parser() -> argparse.ArgumentParser:
     plo.add_argument("--pdf", action="store_true", help="also write PDF files")
     plo.add_argument("--window", type=float, default=None, help="averaging window, s")
 
+    exp = sub.add_parser("export", help="write particle files ParaView opens (XDMF or VTK)",
+                         description="Export a run's particles: XDMF beside the HDF5 file "
+                         "(RUN.xdmf, referencing its datasets) or legacy binary VTK, one file per "
+                         "snapshot (RUN_vtk/). Fields: position, velocity, density, pressure, type.")
+    exp.add_argument("run", help="HDF5 run file")
+    exp.add_argument("--format", choices=("xdmf", "vtk"), default="xdmf",
+                     help="output format (default: xdmf)")
+
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
     val.add_argument("config", help="TOML config file")
@@ -62,8 +70,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"run": _run, "validate": _validate, "analyze": _analyze,
-                "plot": _plot}[args.command](args)
+        return {"run": _run, "validate": _validate, "analyze": _analyze, "plot": _plot,
+                "export": _export}[args.command](args)
     except ConfigError as err:
         print(f"sphks: config error: {err}", file=sys.stderr)
         return EXIT_CONFIG
@@ -155,6 +163,21 @@ def _plot(args) -> int:
                              data["boundary_position"] - offset, stem + "_snapshot.png", args.pdf,
                              title=f"t = {data['time'][-1]:.2f} s")
     print("\n".join(written))
+    return 0
+
+
+def _export(args) -> int:
+    import os
+
+    from .io import write_vtk, write_xdmf
+
+    if not os.path.isfile(args.run):
+        raise ConfigError("run", args.run, "no such file")
+    if args.format == "xdmf":
+        print(write_xdmf(args.run))
+    else:
+        written = write_vtk(args.run)
+        print(f"{len(written)} files in {os.path.dirname(written[0])}")
     return 0
 
 

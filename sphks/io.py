@@ -12,6 +12,8 @@ T snapshots):
     /boundary/position      (Nb, d) m     boundary particles (box frame)
     /boundary/normal        (Nb, d)       their inward normals
     /boundary/mass          (Nb,)   kg
+    /boundary/type          (Nb,)   int8, 1 (particle type for viewers)
+    /fluid_type             (N,)    int8, 0
     /snapshots/time         (T,)    s
     /snapshots/step         (T,)
     /snapshots/position     (T, N, d) m   fluid positions in the box frame
@@ -149,6 +151,8 @@ class RunWriter:
         for key, value in self.extra_attrs.items():
             attrs[key] = value
         b = f.create_group("boundary")
+        b["type"] = np.ones(case.n_boundary, dtype=np.int8)
+        f["fluid_type"] = np.zeros(case.n_fluid, dtype=np.int8)
         b["position"] = np.asarray(case.params.boundary.position)
         b["normal"] = np.asarray(case.params.boundary.normal)
         b["mass"] = np.asarray(case.params.boundary.mass)
@@ -189,3 +193,124 @@ def read_snapshots(path: str) -> dict:
         out["attrs"] = {k: f.attrs[k] for k in f.attrs}
         out["boundary_position"] = f["boundary/position"][()]
     return out
+
+
+def write_xdmf(path: str, xdmf_path: str | None = None) -> str:
+    """An XDMF 3 file beside the run file that ParaView opens directly (no extra dependency).
+
+    A temporal collection of the fluid snapshots (position, velocity components and speed,
+    density, pressure, type) referencing the HDF5 datasets by hyperslab, and a static grid
+    of the boundary particles. Returns the XDMF path.
+    """
+    xdmf_path = xdmf_path or path.rsplit(".", 1)[0] + ".xdmf"
+    name = os.path.basename(path)
+    with h5py.File(path, "r") as f:
+        t, n, d = f["snapshots/position"].shape
+        times = f["snapshots/time"][()]
+        nb = f["boundary/position"].shape[0]
+        precision = f["snapshots/position"].dtype.itemsize
+    geometry = "XYZ" if d == 3 else "XY"
+    axes = "xyz" if d == 3 else "xz"
+
+    def slab(dataset, k, shape):
+        rank = len(shape)
+        start = " ".join([str(k)] + ["0"] * rank)
+        stride = " ".join(["1"] * (rank + 1))
+        count = " ".join(["1"] + [str(s) for s in shape])
+        dims = " ".join(str(s) for s in shape)
+        return (f'<DataItem ItemType="HyperSlab" Dimensions="{dims}" Type="HyperSlab">'
+                f'<DataItem Dimensions="3 {rank + 1}" Format="XML">{start} {stride} {count}</DataItem>'
+                f'<DataItem Dimensions="{t} {dims}" NumberType="Float" Precision="{precision}" '
+                f'Format="HDF">{name}:/snapshots/{dataset}</DataItem></DataItem>')
+
+    def component(k, c):
+        return (f'<DataItem ItemType="HyperSlab" Dimensions="{n}" Type="HyperSlab">'
+                f'<DataItem Dimensions="3 3" Format="XML">{k} 0 {c} 1 1 1 1 {n} 1</DataItem>'
+                f'<DataItem Dimensions="{t} {n} {d}" NumberType="Float" Precision="{precision}" '
+                f'Format="HDF">{name}:/snapshots/velocity</DataItem></DataItem>')
+
+    grids = []
+    for k in range(t):
+        attributes = [
+            f'<Attribute Name="velocity_{axes[c]}" AttributeType="Scalar" Center="Node">'
+            f'{component(k, c)}</Attribute>' for c in range(d)]
+        if d == 3:
+            attributes.append('<Attribute Name="velocity" AttributeType="Vector" Center="Node">'
+                              f'{slab("velocity", k, (n, d))}</Attribute>')
+        for field in ("density", "pressure"):
+            attributes.append(f'<Attribute Name="{field}" AttributeType="Scalar" Center="Node">'
+                              f'{slab(field, k, (n,))}</Attribute>')
+        attributes.append('<Attribute Name="type" AttributeType="Scalar" Center="Node">'
+                          f'<DataItem Dimensions="{n}" NumberType="Int" Precision="1" '
+                          f'Format="HDF">{name}:/fluid_type</DataItem></Attribute>')
+        grids.append(
+            f'<Grid Name="fluid_{k}" GridType="Uniform"><Time Value="{times[k]:.9g}"/>'
+            f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>'
+            f'<Geometry GeometryType="{geometry}">{slab("position", k, (n, d))}</Geometry>'
+            + "".join(attributes) + "</Grid>")
+    boundary = (
+        f'<Grid Name="boundary" GridType="Uniform">'
+        f'<Topology TopologyType="Polyvertex" NumberOfElements="{nb}"/>'
+        f'<Geometry GeometryType="{geometry}"><DataItem Dimensions="{nb} {d}" NumberType="Float" '
+        f'Precision="{precision}" Format="HDF">{name}:/boundary/position</DataItem></Geometry>'
+        f'<Attribute Name="type" AttributeType="Scalar" Center="Node"><DataItem Dimensions="{nb}" '
+        f'NumberType="Int" Precision="1" Format="HDF">{name}:/boundary/type</DataItem></Attribute>'
+        "</Grid>")
+    text = ('<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain>'
+            '<Grid Name="fluid" GridType="Collection" CollectionType="Temporal">'
+            + "".join(grids) + "</Grid>" + boundary + "</Domain></Xdmf>\n")
+    _write_atomically(xdmf_path, text.encode())
+    return xdmf_path
+
+
+def write_vtk(path: str, directory: str | None = None) -> list[str]:
+    """Legacy binary VTK polydata, one file per snapshot (fluid) plus one for the boundary.
+
+    Point data: velocity (3 components; 2D vectors get a zero y), density, pressure, type.
+    Returns the paths written.
+    """
+    directory = directory or path.rsplit(".", 1)[0] + "_vtk"
+    os.makedirs(directory, exist_ok=True)
+    written = []
+    with h5py.File(path, "r") as f:
+        s = f["snapshots"]
+        frames = [(s["position"][k], s["velocity"][k], {"density": s["density"][k],
+                   "pressure": s["pressure"][k]}, 0) for k in range(s["time"].shape[0])]
+        boundary = (f["boundary/position"][()], None, {}, 1)
+    for k, (position, velocity, scalars, kind) in enumerate(frames + [boundary]):
+        name = f"fluid_{k:05d}.vtk" if kind == 0 else "boundary.vtk"
+        out = os.path.join(directory, name)
+        _write_atomically(out, _vtk_polydata(position, velocity, scalars, kind))
+        written.append(out)
+    return written
+
+
+def _as_xyz(array):
+    """(n, 3) big-endian float32 (legacy VTK's byte order); 2D (x, z) becomes (x, 0, z)."""
+    array = np.asarray(array, dtype=np.float32)
+    if array.shape[1] == 2:
+        array = np.stack([array[:, 0], np.zeros(len(array), np.float32), array[:, 1]], axis=1)
+    return array.astype(">f4")
+
+
+def _vtk_polydata(position, velocity, scalars, kind) -> bytes:
+    n = len(position)
+    parts = [b"# vtk DataFile Version 3.0\nsphks particles\nBINARY\nDATASET POLYDATA\n",
+             f"POINTS {n} float\n".encode(), _as_xyz(position).tobytes(), b"\n",
+             f"VERTICES {n} {2 * n}\n".encode(),
+             np.stack([np.ones(n, ">i4"), np.arange(n, dtype=">i4")], axis=1).tobytes(), b"\n",
+             f"POINT_DATA {n}\n".encode()]
+    if velocity is not None:
+        parts += [b"VECTORS velocity float\n", _as_xyz(velocity).tobytes(), b"\n"]
+    for field, values in scalars.items():
+        parts += [f"SCALARS {field} float 1\nLOOKUP_TABLE default\n".encode(),
+                  np.asarray(values, ">f4").tobytes(), b"\n"]
+    parts += [b"SCALARS type int 1\nLOOKUP_TABLE default\n",
+              np.full(n, kind, ">i4").tobytes(), b"\n"]
+    return b"".join(parts)
+
+
+def _write_atomically(path: str, data: bytes) -> None:
+    with open(path + ".partial", "wb") as f:
+        f.write(data)
+    os.replace(path + ".partial", path)
