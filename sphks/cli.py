@@ -194,7 +194,7 @@ def _validate(args) -> int:
 
 def _run(args) -> int:
     from .config import build_case, load
-    from .driver import SimulationUnstable, simulate
+    from .driver import Guards, SimulationUnstable, simulate
 
     cfg, text = load(args.config, args.overrides)
     output = args.output or cfg["run"]["output"]
@@ -205,9 +205,12 @@ def _run(args) -> int:
         simulate(case, cfg["run"]["end_time"], steps_per_chunk=cfg["run"]["steps_per_chunk"],
                  output=output, snapshot_every=cfg["run"]["snapshot_every"], config_text=text,
                  overrides=tuple(args.overrides),
+                 guards=Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"]),
                  progress=None if args.quiet else sys.stderr)
     except SimulationUnstable as err:
-        print(f"sphks: run stopped: {err}", file=sys.stderr)
+        kept = output.rsplit(".", 1)[0] + ".unstable.h5"
+        print(f"sphks: run stopped: {err}; snapshots and the last good state kept in {kept}",
+              file=sys.stderr)
         return EXIT_UNSTABLE
     print(output)
     return 0

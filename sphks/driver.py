@@ -28,6 +28,36 @@ class SimulationUnstable(RuntimeError):
         self.last_good = last_good
 
 
+class Guards(NamedTuple):
+    """Limits checked after every chunk (once per chunk, on the host).
+
+    max_speed: the largest particle speed allowed, m/s (None: the sound speed c0; beyond
+    it the weakly-compressible model and the time step are no longer valid).
+    max_escaped: how many fluid particles may be beyond the walls: below the lowest, or
+    beside the outermost, boundary particles along a non-periodic axis (the top is open).
+    """
+
+    max_speed: float | None = None
+    max_escaped: int = 0
+
+
+def escaped_count(state: State, params: Params, periodic) -> jax.Array:
+    """Fluid particles beyond the boundary particles' extent along non-periodic axes."""
+    boundary = params.boundary.position
+    if boundary.shape[0] == 0:
+        return jnp.zeros((), jnp.int32)
+    dim = state.position.shape[1]
+    outside = jnp.zeros(state.position.shape[0], bool)
+    for axis in range(dim):
+        if periodic[axis]:
+            continue
+        lower = jnp.min(boundary[:, axis])
+        outside |= state.position[:, axis] < lower
+        if axis < dim - 1:  # the last axis is vertical: the top is open
+            outside |= state.position[:, axis] > jnp.max(boundary[:, axis])
+    return jnp.sum(outside)
+
+
 class ChunkReport(NamedTuple):
     """What the driver tells ``on_chunk`` after each accepted chunk."""
 
@@ -63,13 +93,17 @@ def steps_for(case: Case, end_time: float, steps_per_chunk: int) -> tuple[int, i
 def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None = None,
         params: Params | None = None, nbrs=None, on_chunk: Callable | None = None,
         sim: Simulation | None = None, growth: float = 1.5,
-        max_reallocations: int = 4):
+        max_reallocations: int = 4, guards: Guards = Guards()):
     """Run ``n_chunks`` chunks of ``steps_per_chunk`` steps; returns (state, nbrs, reallocations).
 
     ``state`` defaults to the case's initial state (its derivatives filled in), ``params`` to
     the case's; ``nbrs`` to a list allocated on the starting state (pass an undersized one
     to exercise the overflow path). ``on_chunk(ChunkReport)`` runs after every accepted chunk.
+    ``guards`` stop the run (``SimulationUnstable``, with the last good state) when a
+    particle exceeds the speed limit or too many particles escape through the walls.
     """
+    max_speed = guards.max_speed if guards.max_speed is not None else float(
+        (case.params if params is None else params).sound_speed)
     sim = sim or make_simulation(case)
     params = case.params if params is None else params
     advance = jax.jit(advance_fn(sim, steps_per_chunk))
@@ -111,6 +145,20 @@ def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None 
             reallocations += 1
             continue
         retries = 0
+        speed = float(jnp.max(jnp.linalg.norm(new_state.velocity, axis=1)))
+        where = (f"chunk {chunk + 1} (steps {int(state.step)}-{int(state.step) + steps_per_chunk},"
+                 f" t = {float(state.time):.6g}-{float(new_state.time):.6g} s)")
+        if speed > max_speed:
+            raise SimulationUnstable(
+                f"particle speed {speed:.4g} m/s exceeds the limit {max_speed:.4g} m/s in "
+                f"{where}; likely cause: a wall or pressure force too strong for the time step, "
+                "or a sound speed too low for the flow (raise physics.sound_speed)", state)
+        escaped = int(escaped_count(new_state, params, case.domain.periodic))
+        if escaped > guards.max_escaped:
+            raise SimulationUnstable(
+                f"{escaped} fluid particles crossed a wall in {where} (allowed: "
+                f"{guards.max_escaped}); likely cause: walls too weak for the impact (raise "
+                "physics.wall_strength) or boundary particles too far apart", state)
         state, nbrs = new_state, new_nbrs
         chunk += 1
         if on_chunk is not None:
@@ -141,11 +189,14 @@ class Progress:
 
 def simulate(case: Case, end_time: float, *, steps_per_chunk: int = 100, output: str | None = None,
              snapshot_every: int = 1, config_text: str = "", overrides: tuple[str, ...] = (),
-             progress=None):
+             progress=None, guards: Guards = Guards()):
     """Run ``case`` for ``end_time`` s (whole chunks) and return the final ``State``.
 
     With ``output``, writes the run file described in ``sphks.io`` (atomically: nothing is
-    left at ``output`` if the run fails). ``progress`` is a stream for the progress bar.
+    left at ``output`` if the run fails). If the run goes unstable, the snapshots so far
+    and the last good state are kept in ``STEM.unstable.h5`` (attribute status =
+    "unstable: ...") and ``SimulationUnstable`` is raised. ``progress`` is a stream for the
+    progress bar.
     """
     from .io import RunWriter
 
@@ -165,7 +216,14 @@ def simulate(case: Case, end_time: float, *, steps_per_chunk: int = 100, output:
         if writer is not None:
             init_nbrs = sim.allocate(case.state, case.params)
             writer.snapshot(jax.jit(sim.init)(case.state, init_nbrs, case.params), case.params)
-        state, _, _ = run(case, n_chunks, steps_per_chunk, on_chunk=on_chunk, sim=sim)
+        try:
+            state, _, _ = run(case, n_chunks, steps_per_chunk, on_chunk=on_chunk, sim=sim,
+                              guards=guards)
+        except SimulationUnstable as err:
+            if writer is not None:
+                writer.final(err.last_good, case.params)
+                writer.keep_as(output.rsplit(".", 1)[0] + ".unstable.h5", f"unstable: {err}")
+            raise
         if writer is not None:
             writer.final(state, case.params)
         return state

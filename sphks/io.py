@@ -8,7 +8,8 @@ T snapshots):
                             config (the TOML text), overrides (strings: the
                             --set SECTION.KEY=VALUE applied to it, in order), n_fluid, n_boundary, dimension,
                             box (d,), periodic (d,), cutoff, dt, model (JSON of the Model),
-                            info (JSON of the builder's numbers, e.g. origin_offset)
+                            info (JSON of the builder's numbers, e.g. origin_offset),
+                            status ("complete", or "unstable: ..." in STEM.unstable.h5)
     /boundary/position      (Nb, d) m     boundary particles (box frame)
     /boundary/normal        (Nb, d)       their inward normals
     /boundary/mass          (Nb,)   kg
@@ -108,10 +109,20 @@ class RunWriter:
             raise
         return self
 
+    def keep_as(self, path: str, status: str) -> None:
+        """On failure, keep what was written under ``path`` instead of discarding it."""
+        self.file.attrs["status"] = status
+        self.kept = path
+
     def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None and getattr(self, "kept", None):
+            self.file.close()
+            os.replace(self.partial, self.kept)
+            return False
         if exc_type is not None:
             self._discard()
             return False
+        self.file.attrs["status"] = "complete"
         self.file.close()
         try:
             os.replace(self.partial, self.path)
