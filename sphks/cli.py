@@ -81,6 +81,7 @@ def _analysis_of(path: str, window=None, band=None, tolerance=0.02):
     import json
     import os
 
+    import h5py
     import numpy as np
 
     from .analysis.channel_run import analyze_channel
@@ -97,7 +98,7 @@ def _analysis_of(path: str, window=None, band=None, tolerance=0.02):
         raise ConfigError("run", path, f"is a {info.get('geometry')!r} run; analyze needs a "
                           "channel run")
     offset = np.asarray(info["origin_offset"])
-    with __import__("h5py").File(path, "r") as f:
+    with h5py.File(path, "r") as f:
         mass = f["state/mass"][()]
     result = analyze_channel(
         data["time"], data["position"] - offset, data["velocity"], mass, data["wall_force"],
@@ -152,11 +153,12 @@ def _analyze(args) -> int:
 
 
 def _plot(args) -> int:
+    import numpy as np
+
     from .plots import plot_profile, plot_snapshot
 
     data, info, result = _analysis_of(args.run, args.window)
-    offset = data["boundary_position"].min(axis=0) * 0 + __import__("numpy").asarray(
-        info["origin_offset"])
+    offset = np.asarray(info["origin_offset"])
     stem = args.run.rsplit(".", 1)[0]
     written = plot_profile(result, stem + "_profile.png", args.pdf)
     written += plot_snapshot(data["position"][-1] - offset, data["velocity"][-1],

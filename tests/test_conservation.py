@@ -1,6 +1,5 @@
 """Fully periodic box, no walls, no body force: total momentum conserved to round-off."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest

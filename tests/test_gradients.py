@@ -7,7 +7,6 @@ are taken with respect to the wall strength D and to the boundary particles' pos
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 
 import sphks
