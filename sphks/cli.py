@@ -30,6 +30,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--output", "-o", default=None,
                      help="HDF5 output file (default: the config's run.output)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--resume", metavar="RUN.h5", default=None,
+                     help="continue the interrupted run RUN.h5 from its checkpoint RUN.ckpt.h5 "
+                     "(same config and --set overrides); RUN.h5 is the output")
 
     ana = sub.add_parser("analyze", help="the channel table of a run: H, R, V, q, Fr, u*, d, ks, n",
                          description="Analyse a channel run: time-averaged profile in the control "
@@ -195,11 +198,17 @@ def _validate(args) -> int:
 
 
 def _run(args) -> int:
+    import os
+
     from .config import build_case, load
     from .driver import Guards, SimulationUnstable, simulate
+    from .io import CheckpointMismatch
 
     cfg, text = load(args.config, args.overrides)
-    output = args.output or cfg["run"]["output"]
+    output = args.resume or args.output or cfg["run"]["output"]
+    checkpoint = output.rsplit(".", 1)[0] + ".ckpt.h5"
+    if args.resume and not os.path.isfile(checkpoint):
+        raise ConfigError("--resume", args.resume, f"no checkpoint {checkpoint} to resume from")
     case = build_case(cfg)
     print(f"sphks run: {case.n_fluid} fluid + {case.n_boundary} boundary particles, "
           f"dt = {float(case.params.dt):.3e} s, writing {output}", file=sys.stderr)
@@ -208,7 +217,10 @@ def _run(args) -> int:
                  output=output, snapshot_every=cfg["run"]["snapshot_every"], config_text=text,
                  overrides=tuple(args.overrides),
                  guards=Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"]),
+                 checkpoint_every=cfg["run"]["checkpoint_every"], resume=bool(args.resume),
                  progress=None if args.quiet else sys.stderr)
+    except CheckpointMismatch as err:
+        raise ConfigError("--resume", args.resume, str(err)) from None
     except SimulationUnstable as err:
         kept = output.rsplit(".", 1)[0] + ".unstable.h5"
         print(f"sphks: run stopped: {err}; snapshots and the last good state kept in {kept}",

@@ -164,6 +164,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                check=lambda v: 1 <= v <= 100000, allowed="an integer in [1, 100000]"),
         "snapshot_every": Key(int, 1, "write a snapshot every this many chunks",
                               check=lambda v: v >= 1, allowed="an integer >= 1"),
+        "checkpoint_every": Key(int, 10, "write a restart checkpoint every this many chunks "
+                                "(0: never)", check=lambda v: v >= 0, allowed="an integer >= 0"),
         "max_speed": Key(NUMBER, None, "stop when a particle is faster (default: the sound "
                          "speed c0)", **_positive("m/s")),
         "max_escaped": Key(int, 0, "stop when more fluid particles than this are beyond the walls",

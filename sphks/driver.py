@@ -67,6 +67,7 @@ class ChunkReport(NamedTuple):
     steps_per_chunk: int
     wall_seconds: float
     reallocations: int
+    nbrs: object = None
 
 
 def advance_fn(sim: Simulation, n_steps: int) -> Callable:
@@ -93,7 +94,7 @@ def steps_for(case: Case, end_time: float, steps_per_chunk: int) -> tuple[int, i
 def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None = None,
         params: Params | None = None, nbrs=None, on_chunk: Callable | None = None,
         sim: Simulation | None = None, growth: float = 1.5,
-        max_reallocations: int = 4, guards: Guards = Guards()):
+        max_reallocations: int = 4, guards: Guards = Guards(), first_chunk: int = 0):
     """Run ``n_chunks`` chunks of ``steps_per_chunk`` steps; returns (state, nbrs, reallocations).
 
     ``state`` defaults to the case's initial state (its derivatives filled in), ``params`` to
@@ -101,6 +102,7 @@ def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None 
     to exercise the overflow path). ``on_chunk(ChunkReport)`` runs after every accepted chunk.
     ``guards`` stop the run (``SimulationUnstable``, with the last good state) when a
     particle exceeds the speed limit or too many particles escape through the walls.
+    ``first_chunk`` continues a run (restart): chunks first_chunk .. n_chunks - 1 are run.
     """
     max_speed = guards.max_speed if guards.max_speed is not None else float(
         (case.params if params is None else params).sound_speed)
@@ -119,7 +121,7 @@ def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None 
             reallocations += 1
     if state is None:
         state = jax.jit(sim.init)(case.state, nbrs, params)
-    chunk = 0
+    chunk = first_chunk
     started = wallclock.perf_counter()
     retries = 0
     while chunk < n_chunks:
@@ -163,7 +165,7 @@ def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None 
         chunk += 1
         if on_chunk is not None:
             on_chunk(ChunkReport(state, chunk, n_chunks, steps_per_chunk,
-                                 wallclock.perf_counter() - started, reallocations))
+                                 wallclock.perf_counter() - started, reallocations, nbrs))
     return state, nbrs, reallocations
 
 
@@ -189,16 +191,22 @@ class Progress:
 
 def simulate(case: Case, end_time: float, *, steps_per_chunk: int = 100, output: str | None = None,
              snapshot_every: int = 1, config_text: str = "", overrides: tuple[str, ...] = (),
-             progress=None, guards: Guards = Guards()):
+             progress=None, guards: Guards = Guards(), checkpoint_every: int = 0,
+             resume: bool = False):
     """Run ``case`` for ``end_time`` s (whole chunks) and return the final ``State``.
 
     With ``output``, writes the run file described in ``sphks.io`` (atomically: nothing is
     left at ``output`` if the run fails). If the run goes unstable, the snapshots so far
     and the last good state are kept in ``STEM.unstable.h5`` (attribute status =
     "unstable: ...") and ``SimulationUnstable`` is raised. ``progress`` is a stream for the
-    progress bar.
+    progress bar. Every ``checkpoint_every`` chunks (0: never) the state, the neighbour
+    list and the snapshots so far go atomically to ``STEM.ckpt.h5``; with ``resume`` the
+    run continues from that checkpoint, and the result equals an uninterrupted run
+    bitwise (the neighbour list is restored too). The checkpoint is removed on success.
     """
-    from .io import RunWriter
+    import os
+
+    from .io import RunWriter, load_checkpoint
 
     n_chunks, steps_per_chunk = steps_for(case, end_time, steps_per_chunk)
     sim = make_simulation(case)
@@ -206,19 +214,27 @@ def simulate(case: Case, end_time: float, *, steps_per_chunk: int = 100, output:
     if progress is not None:
         callbacks.append(Progress(progress, case.n_fluid + case.n_boundary, float(case.params.dt)))
 
+    checkpoint = output.rsplit(".", 1)[0] + ".ckpt.h5" if output is not None else None
+
     def run_with(writer):
         def on_chunk(report: ChunkReport):
             if writer is not None and report.chunk % snapshot_every == 0:
                 writer.snapshot(report.state, case.params)
+            if writer is not None and checkpoint_every and report.chunk % checkpoint_every == 0 \
+                    and report.chunk < report.n_chunks:
+                writer.checkpoint(checkpoint, report.state, case.params, report.nbrs, report.chunk)
             for cb in callbacks:
                 cb(report)
 
-        if writer is not None:
+        start = dict(state=None, nbrs=None, first_chunk=0)
+        if resume:
+            start = load_checkpoint(checkpoint, case, sim, writer)
+        elif writer is not None:
             init_nbrs = sim.allocate(case.state, case.params)
             writer.snapshot(jax.jit(sim.init)(case.state, init_nbrs, case.params), case.params)
         try:
             state, _, _ = run(case, n_chunks, steps_per_chunk, on_chunk=on_chunk, sim=sim,
-                              guards=guards)
+                              guards=guards, **start)
         except SimulationUnstable as err:
             if writer is not None:
                 writer.final(err.last_good, case.params)
@@ -228,7 +244,12 @@ def simulate(case: Case, end_time: float, *, steps_per_chunk: int = 100, output:
             writer.final(state, case.params)
         return state
 
+    if resume and (checkpoint is None or not os.path.isfile(checkpoint)):
+        raise FileNotFoundError(f"no checkpoint {checkpoint} to resume from")
     if output is None:
         return run_with(None)
     with RunWriter(output, case, config_text, overrides=overrides) as writer:
-        return run_with(writer)
+        final = run_with(writer)
+    if checkpoint is not None and os.path.exists(checkpoint):
+        os.remove(checkpoint)
+    return final

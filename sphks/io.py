@@ -189,6 +189,31 @@ class RunWriter:
             ds.resize(ds.shape[0] + 1, axis=0)
             ds[-1] = np.asarray(value)
 
+    def checkpoint(self, path: str, state, params, nbrs, chunk: int) -> None:
+        """Write a restart point atomically: header, snapshots so far, state, params, list."""
+        self.file.flush()
+        partial = path + ".partial"
+        with h5py.File(partial, "w") as out:
+            for key, value in self.file.attrs.items():
+                out.attrs[key] = value
+            for group in ("boundary", "snapshots"):
+                self.file.copy(self.file[group], out, name=group)
+            save_pytree(out.create_group("state"), state)
+            save_pytree(out.create_group("params"), params)
+            g = out.create_group("neighbors")
+            g["idx"] = np.asarray(nbrs.idx)
+            g["reference_position"] = np.asarray(nbrs.reference_position)
+            g.attrs["max_occupancy"] = nbrs.max_occupancy
+            g.attrs["cell_list_capacity"] = -1 if nbrs.cell_list_capacity is None else int(
+                nbrs.cell_list_capacity)
+            out.attrs["chunk"] = chunk
+        os.replace(partial, path)
+
+    def restore_snapshots(self, source: h5py.File) -> None:
+        """Replace this file's snapshots by ``source``'s (resuming from a checkpoint)."""
+        del self.file["snapshots"]
+        source.copy(source["snapshots"], self.file, name="snapshots")
+
     def final(self, state, params) -> None:
         """Store the final state and parameters (for restart and analysis)."""
         for name, tree in (("state", state), ("params", params)):
@@ -325,3 +350,35 @@ def _write_atomically(path: str, data: bytes) -> None:
     with open(path + ".partial", "wb") as f:
         f.write(data)
     os.replace(path + ".partial", path)
+
+
+class CheckpointMismatch(ValueError):
+    """A checkpoint does not belong to the config being resumed."""
+
+
+def load_checkpoint(path: str, case, sim, writer) -> dict:
+    """Restore a checkpoint into ``writer`` and return run()'s restart arguments.
+
+    The config text and overrides must match the ones the checkpoint was written with.
+    """
+    import dataclasses
+
+    with h5py.File(path, "r") as f:
+        for key in ("config", "overrides"):
+            if key in f.attrs and key in writer.file.attrs and not np.array_equal(
+                    np.asarray(f.attrs[key]), np.asarray(writer.file.attrs[key])):
+                raise CheckpointMismatch(f"{path} was written with a different {key}; resume "
+                                         "with the same config and --set overrides")
+        state = load_pytree(f["state"], case.state)
+        g = f["neighbors"]
+        nbrs = sim.allocate(state, case.params)
+        capacity = int(g.attrs["cell_list_capacity"])
+        nbrs = dataclasses.replace(
+            nbrs, idx=jax.numpy.asarray(g["idx"][()]),
+            reference_position=jax.numpy.asarray(g["reference_position"][()]),
+            max_occupancy=int(g.attrs["max_occupancy"]),
+            cell_list_capacity=None if capacity < 0 else capacity)
+        chunk = int(f.attrs["chunk"])
+        if writer is not None:
+            writer.restore_snapshots(f)
+    return dict(state=state, nbrs=nbrs, first_chunk=chunk)
