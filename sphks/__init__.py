@@ -18,12 +18,21 @@ from .geometry import (PhysicsOptions, RoughnessLayout, RowList, assemble_case, 
                        falling_block, hydrostatic_tank, periodic_box, poiseuille)
 from .step import make_simulation
 
+
+def analyze(run_file: str, *, window: float | None = None, band=None, tolerance: float = 0.02):
+    """The channel table of a run file (see ``sphks analyze``): a dict of H, R, V, q, Fr, u*,
+    tau_b, S_f, n, ks (fit, eq. 7, eq. 8), d, fit qualities, profile shape, steadiness,
+    plus the ``profile`` and the fits themselves."""
+    from .cli import _analysis_of
+
+    return _analysis_of(run_file, window, band, tolerance)[2]
+
 __version__ = "0.1.0"
 
 __all__ = [
     "Boundary", "Case", "ConfigError", "Domain", "Model", "Params", "PhysicsOptions",
     "RoughnessLayout", "RowList", "channel",
-    "SimulationUnstable", "State", "assemble_case", "build_case", "falling_block",
+    "SimulationUnstable", "State", "analyze", "assemble_case", "build_case", "falling_block",
     "hydrostatic_tank", "load_config", "make_simulation", "periodic_box", "poiseuille", "run",
     "simulate",
 ]

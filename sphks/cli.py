@@ -18,7 +18,8 @@ EXIT_UNSTABLE = 3
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sphks",
-        description="Differentiable SPH for open-channel roughness calibration.")
+        description="Differentiable SPH for open-channel roughness calibration. Config keys, "
+        "their units, defaults and ranges: README.md, 'Config reference'.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     run = sub.add_parser("run", help="run a case from a TOML config and write an HDF5 file",
