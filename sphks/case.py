@@ -156,6 +156,11 @@ class State:
       density_rate: (N,) kg/m^3/s at the current position.
       wall_acceleration: (N, d) m/s^2, the part of ``acceleration`` the boundary particles
         exert; sum(mass * wall_acceleration) is the force of the walls on the fluid, N.
+      wall_impulse: (d,) N s, the walls' force on the fluid integrated over time since t = 0
+        (trapezoidal, matching the leapfrog's velocity update, so the fluid's momentum
+        change equals it plus the body-force impulse): its change over a window divided by
+        the window is the time-averaged wall force, free of the impulsive instantaneous
+        values of repulsive walls.
       time: s.
       step: number of steps taken.
     """
@@ -167,6 +172,7 @@ class State:
     acceleration: Any
     density_rate: Any
     wall_acceleration: Any
+    wall_impulse: Any
     time: Any
     step: Any
 

@@ -107,7 +107,8 @@ def _analysis_of(path: str, window=None, band=None, tolerance=0.02):
     result = analyze_channel(
         data["time"], data["position"] - offset, data["velocity"], mass, data["wall_force"],
         slope=info["slope"], length=info["length"], spacing=info["spacing"],
-        breadth=info.get("breadth") or None, window=window, band=band, tolerance=tolerance)
+        breadth=info.get("breadth") or None, window=window, band=band, tolerance=tolerance,
+        wall_impulse=data.get("wall_impulse"))
     return data, info, result
 
 

@@ -22,6 +22,8 @@ T snapshots):
     /snapshots/density      (T, N) kg/m^3
     /snapshots/pressure     (T, N) Pa
     /snapshots/wall_force   (T, d) N      force of the walls on the fluid, sum m a_wall
+                                          (instantaneous; N/m in 2D)
+    /snapshots/wall_impulse (T, d) N s    that force integrated since t = 0 (time averages)
     /state/...              the final State, one dataset per field (restart)
     /params/...             the Params used, one dataset per leaf (restart)
 
@@ -171,7 +173,7 @@ class RunWriter:
         s = f.create_group("snapshots")
         dtype = np.dtype(str(case.dtype))
         for name, shape in (("position", (n, d)), ("velocity", (n, d)), ("density", (n,)),
-                            ("pressure", (n,)), ("wall_force", (d,))):
+                            ("pressure", (n,)), ("wall_force", (d,)), ("wall_impulse", (d,))):
             s.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype,
                              chunks=(1,) + shape)
         s.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8")
@@ -183,7 +185,8 @@ class RunWriter:
         pressure = tait_pressure(state.density, params.rest_density, params.sound_speed)
         wall_force = (state.mass[:, None] * state.wall_acceleration).sum(axis=0)
         values = dict(position=state.position, velocity=state.velocity, density=state.density,
-                      pressure=pressure, wall_force=wall_force, time=state.time, step=state.step)
+                      pressure=pressure, wall_force=wall_force, wall_impulse=state.wall_impulse,
+                      time=state.time, step=state.step)
         for name, value in values.items():
             ds = s[name]
             ds.resize(ds.shape[0] + 1, axis=0)

@@ -304,6 +304,8 @@ def make_simulation(case: Case) -> Simulation:
             acceleration=d.acceleration,
             density_rate=d.density_rate,
             wall_acceleration=d.wall_acceleration,
+            wall_impulse=state.wall_impulse + 0.5 * dt * jnp.sum(
+                state.mass[:, None] * (state.wall_acceleration + d.wall_acceleration), axis=0),
             time=state.time + dt,
             step=state.step + 1,
         )

@@ -57,3 +57,7 @@ def test_bed_force_points_against_the_flow(short_run):
     mean_bed_force = momentum_change / duration - mass * float(case.params.gravity[0])
     assert mean_bed_force < 0.0                           # the rows drag the flow back
     assert float(jnp.mean(state.velocity[:, 0])) > 0.0    # which still moves downstream
+    # the integrated wall force is exactly that momentum balance (trapezoidal leapfrog)
+    impulse = float(state.wall_impulse[0])
+    assert impulse == pytest.approx(momentum_change - mass * float(case.params.gravity[0]) * duration,
+                                    rel=1e-3)

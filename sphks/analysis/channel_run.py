@@ -91,10 +91,13 @@ def free_surface_level(position, spacing, length):
 
 def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length, spacing,
                     breadth=None, rest_density=1000.0, window=None, band=None,
-                    friction_velocity=None, tolerance=0.02) -> dict:
+                    friction_velocity=None, tolerance=0.02, wall_impulse=None) -> dict:
     """The study's quantities from snapshots of a channel run (see module docstring).
 
     time (T,), position/velocity (T, N, d) physical frame, mass (N,), wall_force (T, d).
+    wall_impulse (T, d), if given, is the integrated wall force: the bed shear then comes
+    from its change over the window (the exact time average) instead of the mean of the
+    instantaneous snapshot forces.
     ``window`` (s): average over the last ``window`` seconds (default: the last half).
     ``band`` = (z_min, z_max) of the log-law fit (default: the whole profile below 0.9 H).
     """
@@ -114,7 +117,12 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     v = float(bulk.mean())
     width = 1.0 if dim == 2 else breadth
     wetted = 1.0 if dim == 2 else breadth + 2 * depth
-    shear = float(-f[:, 0].mean() / (length * wetted))          # Pa (N/m^2)
+    if wall_impulse is not None:
+        impulse = np.asarray(wall_impulse)[late]
+        mean_force = (impulse[-1, 0] - impulse[0, 0]) / (t[-1] - t[0])
+    else:
+        mean_force = f[:, 0].mean()
+    shear = float(-mean_force / (length * wetted))              # Pa (N/m^2)
     energy_slope = shear / (rest_density * GRAVITY * hydraulic_radius)
     n = float(manning_n(hydraulic_radius, slope, v))
     u_star = friction_velocity or float(np.sqrt(GRAVITY * hydraulic_radius * slope))

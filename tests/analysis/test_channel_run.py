@@ -56,3 +56,13 @@ def test_noisy_profile_still_fits_and_drift_detects_acceleration():
     assert abs(r["zero_plane_displacement"] - D) < 0.01
     accelerating = steady_state(time, 1.0 + 0.1 * (time - time[0]), np.ones_like(time))
     assert not accelerating.steady and accelerating.velocity_drift == pytest.approx(0.1 / 1.05, rel=0.01)
+
+
+def test_bed_shear_comes_from_the_impulse_when_given():
+    time, position, velocity, mass, wall_force, _ = synthetic_run()
+    impulse = np.outer(time - time[0], wall_force[0])        # a constant force, integrated
+    garbage = np.zeros_like(wall_force)                       # instantaneous values ignored
+    r = analyze_channel(time, position, velocity, mass, garbage, slope=S, length=LENGTH,
+                        spacing=DX, window=1.0, wall_impulse=impulse + 5.0)
+    top = position[0, :, 1].max() + 0.5 * DX
+    assert r["energy_slope"] == pytest.approx(S * mass.sum() / (RHO * top * LENGTH), rel=1e-9)
