@@ -114,8 +114,7 @@ def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None 
     if nbrs is None:
         nbrs = sim.allocate(start, params)
     else:
-        nbrs = sim.neighbor_fn.update(
-            jnp.concatenate([start.position, params.boundary.position]), nbrs)
+        nbrs = sim.neighbor_fn.update(sim.positions(start.position, params), nbrs)
         if bool(nbrs.did_buffer_overflow):
             nbrs = sim.allocate(start, params)
             reallocations += 1

@@ -49,6 +49,7 @@ class Simulation(NamedTuple):
     """The compiled pieces of a case (all pure functions; jit/vmap/grad them freely).
 
     neighbor_fn: jax-md ``NeighborListFns`` over ``[fluid; boundary]`` positions.
+    positions(fluid_position, params): those ``[fluid; boundary]`` positions.
     allocate(state, params): a neighbour list for the state.
     derivatives(position, velocity, density, mass, nbrs, params) -> Derivatives.
     init(state, nbrs, params) -> state with its derivatives filled in.
@@ -57,6 +58,7 @@ class Simulation(NamedTuple):
     """
 
     neighbor_fn: partition.NeighborListFns
+    positions: Callable
     allocate: Callable
     derivatives: Callable
     init: Callable
@@ -203,8 +205,9 @@ def make_simulation(case: Case) -> Simulation:
             if model.turbulence == "sps":
                 eddy = turbulence.smagorinsky_viscosity(
                     strain_magnitude, params.smagorinsky, params.filter_width)
-                sps = turbulence.sps_stress_over_density(
-                    strain, strain_magnitude, eddy, params.blin, params.filter_width)
+                # tau/rho^2, the form the symmetric stress term needs (own row and gathered)
+                sps_over_rho2 = turbulence.sps_stress_over_density(
+                    strain, strain_magnitude, eddy, params.blin, params.filter_width) / new_density
             else:
                 eddy = turbulence.mixing_length_viscosity(
                     strain_magnitude, x_i[-1] - params.bed_level, params.mixing_length_cap)
@@ -234,7 +237,7 @@ def make_simulation(case: Case) -> Simulation:
             fluid_rows.append(eddy)
             wall_rows.append(jnp.zeros((n_boundary,), density.dtype))
         if model.turbulence == "sps":
-            fluid_rows.append((sps / new_density).reshape(dim * dim, n_fluid).T)
+            fluid_rows.append(sps_over_rho2.reshape(dim * dim, n_fluid).T)
             wall_rows.append(jnp.zeros((n_boundary, dim * dim), density.dtype))
         if model.wall == "monaghan_kos":
             fluid_rows.append(jnp.zeros_like(position))
@@ -263,7 +266,7 @@ def make_simulation(case: Case) -> Simulation:
             pair_acc = pair_acc + jnp.where(viscous_pairs, lam, 0.0)
         if model.turbulence == "sps":
             # sum_j m_j (tau_i/rho_i^2 + tau_j/rho_j^2) . grad_i W, with rows tau/rho^2.
-            own = (sps / new_density).reshape(dim, dim, n_fluid, 1)
+            own = sps_over_rho2.reshape(dim, dim, n_fluid, 1)
             theirs = dynamics[column:column + dim * dim].reshape(dim, dim, n_fluid, -1)
             column += dim * dim
             stress = own + theirs
@@ -311,4 +314,5 @@ def make_simulation(case: Case) -> Simulation:
         )
         return new_state, nbrs
 
-    return Simulation(neighbor_fn, allocate, derivatives, init, step, displacement, shift)
+    return Simulation(neighbor_fn, all_positions, allocate, derivatives, init, step,
+                      displacement, shift)
