@@ -70,11 +70,15 @@ class Domain:
 
     The box is periodic in jax-md's sense in every axis; along a non-periodic axis the box
     is made wider than the particles plus the neighbour cutoff, so nothing interacts
-    across it, and the walls inside the box hold the fluid.
+    across it, and the walls inside the box hold the fluid. With ``variable_box`` the
+    periodic lengths are read from ``Params.box`` at call time (the neighbour list then
+    skips jax-md's cell list, whose grid is fixed: an O(N^2) search, meant for the small
+    periodic cells of a calibration); ``box`` is then only the initial size.
     """
 
     box: tuple[float, ...]
     periodic: tuple[bool, ...]
+    variable_box: bool = False
 
     @property
     def dimension(self) -> int:
@@ -119,6 +123,11 @@ class Params:
       bed_level: height of the bed surface in the box frame (last axis), m; the mixing
         length grows from it.
       dt: time step, s.
+      box: (d,) the simulation box, m. Along the periodic axes it is the period the
+        minimum image and the wrap use, traced, so a case whose ``Domain.variable_box`` is
+        set may change its periodic length between (or differentiate through) calls: the
+        calibrator's periodic cell follows the roughness-row spacing this way. Elsewhere
+        it equals ``Domain.box``.
       boundary: the boundary particles.
     """
 
@@ -140,6 +149,7 @@ class Params:
     mixing_length_cap: Any
     bed_level: Any
     dt: Any
+    box: Any
     boundary: Boundary
 
 

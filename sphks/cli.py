@@ -7,12 +7,17 @@ and exits with status 2, before any output file is created.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from .config import ConfigError
 
 EXIT_CONFIG = 2
 EXIT_UNSTABLE = 3
+EXIT_UNREACHABLE = 4
+EXIT_NOT_CONVERGED = 5
+QUICK_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                            "configs", "quick.toml")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -63,6 +68,31 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("--format", choices=("xdmf", "vtk"), default="xdmf",
                      help="output format (default: xdmf)")
 
+    cal = sub.add_parser(
+        "calibrate", help="find the roughness layout (e, s) that gives a target Manning n",
+        description="Calibrate the raised roughness rows of a channel case: optax moves the row "
+        "elevation e and spacing s (within calibration.elevation_bounds / spacing_bounds) until "
+        "the steady-state Manning n is within calibration.tolerance of the target, warm-starting "
+        "each iterate from the last steady flow; an independent run from the initial state then "
+        "confirms the layout. Writes STEM.h5, STEM.json, STEM.md and STEM_convergence.png. "
+        f"Exit status: 0 converged, {EXIT_CONFIG} config error, {EXIT_UNSTABLE} unstable run, "
+        f"{EXIT_UNREACHABLE} target outside the reachable range, {EXIT_NOT_CONVERGED} not "
+        "converged within calibration.max_iterations.")
+    cal.add_argument("config", nargs="?", default=None,
+                     help="TOML config of a channel with evenly spaced rows and a [calibration] "
+                     "section (default: configs/quick.toml, the quick 2D case)")
+    cal.add_argument("--target-n", type=float, default=None, metavar="N",
+                     help="target Manning n, s/m^(1/3) (default: calibration.target_n)")
+    cal.add_argument("--slope", type=float, default=None, metavar="S",
+                     help="bed slope S, dimensionless (default: geometry.slope)")
+    cal.add_argument("--depth", type=float, default=None, metavar="H",
+                     help="flow depth, m (default: geometry.depth)")
+    cal.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
+    cal.add_argument("--output", "-o", default=None,
+                     help="report file STEM.h5 (default: calibration.output)")
+    cal.add_argument("--quiet", action="store_true", help="no progress lines")
+
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
     val.add_argument("config", help="TOML config file")
@@ -75,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return {"run": _run, "validate": _validate, "analyze": _analyze, "plot": _plot,
-                "export": _export}[args.command](args)
+                "export": _export, "calibrate": _calibrate}[args.command](args)
     except ConfigError as err:
         print(f"sphks: config error: {err}", file=sys.stderr)
         return EXIT_CONFIG
@@ -189,9 +219,11 @@ def _export(args) -> int:
 
 
 def _validate(args) -> int:
-    from .config import build_case, load
+    from .config import build_case, calibration_settings, load
 
     cfg, _ = load(args.config, args.overrides)
+    if cfg["calibration"]["target_n"] is not None:
+        calibration_settings(cfg)
     case = build_case(cfg)
     print(f"{args.config}: ok ({cfg['case']['geometry']}, {case.model.dimension}D, "
           f"{case.n_fluid} fluid + {case.n_boundary} boundary particles, "
@@ -230,6 +262,57 @@ def _run(args) -> int:
         return EXIT_UNSTABLE
     print(output)
     return 0
+
+
+def _calibrate(args) -> int:
+    from .calibration import TargetUnreachable, calibrate, layout_cell
+    from .calibration.report import write_report
+    from .config import build_case, calibration_settings, load
+    from .driver import Guards, SimulationUnstable
+    from .io import versions as package_versions
+
+    path = args.config or QUICK_CONFIG
+    if args.config is None and not os.path.isfile(path):
+        raise ConfigError("config", None, "give a config file (the default configs/quick.toml "
+                          "is only found in a source checkout)")
+    overrides = list(args.overrides)
+    for flag, key in ((args.target_n, "calibration.target_n"), (args.slope, "geometry.slope"),
+                      (args.depth, "geometry.depth")):
+        if flag is not None:
+            overrides.append(f"{key}={flag!r}")
+    cfg, text = load(path, overrides)
+    settings = calibration_settings(cfg)
+    output = args.output or cfg["calibration"]["output"]
+    if os.path.isdir(output):
+        raise ConfigError("--output", output, "is a directory; give a file path")
+    case = build_case(cfg, variable_box=True)
+    cell = layout_cell(case)
+    log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr,
+                                                                      flush=True))
+    log(f"sphks calibrate: target n = {settings.target_n:g}, slope {cfg['geometry']['slope']:g}, "
+        f"depth {cfg['geometry']['depth']:g} m; {case.n_fluid} fluid + {case.n_boundary} boundary"
+        f" particles, dt = {float(case.params.dt):.3e} s; e in {list(settings.elevation_bounds)} "
+        f"m, s in {list(settings.spacing_bounds)} m")
+    versions = package_versions()
+    guards = Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"])
+    try:
+        result = calibrate(cell, settings, slope=cfg["geometry"]["slope"], log=log,
+                           guards=guards)
+    except TargetUnreachable as err:
+        paths = write_report(err.result, output, config_text=text, versions=versions)
+        print(f"sphks: calibration stopped: {err}; history in {paths[0]}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    except SimulationUnstable as err:
+        print(f"sphks: calibration stopped, a run went unstable: {err}", file=sys.stderr)
+        return EXIT_UNSTABLE
+    paths = write_report(result, output, config_text=text, versions=versions)
+    c = result.confirmation
+    print(f"{result.status}\nlayout: e = {result.layout[0] * 1e3:.3f} mm, s = "
+          f"{result.layout[1] * 1e3:.3f} mm; n = {result.achieved_n:.5f} (target "
+          f"{settings.target_n:.5f}); confirmation run: n = {c['manning_n']:.5f} "
+          f"({c['relative_error']:+.2%})")
+    print("\n".join(paths))
+    return 0 if result.converged else EXIT_NOT_CONVERGED
 
 
 if __name__ == "__main__":

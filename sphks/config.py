@@ -18,6 +18,7 @@ import numpy as np
 
 from .case import (DENSITY_DIFFUSIONS, DENSITY_SCHEMES, TURBULENCE_MODELS, VISCOSITY_MODELS,
                    WALL_MODELS, Model)
+from .calibration.settings import PARAMETERS, Settings
 from .physics.kernels import KERNELS
 
 
@@ -60,6 +61,13 @@ def _range(lo, hi, lo_open=False, hi_open=False):
 
 
 NUMBER = (int, float)
+_CAL = Settings(target_n=1.0, elevation_bounds=(0.0, 1.0), spacing_bounds=(0.0, 1.0))
+
+
+def _pair(v) -> bool:
+    return (len(v) == 2 and all(isinstance(c, NUMBER) and not isinstance(c, bool)
+                                and math.isfinite(c) for c in v) and v[0] < v[1])
+
 
 GEOMETRY_KEYS = {
     "hydrostatic_tank": {
@@ -174,6 +182,50 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "output": Key(str, "run.h5", "HDF5 output file", check=lambda v: len(v) > 0,
                       allowed="a non-empty path"),
     },
+    "calibration": {
+        "target_n": Key(NUMBER, None, "target Manning n (sphks calibrate; --target-n overrides)",
+                        **_range(0.0, 1.0, lo_open=True), unit="s/m^(1/3)"),
+        "elevation_bounds": Key(list, None, "[low, high] of the row elevation e (default: "
+                                "[0, 0.1 x depth])", unit="m", check=_pair,
+                                allowed="a list [low, high] of numbers, low < high"),
+        "spacing_bounds": Key(list, None, "[low, high] of the row spacing s (default: [0.75, "
+                              "1.5] x the config's roughness spacing)", unit="m", check=_pair,
+                              allowed="a list [low, high] of numbers, low < high"),
+        "optimise": Key(list, list(_CAL.optimise), "which layout parameters move",
+                        check=lambda v: len(v) > 0 and all(p in PARAMETERS for p in v),
+                        allowed="a non-empty list of 'elevation', 'spacing'"),
+        "tolerance": Key(NUMBER, _CAL.tolerance, "stop when |n - target| / target is below this",
+                         **_range(0.0, 0.5, lo_open=True)),
+        "max_iterations": Key(int, _CAL.max_iterations, "iterates (steady flows) at most",
+                              check=lambda v: 1 <= v <= 1000, allowed="an integer in [1, 1000]"),
+        "initial_spin_up": Key(NUMBER, _CAL.initial_spin_up, "spin-up of the first iterate from "
+                               "the initial state", **_positive("s")),
+        "spin_up": Key(NUMBER, _CAL.spin_up, "spin-up after each layout change (warm start)",
+                       **_positive("s")),
+        "average": Key(NUMBER, _CAL.average, "averaging window of each iterate (extended while "
+                       "the flow drifts)", **_positive("s")),
+        "confirm_spin_up": Key(NUMBER, _CAL.confirm_spin_up, "spin-up of the independent "
+                               "confirmation run from the initial state", **_positive("s")),
+        "gradient": Key(str, _CAL.gradient, "how dn/d(e, s) is obtained",
+                        **_choice(("finite_difference", "adjoint"))),
+        "fd_step": Key(NUMBER, _CAL.fd_step, "finite-difference step, fraction of each bound range",
+                       **_range(0.0, 0.5, lo_open=True)),
+        "window_steps": Key(int, _CAL.window_steps, "adjoint: steps per reverse-mode window",
+                            check=lambda v: v >= 1, allowed="an integer >= 1"),
+        "checkpoint_steps": Key(int, _CAL.checkpoint_steps, "adjoint: steps between stored "
+                                "states (must divide window_steps)",
+                                check=lambda v: v >= 1, allowed="an integer >= 1"),
+        "gradient_windows": Key(int, _CAL.gradient_windows, "adjoint: windows averaged",
+                                check=lambda v: v >= 1, allowed="an integer >= 1"),
+        "max_step": Key(NUMBER, _CAL.max_step, "largest move per iteration, fraction of each "
+                        "bound range", **_range(0.0, 1.0, lo_open=True)),
+        "steady_tolerance": Key(NUMBER, _CAL.steady_tolerance, "steady when V and kinetic energy "
+                                "drift less than this over the window",
+                                **_range(0.0, 1.0, lo_open=True)),
+        "output": Key(str, "calibration.h5", "report file (STEM.h5, STEM.json, STEM.md, "
+                      "STEM_convergence.png)", check=lambda v: len(v) > 0,
+                      allowed="a non-empty path"),
+    },
 }
 
 
@@ -253,6 +305,9 @@ def _check_consistency(cfg: dict) -> None:
                               f"{room - 4 * dx:g} m): particles would lie outside the domain")
     if case["geometry"] == "channel":
         _check_channel(cfg)
+    if os.path.isdir(cfg["calibration"]["output"]):
+        raise ConfigError("calibration.output", cfg["calibration"]["output"],
+                          "is a directory; give a file path")
     output = cfg["run"]["output"]
     if os.path.isdir(output):
         raise ConfigError("run.output", output, "is a directory; give a file path")
@@ -326,8 +381,45 @@ def apply_override(raw: dict, item: str) -> None:
     raw[section][name] = value
 
 
-def build_case(cfg: dict):
-    """The ``Case`` a validated config describes."""
+def calibration_settings(cfg: dict) -> Settings:
+    """The calibrator's ``Settings`` from a validated config (checks what a calibration needs)."""
+    cal, geo, case = cfg["calibration"], cfg["geometry"], cfg["case"]
+    if case["geometry"] != "channel":
+        raise ConfigError("case.geometry", case["geometry"], "a calibration needs \"channel\"")
+    if geo["roughness"] == "none":
+        raise ConfigError("geometry.roughness", "none", "a calibration needs evenly spaced rows "
+                          "to start from: a preset R1-R4 or \"custom\"")
+    if cal["target_n"] is None:
+        raise ConfigError("calibration.target_n", None, "required (or give --target-n)")
+    from .geometry.roughness import PRESETS
+
+    e0, s0 = ((geo["roughness_elevation"], geo["roughness_spacing"])
+              if geo["roughness"] == "custom" else PRESETS[geo["roughness"]])
+    e_bounds = tuple(cal["elevation_bounds"] or (0.0, max(0.1 * geo["depth"], e0)))
+    s_bounds = tuple(cal["spacing_bounds"] or (0.75 * s0, 1.5 * s0))
+    hc = case["boundary_spacing"] or 0.5 * case["spacing"]
+    if not 0.0 <= e_bounds[0] <= e0 <= e_bounds[1] <= 0.5 * geo["depth"]:
+        raise ConfigError("calibration.elevation_bounds", list(e_bounds),
+                          f"need 0 <= low <= the initial elevation {e0:g} m <= high <= depth / 2 "
+                          f"= {0.5 * geo['depth']:g} m")
+    if not (max(2.0 * hc, 0.5 * s0) <= s_bounds[0] <= s0 <= s_bounds[1] <= 2.0 * s0):
+        raise ConfigError("calibration.spacing_bounds", list(s_bounds),
+                          f"need max(2 h_c, s0 / 2) = {max(2 * hc, 0.5 * s0):g} m <= low <= the "
+                          f"initial spacing s0 = {s0:g} m <= high <= 2 s0 = {2 * s0:g} m (the cell "
+                          "stretches from s0)")
+    if cal["window_steps"] % cal["checkpoint_steps"]:
+        raise ConfigError("calibration.checkpoint_steps", cal["checkpoint_steps"],
+                          f"must divide calibration.window_steps = {cal['window_steps']}")
+    names = [f for f in Settings.__dataclass_fields__ if f in cal]
+    values = {k: cal[k] for k in names}
+    values.update(elevation_bounds=e_bounds, spacing_bounds=s_bounds,
+                  optimise=tuple(cal["optimise"]), steps_per_chunk=cfg["run"]["steps_per_chunk"])
+    return Settings(**values)
+
+
+def build_case(cfg: dict, *, variable_box: bool = False):
+    """The ``Case`` a validated config describes (``variable_box``: channel only, see
+    ``sphks.channel``)."""
     import jax
     import jax.numpy as jnp
 
@@ -359,6 +451,7 @@ def build_case(cfg: dict):
         e, s = kwargs.pop("roughness_elevation"), kwargs.pop("roughness_spacing")
         kwargs["roughness"] = (None if kind == "none" else preset(kind, dtype) if kind != "custom"
                                else RoughnessLayout(jnp.asarray(e, dtype), jnp.asarray(s, dtype)))
+        kwargs["variable_box"] = variable_box
     built = BUILDERS[case["geometry"]](dimension=case["dimension"], spacing=case["spacing"],
                                        model=model, options=options, dtype=dtype, **kwargs)
     check_case(built)

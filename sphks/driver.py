@@ -94,7 +94,8 @@ def steps_for(case: Case, end_time: float, steps_per_chunk: int) -> tuple[int, i
 def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None = None,
         params: Params | None = None, nbrs=None, on_chunk: Callable | None = None,
         sim: Simulation | None = None, growth: float = 1.5,
-        max_reallocations: int = 4, guards: Guards = Guards(), first_chunk: int = 0):
+        max_reallocations: int = 4, guards: Guards = Guards(), first_chunk: int = 0,
+        advance: Callable | None = None):
     """Run ``n_chunks`` chunks of ``steps_per_chunk`` steps; returns (state, nbrs, reallocations).
 
     ``state`` defaults to the case's initial state (its derivatives filled in), ``params`` to
@@ -103,18 +104,20 @@ def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None 
     ``guards`` stop the run (``SimulationUnstable``, with the last good state) when a
     particle exceeds the speed limit or too many particles escape through the walls.
     ``first_chunk`` continues a run (restart): chunks first_chunk .. n_chunks - 1 are run.
+    ``advance``: a jitted ``advance_fn(sim, steps_per_chunk)`` to reuse across calls (a
+    loop of short runs then compiles once).
     """
     max_speed = guards.max_speed if guards.max_speed is not None else float(
         (case.params if params is None else params).sound_speed)
     sim = sim or make_simulation(case)
     params = case.params if params is None else params
-    advance = jax.jit(advance_fn(sim, steps_per_chunk))
+    advance = advance or jax.jit(advance_fn(sim, steps_per_chunk))
     start = case.state if state is None else state
     reallocations = 0
     if nbrs is None:
         nbrs = sim.allocate(start, params)
     else:
-        nbrs = sim.neighbor_fn.update(sim.positions(start.position, params), nbrs)
+        nbrs = sim.update(start.position, nbrs, params)
         if bool(nbrs.did_buffer_overflow):
             nbrs = sim.allocate(start, params)
             reallocations += 1

@@ -48,6 +48,14 @@ from .physics.eos import tait_pressure
 FORMAT_VERSION = 1
 
 
+def versions() -> dict:
+    """Package versions and the device of this process (for reports)."""
+    import jax
+
+    return {"sphks": _version("sphks"), "jax": jax.__version__, "jax_md": _version("jax-md"),
+            "optax": _version("optax"), "device": str(jax.devices()[0])}
+
+
 def _version(package: str) -> str:
     try:
         return metadata.version(package)

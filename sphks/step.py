@@ -19,7 +19,7 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jax_md import partition, space
+from jax_md import partition
 
 from .case import Case, Params, State
 from .physics import density as density_terms
@@ -51,6 +51,7 @@ class Simulation(NamedTuple):
     neighbor_fn: jax-md ``NeighborListFns`` over ``[fluid; boundary]`` positions.
     positions(fluid_position, params): those ``[fluid; boundary]`` positions.
     allocate(state, params): a neighbour list for the state.
+    update(fluid_position, nbrs, params): the list brought up to date (rebuilt if needed).
     derivatives(position, velocity, density, mass, nbrs, params) -> Derivatives.
     init(state, nbrs, params) -> state with its derivatives filled in.
     step(state, nbrs, params) -> (state, nbrs): one leapfrog step.
@@ -60,6 +61,7 @@ class Simulation(NamedTuple):
     neighbor_fn: partition.NeighborListFns
     positions: Callable
     allocate: Callable
+    update: Callable
     derivatives: Callable
     init: Callable
     step: Callable
@@ -89,16 +91,21 @@ def minimum_image(domain) -> Callable:
     and skipped on non-periodic axes (the box is wide enough there that no pair wraps):
     jax-md's ``mod`` form is a scalar libm call on XLA's CPU backend and took 2/3 of a
     neighbour-list rebuild. ``axis`` is the component axis (-1 for (..., d) vectors as
-    jax-md passes them, 0 for the (d, ...) arrays of the force loop).
+    jax-md passes them, 0 for the (d, ...) arrays of the force loop). ``box`` (traced, (d,))
+    replaces the domain's box: jax-md passes it through from the neighbour list's
+    ``allocate``/``update`` keyword arguments, the force loop from ``Params.box``.
     """
-    box = domain.box
+    static_box = domain.box
 
-    def displacement(ra, rb, axis=-1, **jax_md_kwargs):  # jax-md passes t=, box=
+    def displacement(ra, rb, axis=-1, box=None, **jax_md_kwargs):  # jax-md also passes t=
         dr = ra - rb
         parts = []
-        for k in range(len(box)):
+        for k in range(len(static_box)):
             c = jnp.take(dr, k, axis=axis)
-            parts.append(c - box[k] * jnp.round(c / box[k]) if domain.periodic[k] else c)
+            if domain.periodic[k]:
+                length = static_box[k] if box is None else box[k]
+                c = c - length * jnp.round(c / length)
+            parts.append(c)
         return jnp.stack(parts, axis=axis)
 
     return displacement
@@ -111,8 +118,8 @@ def make_simulation(case: Case) -> Simulation:
     n_total = n_fluid + n_boundary
     kern = make_kernel(model.kernel, model.dimension)
     box = jnp.asarray(domain.box, dtype=case.dtype)
-    _, shift = space.periodic(box)
     displacement = minimum_image(domain)
+    variable_box = domain.variable_box
     dim = model.dimension
     periodic_axes = jnp.asarray(domain.periodic)
     no_slip = model.wall == "no_slip"
@@ -125,7 +132,16 @@ def make_simulation(case: Case) -> Simulation:
         dr_threshold=case.skin,
         custom_mask_function=_boundary_mask(n_fluid, keep_boundary_rows=no_slip),
         format=partition.Dense,
+        disable_cell_list=variable_box,
     )
+
+    def box_of(params):
+        """The neighbour list's call-time keywords: the traced box for a variable box."""
+        return dict(box=params.box) if variable_box else {}
+
+    def shift(position, dr, traced_box=None):
+        """x + dr wrapped into [0, box) (``traced_box``: the traced ``Params.box``)."""
+        return jnp.mod(position + dr, box if traced_box is None else traced_box)
 
     def all_positions(position, params):
         return jnp.concatenate([position, params.boundary.position], axis=0)
@@ -138,9 +154,10 @@ def make_simulation(case: Case) -> Simulation:
         """Stack per-particle arrays, (n,) or (n, d), into one (F, n) table."""
         return jnp.concatenate([a.T if a.ndim == 2 else a[None] for a in arrays], axis=0)
 
-    def pair_geometry(centre, neighbour_position, valid):
+    def pair_geometry(centre, neighbour_position, valid, params):
         """r_ij = x_i - x_j ((d, n, K)), r^2 and r; padded pairs sit far away."""
-        r_ij = displacement(centre[:, :, None], neighbour_position, axis=0)
+        r_ij = displacement(centre[:, :, None], neighbour_position, axis=0,
+                            box=params.box[:, None, None] if variable_box else None)
         r2 = jnp.where(valid, norm2(r_ij), far**2)
         return r_ij, r2, jnp.sqrt(r2)
 
@@ -170,7 +187,7 @@ def make_simulation(case: Case) -> Simulation:
             soa(boundary.position, jnp.zeros_like(boundary.position),
                 jnp.full((n_boundary,), rho0, density.dtype), boundary.mass / rho0,
                 boundary.mass)], axis=1)), idx)
-        r_ij, r2, dist = pair_geometry(x_i, kinematics[:dim], valid)
+        r_ij, r2, dist = pair_geometry(x_i, kinematics[:dim], valid, params)
         v_ij = v_i[:, :, None] - kinematics[dim:2 * dim]
         rho_j, volume_j, m_j = kinematics[2 * dim], kinematics[2 * dim + 1], kinematics[2 * dim + 2]
         dw_over_r = kern.derivative_over_r(dist, h)
@@ -218,7 +235,7 @@ def make_simulation(case: Case) -> Simulation:
             idx_w = jnp.minimum(nbrs.idx[n_fluid:], n_fluid)
             fluid_w = idx_w < n_fluid
             f = gather(pad(soa(position, velocity, new_density, pressure)), idx_w)
-            r_wf, _, dist_w = pair_geometry(boundary.position.T, f[:dim], fluid_w)
+            r_wf, _, dist_w = pair_geometry(boundary.position.T, f[:dim], fluid_w, params)
             w_wf = jnp.where(fluid_w, kern.value(dist_w, h), 0.0)
             wall_pressure, wall_velocity = walls.adami_wall_state(
                 w_wf, f[2 * dim + 1], f[2 * dim], f[dim:2 * dim], r_wf, params.gravity)
@@ -287,7 +304,11 @@ def make_simulation(case: Case) -> Simulation:
 
     def allocate(state: State, params: Params, extra_capacity: int = 0):
         return neighbor_fn.allocate(all_positions(state.position, params),
-                                    extra_capacity=extra_capacity)
+                                    extra_capacity=extra_capacity, **box_of(params))
+
+    def update(position, nbrs, params: Params):
+        """The list ``nbrs`` brought up to date with fluid ``position`` (rebuilt if needed)."""
+        return nbrs.update(all_positions(position, params), **box_of(params))
 
     def init(state: State, nbrs, params: Params) -> State:
         d = derivatives(state.position, state.velocity, state.density, state.mass, nbrs, params)
@@ -297,8 +318,9 @@ def make_simulation(case: Case) -> Simulation:
     def step(state: State, nbrs, params: Params):
         dt = params.dt
         velocity_half = state.velocity + 0.5 * dt * state.acceleration
-        position = shift(state.position, dt * velocity_half)
-        nbrs = nbrs.update(all_positions(position, params))
+        position = shift(state.position, dt * velocity_half,
+                         params.box if variable_box else None)
+        nbrs = update(position, nbrs, params)
         d = derivatives(position, velocity_half, state.density, state.mass, nbrs, params, dt)
         new_state = state.set(
             position=position,
@@ -314,5 +336,5 @@ def make_simulation(case: Case) -> Simulation:
         )
         return new_state, nbrs
 
-    return Simulation(neighbor_fn, all_positions, allocate, derivatives, init, step,
+    return Simulation(neighbor_fn, all_positions, allocate, update, derivatives, init, step,
                       displacement, shift)

@@ -122,7 +122,8 @@ def test_validate_shipped_configs(config, capsys):
     assert main(["validate", str(config)]) == 0
     captured = capsys.readouterr()
     assert captured.err == ""
-    assert captured.out.startswith(f"{config}: ok ({config.stem}, 2D, ")
+    geometry = tomllib.loads(config.read_text())["case"]["geometry"]
+    assert captured.out.startswith(f"{config}: ok ({geometry}, 2D, ")
 
 
 def test_validate_reports_a_build_time_override(capsys):

@@ -82,7 +82,9 @@ def test_validate_fills_defaults():
 def test_shipped_configs_validate(path):
     raw = tomllib.loads(path.read_text())
     cfg = validate(raw)
-    assert cfg["case"]["geometry"] == path.stem
+    for section, keys in raw.items():  # every given value survives validation
+        for name, value in keys.items():
+            assert cfg[section][name] == value, f"{section}.{name}"
 
 
 def test_unknown_section():

@@ -21,7 +21,7 @@ from .roughness import RoughnessLayout, RowList, roughness_particles, row_count,
 def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spacing=0.02,
             boundary_spacing=None, initial_velocity=0.0, expected_velocity=None,
             roughness: RoughnessLayout | RowList | None = None, model: Model,
-            options: PhysicsOptions, dtype=None) -> Case:
+            options: PhysicsOptions, dtype=None, variable_box: bool = False) -> Case:
     """A uniform-flow channel case.
 
     length: periodic length along x (m); breadth: width between side walls (3D, m);
@@ -31,7 +31,9 @@ def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spa
     x at t = 0 (m/s; set it near the expected uniform-flow velocity to shorten spin-up);
     expected_velocity: largest speed expected (m/s) for c0 and dt (default:
     max(u0, 2 sqrt(g H))); roughness: a layout or explicit rows on the bed (fluid
-    particles that would start inside a row's wall range r0 are left out).
+    particles that would start inside a row's wall range r0 are left out); variable_box:
+    let the periodic length change at call time (``Params.box``; ``sphks.calibration``
+    stretches the cell with the row spacing).
     """
     if not 0.0 < slope < 1.0:
         raise ValueError(f"slope must be in (0, 1), got {slope}")
@@ -67,10 +69,13 @@ def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spa
     boundary[:, 0] += 0.5 * ds  # align with the fluid columns (fluid x = (i + 1/2) h_f)
 
     n_rough = 0
+    layout_info = {}
     if roughness is not None:
         rows = roughness
         if isinstance(roughness, RoughnessLayout):
-            rows = rows_of(roughness, row_count(float(roughness.spacing), length))
+            n_rows = row_count(float(roughness.spacing), length)
+            rows = rows_of(roughness, n_rows)
+            layout_info = dict(layout=(float(roughness.elevation), float(roughness.spacing), n_rows))
         rough, rough_normals = roughness_particles(
             rows, bed_level=0.0, boundary_spacing=hc,
             breadth=None if dimension == 2 else breadth)
@@ -99,8 +104,8 @@ def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spa
         periodic_length=(length,) + (0.0,) * (dimension - 1), gravity=g,
         expected_velocity=u_expected, depth=depth,
         free_surface=np.r_[np.zeros(dimension - 1), surface], fluid_velocity=velocity,
-        dtype=dtype or _f32(),
+        dtype=dtype or _f32(), variable_box=variable_box,
         info=dict(geometry="channel", bed_level=0.0, slope=slope, length=length,
                   breadth=breadth if dimension == 3 else 0.0, depth=depth,
-                  n_roughness_particles=n_rough, free_surface_level=surface),
+                  n_roughness_particles=n_rough, free_surface_level=surface, **layout_info),
     )

@@ -130,6 +130,7 @@ def assemble_case(
     fluid_velocity: np.ndarray | None = None,
     dtype=jnp.float32,
     info: dict | None = None,
+    variable_box: bool = False,
 ) -> Case:
     """A ``Case`` from particles in physical coordinates (see module docstring).
 
@@ -140,6 +141,7 @@ def assemble_case(
     depth: a characteristic fluid depth (m), for c0.
     free_surface: a point on the still free surface, for the hydrostatic initial density
     (None: uniform rest density).
+    variable_box: read the periodic lengths from ``Params.box`` at call time (see ``Domain``).
     """
     dim = model.dimension
     fluid_position = np.asarray(fluid_position, float).reshape(-1, dim)
@@ -201,7 +203,7 @@ def assemble_case(
         filter_width=spacing,
         mixing_length_cap=(options.mixing_length_cap if options.mixing_length_cap is not None
                            else 0.09 * depth),
-        bed_level=offset[-1] + float((info or {}).get("bed_level", 0.0)), dt=dt,
+        bed_level=offset[-1] + float((info or {}).get("bed_level", 0.0)), dt=dt, box=box,
     )
     cast = lambda x: jnp.asarray(x, dtype=dtype)  # noqa: E731
     n = len(fluid_position)
@@ -214,7 +216,8 @@ def assemble_case(
     )
     meta = dict(info or {})
     meta.update(spacing=spacing, boundary_spacing=boundary_spacing, origin_offset=offset.tolist())
-    return Case(model=model, domain=Domain(tuple(float(b) for b in box), tuple(periodic)),
+    return Case(model=model, domain=Domain(tuple(float(b) for b in box), tuple(periodic),
+                                          variable_box),
                 cutoff=float(cutoff), skin=float(skin), params=params, state=state,
                 info=tuple(sorted((k, _freeze(v)) for k, v in meta.items())))
 

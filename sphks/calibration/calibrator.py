@@ -1,0 +1,362 @@
+"""The calibrator: target Manning n in, roughness layout (e, s) out.
+
+Each iterate is a steady uniform flow of the layout cell, warm-started from the previous
+iterate's steady state (the cell is restretched to the new spacing, the rows moved to the
+new elevation) and measured by ``SteadyRunner``. The optimiser is optax: plain gradient
+descent on the loss (1/2) r^2, r = ln(n / n_target), in parameters scaled to [0, 1] by
+their bounds, with the learning rate set every iteration to 1 / |dr/du|^2 (the
+Gauss-Newton step of a single residual, through ``optax.inject_hyperparams``), each
+component's step clipped (``optax.clip``) and the result projected onto the bounds
+(``optax.projections.projection_box``).
+
+The gradient dn/d(e, s) comes from one of:
+
+- ``"finite_difference"`` (default): central differences of the steady-state n at the
+  first iterate (each side warm-started and run to steady state), then Broyden's rank-one
+  secant update from every new iterate; the differences are redone when an update would
+  flip the gradient's sign or the step stalls.
+- ``"adjoint"``: the force-balance rule of ``calibration.gradient`` from checkpointed
+  reverse-mode windows started at the steady state (see docs/gradients.md for how well it
+  agrees with finite differences at this resolution).
+
+The loop stops when |n - n_target| / n_target < tolerance, or after ``max_iterations``;
+then an independent forward run from the reference cell's initial state confirms the
+final layout. A target outside what the bounds allow stops with ``TargetUnreachable``
+carrying the measured reachable range and the history.
+"""
+
+from __future__ import annotations
+
+import math
+import time as wallclock
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ..driver import Guards
+from ..geometry.roughness import RoughnessLayout
+from .cell import LayoutCell
+from .gradient import GradientEstimator
+from .settings import PARAMETERS, Settings
+from .steady import SteadyFlow, SteadyRunner
+
+
+class Iterate(NamedTuple):
+    """One iterate of the history (SI units; gradients in 1/m, NaN when not computed)."""
+
+    iteration: int
+    elevation: float
+    spacing: float
+    manning_n: float
+    relative_error: float
+    bulk_velocity: float
+    depth: float
+    energy_slope: float
+    steady: bool
+    dn_de: float
+    dn_ds: float
+    gradient_source: str
+    wall_seconds: float
+    simulated: float
+
+
+@dataclass
+class Result:
+    """What a calibration produced (see ``report.write_report``)."""
+
+    settings: Settings
+    history: list[Iterate]
+    layout: tuple[float, float]
+    achieved_n: float
+    converged: bool
+    status: str
+    confirmation: dict = field(default_factory=dict)
+    reachable: tuple[float, float] | None = None
+    flow: SteadyFlow | None = None
+    wall_seconds: float = 0.0
+
+    def as_dict(self) -> dict:
+        return dict(settings=asdict(self.settings), history=[it._asdict() for it in self.history],
+                    layout=dict(elevation=self.layout[0], spacing=self.layout[1]),
+                    achieved_n=self.achieved_n, converged=self.converged, status=self.status,
+                    confirmation=self.confirmation,
+                    reachable=None if self.reachable is None else list(self.reachable),
+                    wall_seconds=self.wall_seconds)
+
+
+class TargetUnreachable(RuntimeError):
+    """The target n lies outside the range the bounds allow; ``result`` keeps the history."""
+
+    def __init__(self, message: str, result: Result):
+        super().__init__(message)
+        self.result = result
+
+
+def check_settings(settings: Settings, cell: LayoutCell) -> None:
+    """Raise ValueError (naming the setting, value and what is allowed) for bad settings."""
+    info = dict(cell.case.info)
+    depth = float(info["depth"])
+    hc = float(info["boundary_spacing"])
+    e_lo, e_hi = settings.elevation_bounds
+    s_lo, s_hi = settings.spacing_bounds
+    if not settings.target_n > 0 or not math.isfinite(settings.target_n):
+        raise ValueError(f"calibration.target_n = {settings.target_n!r}: a positive number")
+    if not 0.0 <= e_lo < e_hi <= 0.5 * depth:
+        raise ValueError(f"calibration.elevation_bounds = [{e_lo:g}, {e_hi:g}]: need "
+                         f"0 <= low < high <= depth / 2 = {0.5 * depth:g} m")
+    if not 2.0 * hc <= s_lo < s_hi:
+        raise ValueError(f"calibration.spacing_bounds = [{s_lo:g}, {s_hi:g}]: need "
+                         f"2 h_c = {2 * hc:g} m <= low < high")
+    s0 = float(cell.reference.spacing)
+    if s_lo < 0.5 * s0 or s_hi > 2.0 * s0:
+        raise ValueError(f"calibration.spacing_bounds = [{s_lo:g}, {s_hi:g}]: the cell "
+                         f"stretches from the reference spacing {s0:g} m, within "
+                         f"[{0.5 * s0:g}, {2 * s0:g}] m")
+    e0 = float(cell.reference.elevation)
+    if not (e_lo <= e0 <= e_hi and s_lo <= s0 <= s_hi):
+        raise ValueError(f"the initial layout (e = {e0:g} m, s = {s0:g} m) lies outside the "
+                         "calibration bounds")
+    unknown = set(settings.optimise) - set(PARAMETERS)
+    if unknown or not settings.optimise:
+        raise ValueError(f"calibration.optimise = {list(settings.optimise)}: a non-empty list "
+                         f"of {list(PARAMETERS)}")
+    if settings.gradient not in ("finite_difference", "adjoint"):
+        raise ValueError(f"calibration.gradient = {settings.gradient!r}: 'finite_difference' "
+                         "or 'adjoint'")
+
+
+def _layout(values: dict, dtype) -> RoughnessLayout:
+    return RoughnessLayout(jnp.asarray(values["elevation"], dtype),
+                           jnp.asarray(values["spacing"], dtype))
+
+
+class Measured(NamedTuple):
+    """What an ``evaluate`` callback returns for a layout (SI units)."""
+
+    manning_n: float
+    bulk_velocity: float = math.nan
+    depth: float = math.nan
+    energy_slope: float = math.nan
+    steady: bool = True
+    simulated: float = 0.0
+
+
+class Outcome(NamedTuple):
+    """The optimiser's result: history, last layout, whether it converged and why."""
+
+    history: list
+    values: dict
+    converged: bool
+    status: str
+    reachable: tuple | None
+
+
+def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, initial: dict, *,
+             adjoint: Callable[[dict, float], dict] | None = None,
+             log: Callable[[str], None] = lambda line: None) -> Outcome:
+    """The optimisation loop over layouts ``{"elevation": e, "spacing": s}`` (m).
+
+    ``evaluate(values, purpose)`` measures the steady n of a layout; purpose is "iterate"
+    (the new iterate: the caller warm-starts later calls from it), "difference" (a
+    finite-difference side) or "corner" (a bound corner, for the reachable range); only
+    "iterate" calls move the warm start. ``adjoint(values, n)`` returns dn/dp when
+    ``settings.gradient == "adjoint"``. See the module docstring for the method.
+    """
+    names = settings.optimise
+    lo = {p: settings.bounds(p)[0] for p in PARAMETERS}
+    span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in PARAMETERS}
+    target = settings.target_n
+    # optax: Gauss-Newton-scaled gradient descent, per-component clipping, box projection.
+    optimiser = optax.chain(optax.inject_hyperparams(optax.sgd)(learning_rate=1.0),
+                            optax.clip(settings.max_step))
+    values = {p: float(initial[p]) for p in PARAMETERS}
+    u = {p: jnp.asarray((values[p] - lo[p]) / span[p]) for p in names}
+    opt_state = optimiser.init(u)
+    history: list[Iterate] = []
+    gradient = None      # dn/dp of the optimised parameters (1/m)
+    previous = None      # (values, n) of the previous iterate, for the secant update
+    for iteration in range(settings.max_iterations):
+        t0 = wallclock.perf_counter()
+        measured = evaluate(dict(values), "iterate")
+        n = measured.manning_n
+        error = (n - target) / target
+        converged = abs(error) < settings.tolerance
+        source = "none"
+        if not converged:
+            if settings.gradient == "adjoint":
+                gradient, source = adjoint(dict(values), n), "adjoint"
+            else:
+                gradient, source = _difference_gradient(
+                    evaluate, settings, names, values, n, previous, gradient, lo, span, log)
+        history.append(Iterate(
+            iteration=iteration, elevation=values["elevation"], spacing=values["spacing"],
+            manning_n=n, relative_error=error, bulk_velocity=measured.bulk_velocity,
+            depth=measured.depth, energy_slope=measured.energy_slope, steady=measured.steady,
+            dn_de=gradient.get("elevation", math.nan) if gradient else math.nan,
+            dn_ds=gradient.get("spacing", math.nan) if gradient else math.nan,
+            gradient_source=source, wall_seconds=wallclock.perf_counter() - t0,
+            simulated=measured.simulated))
+        log(_iterate_line(history[-1], target))
+        if converged:
+            return Outcome(history, values, True, f"converged: |n - target| / target = "
+                           f"{abs(error):.2%} < {settings.tolerance:.0%}", None)
+        previous = (dict(values), n)
+        # Gauss-Newton through optax: loss 1/2 r^2, r = ln(n / target), u in [0, 1].
+        r = math.log(n / target)
+        dr_du = {p: gradient[p] * span[p] / n for p in names}
+        norm2 = sum(v * v for v in dr_du.values())
+        if not norm2 > 0 or not math.isfinite(norm2):
+            return Outcome(history, values, False, "stopped: the gradient of n vanished", None)
+        opt_state[0].hyperparams["learning_rate"] = jnp.asarray(1.0 / norm2)
+        grads = {p: jnp.asarray(r * dr_du[p]) for p in names}
+        updates, opt_state = optimiser.update(grads, opt_state, u)
+        new_u = optax.projections.projection_box(
+            optax.apply_updates(u, updates), {p: 0.0 for p in names}, {p: 1.0 for p in names})
+        if max(abs(float(new_u[p] - u[p])) for p in names) < 1e-4:
+            # Stuck on the bounds with the target beyond them: measure the other extreme.
+            corner = _opposite_corner(values, names, gradient, r, lo, span)
+            log(f"  the target lies beyond the bounds; measuring the opposite corner "
+                f"e = {corner['elevation'] * 1e3:.3f} mm, s = {corner['spacing'] * 1e3:.3f} mm")
+            other = evaluate(corner, "corner").manning_n
+            reachable = (min(n, other), max(n, other))
+            return Outcome(history, values, False, "unreachable", reachable)
+        u = new_u
+        values.update({p: lo[p] + span[p] * float(u[p]) for p in names})
+    last = history[-1]
+    return Outcome(history, values, False, f"not converged after {settings.max_iterations} "
+                   f"iterations: n = {last.manning_n:.5g} ({last.relative_error:+.2%})", None)
+
+
+def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
+              log: Callable[[str], None] = lambda line: None, guards: Guards | None = None) -> Result:
+    """Calibrate ``cell``'s layout to ``settings.target_n`` (see module docstring).
+
+    ``slope``: the bed slope S (for n); ``log``: receives one line per event (progress);
+    ``guards``: the driver's run guards (``SimulationUnstable`` stops the calibration).
+    Raises ``TargetUnreachable`` (with the history) when the target is out of reach.
+    """
+    check_settings(settings, cell)
+    started = wallclock.perf_counter()
+    dtype = cell.case.dtype
+    runner = SteadyRunner(cell, slope=slope, steps_per_chunk=settings.steps_per_chunk,
+                          tolerance=settings.steady_tolerance,
+                          n_samples=settings.gradient_windows, guards=guards or Guards())
+    base = cell.case.params
+    max_jump = 0.2 * float(base.wall_range)
+
+    def move(values: dict, state, layout_from, nbrs):
+        """Carry ``state`` to the layout ``values``: the cell is restretched at once, the rows
+        are raised or lowered in steps of at most ``max_jump`` with one chunk after each, so
+        that a row never lands deep inside the fluid's wall range."""
+        layout = _layout(values, dtype)
+        e_from = float(layout_from.elevation)
+        stages = max(1, math.ceil(abs(values["elevation"] - e_from) / max_jump))
+        state = cell.restretch(state, layout_from, layout)
+        for k in range(1, stages):
+            stage = dict(values, elevation=e_from + (values["elevation"] - e_from) * k / stages)
+            state, nbrs = runner.relax(state, cell.params(_layout(stage, dtype), base), nbrs)
+        return state, layout, nbrs
+
+    def measure(values: dict, state, layout_from, nbrs, spin_up) -> tuple[SteadyFlow, object]:
+        state, layout, nbrs = move(values, state, layout_from, nbrs)
+        flow = runner.measure(state, cell.params(layout, base), nbrs, spin_up=spin_up,
+                              average=settings.average)
+        return flow, layout
+
+    current = {"flow": None, "layout": cell.reference}
+
+    def evaluate(values: dict, purpose: str) -> Measured:
+        flow = current["flow"]
+        if flow is None:
+            new, layout = measure(values, cell.case.state, cell.reference, None,
+                                  settings.initial_spin_up)
+        else:
+            new, layout = measure(values, flow.state, current["layout"], flow.nbrs,
+                                  settings.spin_up)
+        if purpose == "iterate":
+            current.update(flow=new, layout=layout)
+        return Measured(new.manning_n, new.bulk_velocity, new.depth, new.energy_slope,
+                        new.steady, new.simulated)
+
+    adjoint = None
+    if settings.gradient == "adjoint":
+        estimator = GradientEstimator(runner.sim, cell, window_steps=settings.window_steps,
+                                      checkpoint_steps=settings.checkpoint_steps)
+
+        def adjoint(values: dict, n: float) -> dict:
+            flow, layout = current["flow"], current["layout"]
+            g = estimator(flow.samples, layout, cell.params(layout, base), n)
+            return {"elevation": g.dn_de, "spacing": g.dn_ds}
+
+    initial = {"elevation": float(cell.reference.elevation),
+               "spacing": float(cell.reference.spacing)}
+    outcome = optimise(evaluate, settings, initial, adjoint=adjoint, log=log)
+    last = outcome.history[-1]
+    result = Result(settings, outcome.history, (last.elevation, last.spacing), last.manning_n,
+                    outcome.converged, outcome.status, reachable=outcome.reachable,
+                    flow=current["flow"])
+    if outcome.reachable is not None:
+        result.wall_seconds = wallclock.perf_counter() - started
+        raise TargetUnreachable(
+            f"target n = {settings.target_n:g} is not reachable within the bounds: the layouts "
+            f"allowed give n from {outcome.reachable[0]:.4g} to {outcome.reachable[1]:.4g} "
+            "(measured at the bounds' corners)", result)
+    log("confirming with an independent forward run from the initial state ...")
+    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing},
+                         cell.case.state, cell.reference, None, settings.confirm_spin_up)
+    result.confirmation = dict(confirm.summary(), relative_error=(
+        confirm.manning_n - settings.target_n) / settings.target_n)
+    result.wall_seconds = wallclock.perf_counter() - started
+    log(f"confirmation: n = {confirm.manning_n:.5g} ({result.confirmation['relative_error']:+.2%}"
+        f" from the target), V = {confirm.bulk_velocity:.4g} m/s, steady = {confirm.steady}")
+    return result
+
+
+def _difference_gradient(evaluate, settings, names, values, n, previous, gradient, lo, span,
+                         log):
+    """dn/dp: Broyden's secant update of the last gradient, or central differences."""
+    if gradient is not None and previous is not None:
+        step = {p: values[p] - previous[0][p] for p in names}
+        size2 = sum(v * v for v in step.values())
+        if size2 > 0:
+            mismatch = (n - previous[1]) - sum(gradient[p] * step[p] for p in names)
+            updated = {p: gradient[p] + mismatch * step[p] / size2 for p in names}
+            if all(np.sign(updated[p]) == np.sign(gradient[p]) for p in names):
+                return updated, "secant"
+    g = {}
+    for p in names:
+        delta = settings.fd_step * span[p]
+        hi_value = min(values[p] + delta, lo[p] + span[p])
+        lo_value = max(values[p] - delta, lo[p])
+        sides = [evaluate(dict(values, **{p: v}), "difference").manning_n
+                 for v in (lo_value, hi_value)]
+        g[p] = (sides[1] - sides[0]) / (hi_value - lo_value)
+        log(f"  finite difference in {p}: n({lo_value:.4g}) = {sides[0]:.5g}, "
+            f"n({hi_value:.4g}) = {sides[1]:.5g} -> dn/d{p[0]} = {g[p]:.4g} per m")
+    return g, "finite_difference"
+
+
+def _opposite_corner(values, names, gradient, r, lo, span) -> dict:
+    """The bound corner at the other end of the reachable range: each optimised parameter
+    moved to the bound that changes n against the current residual's sign (by the
+    gradient's sign)."""
+    corner = dict(values)
+    for p in names:
+        towards_higher_n = lo[p] + span[p] if gradient[p] > 0 else lo[p]
+        towards_lower_n = lo[p] if gradient[p] > 0 else lo[p] + span[p]
+        corner[p] = towards_higher_n if r > 0 else towards_lower_n
+    return corner
+
+
+def _iterate_line(it: Iterate, target: float) -> str:
+    parts = [f"dn/d{p} = {v:.3g}/m" for p, v in (("e", it.dn_de), ("s", it.dn_ds))
+             if not math.isnan(v)]
+    grad = f"  {'  '.join(parts)} ({it.gradient_source})" if parts else ""
+    return (f"iter {it.iteration:2d}  e = {it.elevation * 1e3:7.3f} mm  s = {it.spacing * 1e3:7.3f}"
+            f" mm  n = {it.manning_n:.5f} (target {target:.5f}, {it.relative_error:+.2%})  "
+            f"V = {it.bulk_velocity:.3f} m/s{'' if it.steady else ' (drifting)'}{grad}  "
+            f"[{it.wall_seconds:.0f} s]")

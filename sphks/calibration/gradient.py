@@ -1,0 +1,172 @@
+"""Gradients of the steady-state Manning n: windowed adjoints and the force-balance (implicit) rule.
+
+Back-propagating through a whole spin-up is hopeless (hundreds of thousands of steps of
+chaotic particle dynamics: the memory grows with the run and the sensitivities explode).
+sphks differentiates short **windows** started from the steady state instead, and turns
+them into the steady-state gradient with the force balance (SPEC section 4).
+
+In uniform flow the walls' mean drag per unit channel length, f, balances the weight's
+component along the flow, which does not depend on the layout (the cell's fluid mass per
+unit length is fixed). With f = f(theta, V) at steady state, the implicit-function rule
+gives dV/dtheta = -(df/dtheta) / (df/dV), and since n = R^(2/3) S^(1/2) / V,
+
+    dn/dtheta = n (df/dtheta) / (df/dlambda),
+
+where lambda scales the window's initial velocities by (1 + lambda) (so df/dlambda =
+V df/dV). Both partial derivatives come from one reverse pass through the window:
+``bed_drag`` maps controls (e, s, D, lambda) to the window's mean drag f (N/m; per unit
+width in 2D), from the wall impulse, exact for the leapfrog. The window is a scan of
+``jax.checkpoint``-ed chunks: the reverse pass stores the state once per chunk and
+recomputes inside a chunk, so its memory grows with K / c + c for K steps in chunks of c,
+not with K. Several windows started from different steady states are averaged (ratio of
+the means) to beat the turbulence's noise.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jax_md import dataclasses
+
+from ..case import Params, State
+from ..geometry.roughness import RoughnessLayout
+from ..step import Simulation
+from .cell import LayoutCell
+
+
+@dataclasses.dataclass
+class Controls:
+    """The differentiable inputs of a window: row elevation e (m), row spacing s (m),
+    Lennard-Jones strength D (m^2/s^2) and the initial-velocity scale lambda (1)."""
+
+    elevation: jax.Array
+    spacing: jax.Array
+    wall_strength: jax.Array
+    velocity_scale: jax.Array
+
+    @property
+    def layout(self) -> RoughnessLayout:
+        return RoughnessLayout(self.elevation, self.spacing)
+
+
+def controls_at(layout: RoughnessLayout, params: Params) -> Controls:
+    """Controls at ``layout`` with the case's D and lambda = 0."""
+    dtype = params.box.dtype
+    return Controls(jnp.asarray(layout.elevation, dtype), jnp.asarray(layout.spacing, dtype),
+                    jnp.asarray(params.wall_strength, dtype), jnp.zeros((), dtype))
+
+
+def checkpointed_advance(sim: Simulation, n_steps: int, checkpoint_steps: int):
+    """(state, nbrs, params) -> (state, nbrs) over ``n_steps`` steps, rematerialised per chunk.
+
+    ``n_steps`` must be a multiple of ``checkpoint_steps``. Reverse-mode memory: one state
+    per chunk plus one chunk's steps.
+    """
+    if n_steps % checkpoint_steps:
+        raise ValueError(f"window of {n_steps} steps is not a multiple of the checkpoint "
+                         f"interval {checkpoint_steps}")
+
+    def advance(state, nbrs, params):
+        @jax.checkpoint
+        def chunk(carry):
+            def body(c, _):
+                return sim.step(*c, params), None
+
+            carry, _ = lax.scan(body, carry, None, length=checkpoint_steps)
+            return carry
+
+        def outer(carry, _):
+            return chunk(carry), None
+
+        (state, nbrs), _ = lax.scan(outer, (state, nbrs), None,
+                                    length=n_steps // checkpoint_steps)
+        return state, nbrs
+
+    return advance
+
+
+def bed_drag_fn(sim: Simulation, cell: LayoutCell, n_steps: int, checkpoint_steps: int):
+    """f(controls, state0, layout0, nbrs, base) -> (mean wall drag per unit length, N/m; nbrs).
+
+    ``state0`` is a state of the cell at layout ``layout0``; it is carried to the
+    controls' layout (stretch), its velocities scaled by (1 + lambda), its derivatives
+    recomputed, and advanced ``n_steps``. ``base`` supplies the other parameters.
+    """
+    advance = checkpointed_advance(sim, n_steps, checkpoint_steps)
+
+    def bed_drag(controls: Controls, state0: State, layout0: RoughnessLayout, nbrs,
+                 base: Params):
+        params = cell.params(controls.layout, base).set(wall_strength=controls.wall_strength)
+        state = cell.restretch(state0, layout0, controls.layout)
+        state = state.set(velocity=state.velocity * (1.0 + controls.velocity_scale))
+        state = sim.init(state, nbrs, params)
+        start = state.wall_impulse[0]
+        state, nbrs = advance(state, nbrs, params)
+        duration = n_steps * params.dt
+        drag = -(state.wall_impulse[0] - start) / (duration * params.box[0])
+        return drag, nbrs
+
+    return bed_drag
+
+
+class SteadyGradient(NamedTuple):
+    """dn/d(e, s, D) at steady state from the force balance, with the window statistics.
+
+    dn_de (1/m), dn_ds (1/m), dn_dD (s^2/m^2). drag: mean window drag f (N/m).
+    ddrag: the mean of df/d(controls) over the windows (a ``Controls``). spread: the
+    standard error of the mean of each partial derivative, same layout.
+    """
+
+    dn_de: float
+    dn_ds: float
+    dn_dD: float
+    drag: float
+    ddrag: Controls
+    spread: Controls
+    n_windows: int
+    window_steps: int
+
+
+class GradientEstimator:
+    """Compiles the windowed value-and-gradient once; ``__call__`` averages it over samples."""
+
+    def __init__(self, sim: Simulation, cell: LayoutCell, *, window_steps: int = 200,
+                 checkpoint_steps: int = 20):
+        self.sim, self.cell = sim, cell
+        self.window_steps, self.checkpoint_steps = window_steps, checkpoint_steps
+        drag = bed_drag_fn(sim, cell, window_steps, checkpoint_steps)
+        self.value_and_grad = jax.jit(jax.value_and_grad(drag, has_aux=True))
+
+    def window(self, controls, state, layout, nbrs, base):
+        """(f, df/dcontrols) of one window; reallocates the list if the window overflowed."""
+        for _ in range(4):
+            (drag, out), grads = self.value_and_grad(controls, state, layout, nbrs, base)
+            if not bool(out.did_buffer_overflow):
+                return float(drag), grads
+            nbrs = self.sim.allocate(state, self.cell.params(layout, base),
+                                     extra_capacity=max(nbrs.max_occupancy // 2, 1))
+        raise RuntimeError("the neighbour list keeps overflowing inside a gradient window")
+
+    def __call__(self, samples, layout: RoughnessLayout, base: Params,
+                 manning: float) -> SteadyGradient:
+        """The steady-state gradient of Manning n from windows started at ``samples``."""
+        controls = controls_at(layout, base)
+        drags, grads = [], []
+        for state, nbrs in samples:
+            f, g = self.window(controls, state, layout, nbrs, base)
+            drags.append(f)
+            grads.append(g)
+        stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *grads)
+        mean = jax.tree_util.tree_map(lambda x: float(jnp.mean(x)), stacked)
+        count = len(samples)
+        sem = jax.tree_util.tree_map(
+            lambda x: float(jnp.std(x, ddof=1) / jnp.sqrt(count)) if count > 1 else float("nan"),
+            stacked)
+        scale = manning / mean.velocity_scale
+        return SteadyGradient(
+            dn_de=scale * mean.elevation, dn_ds=scale * mean.spacing,
+            dn_dD=scale * mean.wall_strength, drag=float(sum(drags) / count), ddrag=mean,
+            spread=sem, n_windows=count, window_steps=self.window_steps)

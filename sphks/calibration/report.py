@@ -1,0 +1,174 @@
+"""A calibration's report: HDF5, JSON, markdown and the convergence plot, written atomically.
+
+``STEM.h5``:
+    attrs: target_n, achieved_n, converged, status, elevation, spacing (m), wall_seconds,
+           confirmed_n, confirmation_error, reachable_low/high (if unreachable),
+           settings (JSON), config (TOML text), versions (JSON)
+    /history/<field>      one dataset per ``Iterate`` field, one entry per iterate
+    /confirmation         attrs: the independent forward run's measurements
+    /final/state          the last iterate's steady state (``io.save_pytree``)
+``STEM.json`` (the same numbers), ``STEM.md`` (a table a person reads),
+``STEM_convergence.png`` (n against iteration with the target band, and e, s).
+Each file is written to ``NAME.partial`` and renamed, so a failed write leaves nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+
+from .calibrator import Iterate, Result
+
+
+def _stem(output: str) -> str:
+    return output[:-3] if output.endswith(".h5") else output
+
+
+def _atomic(path: str, write) -> None:
+    partial = path + ".partial"
+    try:
+        write(partial)
+        os.replace(partial, path)
+    finally:
+        if os.path.exists(partial):
+            os.remove(partial)
+
+
+def _write_text(text: str):
+    def write(path):
+        with open(path, "w") as f:
+            f.write(text)
+
+    return write
+
+
+def _clean(value):
+    """JSON-safe: NaN -> None, numpy scalars -> Python."""
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return None if not math.isfinite(float(value)) else float(value)
+    if isinstance(value, (np.integer, np.bool_)):
+        return value.item()
+    return value
+
+
+def markdown(result: Result) -> str:
+    """The report as markdown."""
+    s = result.settings
+    lines = [
+        "# Roughness calibration", "",
+        f"Status: **{result.status}**", "",
+        "| quantity | value |", "|---|---|",
+        f"| target n | {s.target_n:.5f} |",
+        f"| achieved n (last iterate) | {result.achieved_n:.5f} |",
+        f"| row elevation e | {result.layout[0] * 1e3:.3f} mm |",
+        f"| row spacing s | {result.layout[1] * 1e3:.3f} mm |",
+        f"| iterations | {len(result.history)} |",
+        f"| wall time | {result.wall_seconds:.0f} s |",
+    ]
+    if result.confirmation:
+        c = result.confirmation
+        lines += [
+            f"| confirmed n (independent run from scratch) | {c['manning_n']:.5f} "
+            f"({c['relative_error']:+.2%} from the target) |",
+            f"| confirmation V, H, S_f | {c['bulk_velocity']:.4f} m/s, {c['depth']:.4f} m, "
+            f"{c['energy_slope']:.5f} |",
+            f"| confirmation steady | {c['steady']} (V drift {c['velocity_drift']:.2%}) |",
+        ]
+    if result.reachable is not None:
+        lines.append(f"| reachable n within the bounds | {result.reachable[0]:.5f} .. "
+                     f"{result.reachable[1]:.5f} |")
+    lines += ["", f"Bounds: e in [{s.elevation_bounds[0] * 1e3:g}, {s.elevation_bounds[1] * 1e3:g}]"
+              f" mm, s in [{s.spacing_bounds[0] * 1e3:g}, {s.spacing_bounds[1] * 1e3:g}] mm; "
+              f"optimised: {', '.join(s.optimise)}; gradient: {s.gradient}; tolerance "
+              f"{s.tolerance:.0%}.", "", "## History", "",
+              "| iter | e (mm) | s (mm) | n | error | V (m/s) | H (m) | S_f | steady | dn/de (1/m) "
+              "| dn/ds (1/m) | gradient | wall (s) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for it in result.history:
+        lines.append(
+            f"| {it.iteration} | {it.elevation * 1e3:.3f} | {it.spacing * 1e3:.3f} | "
+            f"{it.manning_n:.5f} | {it.relative_error:+.2%} | {it.bulk_velocity:.4f} | "
+            f"{it.depth:.4f} | {it.energy_slope:.5f} | {it.steady} | {it.dn_de:.4g} | "
+            f"{it.dn_ds:.4g} | {it.gradient_source} | {it.wall_seconds:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_convergence(result: Result, path: str) -> None:
+    """n per iteration with the target and its tolerance band; e and s on a second panel."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    it = np.array([h.iteration for h in result.history])
+    n = np.array([h.manning_n for h in result.history])
+    target, tol = result.settings.target_n, result.settings.tolerance
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 6), sharex=True)
+    ax1.axhspan(target * (1 - tol), target * (1 + tol), color="tab:green", alpha=0.2,
+                label=f"target ± {tol:.0%}")
+    ax1.axhline(target, color="tab:green", lw=1)
+    ax1.plot(it, n, "o-", color="k", label="iterate (warm-started steady flow)")
+    if result.confirmation:
+        ax1.plot([it[-1]], [result.confirmation["manning_n"]], "s", color="tab:red",
+                 label="independent confirmation run")
+    ax1.set_ylabel("Manning n (s/m$^{1/3}$)")
+    ax1.legend(fontsize=8)
+    ax1.set_title("Roughness calibration")
+    ax2.plot(it, [h.elevation * 1e3 for h in result.history], "o-", label="row elevation e")
+    ax2.plot(it, [h.spacing * 1e3 for h in result.history], "s-", label="row spacing s")
+    ax2.set_xlabel("iteration")
+    ax2.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax2.set_ylabel("layout (mm)")
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, format="png", dpi=120)
+    plt.close(fig)
+
+
+def write_report(result: Result, output: str, *, config_text: str = "",
+                 versions: dict | None = None) -> list[str]:
+    """Write the report files for ``output`` (``STEM.h5`` etc.); returns their paths."""
+    import h5py
+
+    from ..io import save_pytree
+
+    stem = _stem(output)
+    data = _clean(result.as_dict())
+    paths = [stem + ".h5", stem + ".json", stem + ".md", stem + "_convergence.png"]
+
+    def write_h5(path):
+        with h5py.File(path, "w") as f:
+            f.attrs.update(target_n=result.settings.target_n, achieved_n=result.achieved_n,
+                           converged=result.converged, status=result.status,
+                           elevation=result.layout[0], spacing=result.layout[1],
+                           wall_seconds=result.wall_seconds,
+                           settings=json.dumps(data["settings"]), config=config_text,
+                           versions=json.dumps(versions or {}))
+            if result.reachable is not None:
+                f.attrs.update(reachable_low=result.reachable[0],
+                               reachable_high=result.reachable[1])
+            if result.confirmation:
+                f.attrs.update(confirmed_n=result.confirmation["manning_n"],
+                               confirmation_error=result.confirmation["relative_error"])
+                f.create_group("confirmation").attrs.update(result.confirmation)
+            history = f.create_group("history")
+            for name in Iterate._fields:
+                values = [getattr(h, name) for h in result.history]
+                history[name] = np.asarray(values, dtype="S" if name == "gradient_source" else None)
+            if result.flow is not None:
+                final = f.create_group("final")
+                save_pytree(final.create_group("state"), result.flow.state)
+
+    _atomic(paths[0], write_h5)
+    _atomic(paths[1], _write_text(json.dumps(data, indent=2) + "\n"))
+    _atomic(paths[2], _write_text(markdown(result)))
+    _atomic(paths[3], lambda p: plot_convergence(result, p))
+    return paths

@@ -1,0 +1,50 @@
+"""Calibration settings: plain data, importable without JAX (the config layer reads the
+defaults from here)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+PARAMETERS = ("elevation", "spacing")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How a calibration runs (SI units).
+
+    target_n: the Manning n to reach. elevation_bounds, spacing_bounds: (low, high), m.
+    optimise: which of ("elevation", "spacing") move. tolerance: relative |n - target|.
+    max_iterations: iterates (steady flows) at most, the first included.
+    initial_spin_up: spin-up of the first iterate from the cell's initial state, s.
+    spin_up: spin-up after each layout change (warm start), s. average: averaging window
+    of each iterate, s (extended up to 3 times while the flow drifts).
+    confirm_spin_up: spin-up of the independent confirmation run from scratch, s.
+    gradient: "finite_difference" or "adjoint". fd_step: central-difference step as a
+    fraction of each bound range. window_steps, checkpoint_steps, gradient_windows: the
+    adjoint's reverse-mode windows (steps, steps per checkpoint, windows averaged).
+    max_step: largest move per iteration as a fraction of each bound range.
+    steady_tolerance: drift tolerance of the steady-state test. steps_per_chunk: steps
+    between host samples.
+    """
+
+    target_n: float
+    elevation_bounds: tuple[float, float]
+    spacing_bounds: tuple[float, float]
+    optimise: tuple[str, ...] = PARAMETERS
+    tolerance: float = 0.01
+    max_iterations: int = 10
+    initial_spin_up: float = 3.0
+    spin_up: float = 1.5
+    average: float = 1.5
+    confirm_spin_up: float = 5.0
+    gradient: str = "finite_difference"
+    fd_step: float = 0.15
+    window_steps: int = 200
+    checkpoint_steps: int = 20
+    gradient_windows: int = 4
+    max_step: float = 0.35
+    steady_tolerance: float = 0.02
+    steps_per_chunk: int = 250
+
+    def bounds(self, name: str) -> tuple[float, float]:
+        return self.elevation_bounds if name == "elevation" else self.spacing_bounds

@@ -1,0 +1,178 @@
+"""Run a layout cell to uniform flow and measure it: V, H, tau_b, S_f and Manning n.
+
+The forward half of the calibrator. ``SteadyRunner`` compiles one chunk of steps once and
+reuses it for every layout (the layout enters through traced ``Params``), runs a spin-up,
+then averages over a window, extending the window while the bulk velocity or the kinetic
+energy still drift (``analysis.channel_run.steady_state``), and keeps a few (state,
+neighbour list) pairs from the window as starting points of the gradient windows.
+"""
+
+from __future__ import annotations
+
+import math
+import time as wallclock
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..analysis.channel_run import free_surface_level, steady_state
+from ..analysis.hydraulics import manning_n
+from ..case import Params, State
+from ..driver import Guards, advance_fn, run
+from ..step import make_simulation
+from .cell import LayoutCell
+
+
+class SteadyFlow(NamedTuple):
+    """A measured uniform flow (SI units; 2D quantities per unit width).
+
+    manning_n: n = R^(2/3) S^(1/2) / V. bulk_velocity: V, m/s, mean over the window.
+    depth: H, m, mean free-surface height above the bed. hydraulic_radius: R, m.
+    bed_shear: the walls' mean drag per unit wetted area, Pa (from the wall impulse).
+    energy_slope: S_f = tau_b / (rho g R), to compare with the bed slope.
+    velocity_drift, energy_drift: relative drifts over the window; steady: both below the
+    tolerance. window: averaging time, s; simulated: simulated time of this call, s.
+    state, nbrs: the last state and its list. samples: (state, nbrs) pairs spread over the
+    window (the gradient windows start there).
+    """
+
+    manning_n: float
+    bulk_velocity: float
+    depth: float
+    hydraulic_radius: float
+    bed_shear: float
+    energy_slope: float
+    velocity_drift: float
+    energy_drift: float
+    steady: bool
+    window: float
+    simulated: float
+    state: State
+    nbrs: object
+    samples: tuple
+
+    def summary(self) -> dict:
+        """The scalar fields, for reports."""
+        return {k: (bool(v) if k == "steady" else float(v)) for k, v in self._asdict().items()
+                if k not in ("state", "nbrs", "samples")}
+
+
+def bulk_velocity(state: State) -> jax.Array:
+    """Mass-weighted mean streamwise velocity, m/s."""
+    return jnp.sum(state.mass * state.velocity[:, 0]) / jnp.sum(state.mass)
+
+
+class SteadyRunner:
+    """Runs ``cell`` to steady uniform flow for any layout, compiling once.
+
+    slope: bed slope S (for n). steps_per_chunk: steps between host samples.
+    tolerance: steady-state drift tolerance. n_samples: (state, nbrs) pairs kept.
+    max_extensions: how many times the averaging window may be extended while drifting.
+    """
+
+    def __init__(self, cell: LayoutCell, *, slope: float, steps_per_chunk: int = 250,
+                 tolerance: float = 0.02, n_samples: int = 4, max_extensions: int = 3,
+                 guards: Guards = Guards()):
+        self.cell, self.slope = cell, slope
+        self.sim = make_simulation(cell.case)
+        self.steps_per_chunk = steps_per_chunk
+        self.tolerance, self.n_samples, self.max_extensions = tolerance, n_samples, max_extensions
+        self.guards = guards
+        self.advance = jax.jit(advance_fn(self.sim, steps_per_chunk))
+        self.init = jax.jit(self.sim.init)
+        self.dt = float(cell.case.params.dt)
+        info = dict(cell.case.info)
+        self.spacing = float(info["spacing"])
+        self.breadth = float(info.get("breadth", 0.0)) or None
+
+    def chunks(self, seconds: float) -> int:
+        return max(1, math.ceil(seconds / (self.dt * self.steps_per_chunk)))
+
+    def start(self, state: State, params: Params, nbrs=None):
+        """(state with derivatives at ``params``, a list for it)."""
+        if nbrs is None:
+            nbrs = self.sim.allocate(state, params)
+        else:
+            nbrs = self.sim.update(state.position, nbrs, params)
+            if bool(nbrs.did_buffer_overflow):
+                nbrs = self.sim.allocate(state, params)
+        return self.init(state, nbrs, params), nbrs
+
+    def relax(self, state: State, params: Params, nbrs=None, chunks: int = 1):
+        """(state, nbrs) after ``chunks`` chunks at ``params`` (no measurement)."""
+        state, nbrs = self.start(state, params, nbrs)
+        state, nbrs, _ = run(self.cell.case, chunks, self.steps_per_chunk, state=state,
+                             params=params, nbrs=nbrs, sim=self.sim, advance=self.advance,
+                             guards=self.guards)
+        return state, nbrs
+
+    def measure(self, state: State, params: Params, nbrs=None, *, spin_up: float,
+                average: float, on_chunk: Callable | None = None) -> SteadyFlow:
+        """Spin up for ``spin_up`` s, then average over ``average`` s (extended while drifting)."""
+        state, nbrs = self.start(state, params, nbrs)
+        started_at = float(state.time)
+        if spin_up > 0:
+            state, nbrs, _ = run(self.cell.case, self.chunks(spin_up), self.steps_per_chunk,
+                                 state=state, params=params, nbrs=nbrs, sim=self.sim,
+                                 advance=self.advance, guards=self.guards, on_chunk=on_chunk)
+        n_avg = self.chunks(average)
+        times, velocity, energy, impulse, keep = [], [], [], [], []
+
+        def record(report):
+            s = report.state
+            times.append(float(s.time))
+            velocity.append(float(bulk_velocity(s)))
+            energy.append(float(0.5 * jnp.sum(s.mass[:, None] * s.velocity**2)))
+            impulse.append(np.asarray(s.wall_impulse))
+            keep.append((s, report.nbrs))
+            if on_chunk is not None:
+                on_chunk(report)
+
+        record(_Report(state, nbrs))
+        extensions = 0
+        while True:
+            state, nbrs, _ = run(self.cell.case, n_avg, self.steps_per_chunk, state=state,
+                                 params=params, nbrs=nbrs, sim=self.sim, advance=self.advance,
+                                 guards=self.guards, on_chunk=record)
+            window = slice(len(times) - n_avg - 1, None)
+            drift = steady_state(np.asarray(times[window]), np.asarray(velocity[window]),
+                                 np.asarray(energy[window]), self.tolerance)
+            if drift.steady or extensions >= self.max_extensions:
+                break
+            extensions += 1
+        t = np.asarray(times[window])
+        v = float(np.mean(velocity[window]))
+        j = np.asarray(impulse[window])
+        length = float(params.box[0])
+        positions = np.stack([np.asarray(s.position) for s, _ in keep[window]])
+        positions = positions - np.eye(positions.shape[-1])[-1] * self.cell.bed_level
+        depth = free_surface_level(positions, self.spacing, length)
+        radius = depth if self.breadth is None else self.breadth * depth / (self.breadth + 2 * depth)
+        wetted = 1.0 if self.breadth is None else self.breadth + 2 * depth
+        shear = float(-(j[-1, 0] - j[0, 0]) / (t[-1] - t[0]) / (length * wetted))
+        rho0 = float(params.rest_density)
+        gravity = float(jnp.linalg.norm(params.gravity))
+        picks = np.linspace(0, len(t) - 2, self.n_samples).round().astype(int)
+        samples = tuple(keep[window][i] for i in picks)
+        return SteadyFlow(
+            manning_n=float(manning_n(radius, self.slope, v)), bulk_velocity=v, depth=depth,
+            hydraulic_radius=radius, bed_shear=shear,
+            energy_slope=shear / (rho0 * gravity * radius),
+            velocity_drift=drift.velocity_drift, energy_drift=drift.energy_drift,
+            steady=drift.steady, window=float(t[-1] - t[0]),
+            simulated=float(state.time) - started_at, state=state, nbrs=nbrs, samples=samples)
+
+
+class _Report(NamedTuple):
+    state: State
+    nbrs: object
+
+
+def timed(fn, *args, **kwargs):
+    """(fn(*args, **kwargs), wall seconds)."""
+    started = wallclock.perf_counter()
+    out = fn(*args, **kwargs)
+    return out, wallclock.perf_counter() - started

@@ -1,0 +1,70 @@
+"""``sphks calibrate``: bad settings exit 2 with one line and no files; an unreachable target
+exits 4 with the measured reachable range and keeps the history (a short end-to-end run)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import pytest
+
+from sphks.cli import EXIT_CONFIG, EXIT_UNREACHABLE, QUICK_CONFIG, main
+
+SHORT = ["--set", "calibration.initial_spin_up=0.1", "--set", "calibration.spin_up=0.05",
+         "--set", "calibration.average=0.07", "--set", "calibration.confirm_spin_up=0.1",
+         "--set", "run.steps_per_chunk=100", "--set", "calibration.max_step=1.0"]
+
+
+def test_quick_config_is_a_calibration(capsys):
+    assert Path(QUICK_CONFIG).is_file()
+    assert main(["validate", QUICK_CONFIG]) == 0
+    assert "ok (channel, 2D" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("override,key", [
+    ("calibration.elevation_bounds=[0.01, 0.005]", "calibration.elevation_bounds"),
+    ("calibration.elevation_bounds=[0.0, 0.004]", "calibration.elevation_bounds"),  # e0 outside
+    ("calibration.spacing_bounds=[0.005, 0.05]", "calibration.spacing_bounds"),
+    ("calibration.target_n=-0.01", "calibration.target_n"),
+    ("calibration.gradient=\"newton\"", "calibration.gradient"),
+    ("calibration.optimise=[\"height\"]", "calibration.optimise"),
+    ("calibration.checkpoint_steps=7", "calibration.checkpoint_steps"),
+    ("geometry.roughness=\"none\"", "geometry.roughness"),
+])
+def test_bad_calibration_settings_exit_2(tmp_path, override, key):
+    out = tmp_path / "cal.h5"
+    proc = subprocess.run([sys.executable, "-m", "sphks.cli", "calibrate", QUICK_CONFIG,
+                           "--set", override, "-o", str(out)],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == EXIT_CONFIG, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.startswith(f"sphks: config error: {key}"), proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unreachable_target_exits_4_and_keeps_the_history(tmp_path, capsys):
+    out = tmp_path / "cal.h5"
+    code = main(["calibrate", QUICK_CONFIG, "--target-n", "0.5", "-o", str(out), "--quiet",
+                 "--set", "calibration.optimise=[\"elevation\"]", *SHORT])
+    err = capsys.readouterr().err
+    assert code == EXIT_UNREACHABLE, err
+    assert "not reachable" in err and "n from" in err
+    report = json.loads((tmp_path / "cal.json").read_text())
+    assert report["status"] == "unreachable"
+    low, high = report["reachable"]
+    assert 0 < low < high < 0.5
+    history = report["history"]
+    assert len(history) >= 2
+    # the optimiser stopped on a bound (with these short windows the measured slope of
+    # n(e) is noise-dominated, so which bound is not asserted) and measured the other one
+    assert min(abs(history[-1]["elevation"] - b) for b in (0.0, 0.012)) < 1e-9
+    assert low <= history[-1]["manning_n"] <= high
+    with h5py.File(out) as f:
+        assert f.attrs["status"] == "unreachable"
+        assert f.attrs["reachable_high"] == pytest.approx(high)
+        assert len(f["history/manning_n"]) == len(history)
+    assert (tmp_path / "cal.md").read_text().startswith("# Roughness calibration")
+    assert (tmp_path / "cal_convergence.png").stat().st_size > 1000
+    assert not list(tmp_path.glob("*.partial"))

@@ -1,0 +1,96 @@
+"""The calibration loop on analytic resistance laws: convergence, bounds, unreachable targets.
+
+``optimise`` only sees an ``evaluate(values, purpose)`` callback, so a known n(e, s) stands
+in for the steady SPH flow: the loop must reach the target within the tolerance, stay
+inside the bounds, and report an unreachable target with the range the bounds allow.
+"""
+
+import math
+
+import pytest
+
+from sphks.calibration import Measured, Settings, optimise
+
+E_BOUNDS, S_BOUNDS = (0.0, 0.012), (0.03, 0.06)
+
+
+def law(values):
+    """A smooth, nonlinear resistance law: rises with e (saturating), falls with s."""
+    e, s = values["elevation"], values["spacing"]
+    return 0.022 + 0.02 * (1 - math.exp(-e / 0.006)) * (0.04 / s) ** 0.5
+
+
+class Recorder:
+    def __init__(self, fn=law):
+        self.fn, self.calls = fn, []
+
+    def __call__(self, values, purpose):
+        self.calls.append((dict(values), purpose))
+        return Measured(self.fn(values))
+
+
+def settings(**kw):
+    return Settings(target_n=kw.pop("target_n", 0.030), elevation_bounds=E_BOUNDS,
+                    spacing_bounds=S_BOUNDS, **kw)
+
+
+@pytest.mark.parametrize("target", [0.026, 0.030, 0.034])
+def test_reaches_the_target_within_tolerance_and_bounds(target):
+    evaluate = Recorder()
+    out = optimise(evaluate, settings(target_n=target), {"elevation": 0.008, "spacing": 0.04})
+    assert out.converged, out.status
+    last = out.history[-1]
+    assert abs(law(out.values) - target) / target < 0.01
+    assert last.manning_n == pytest.approx(law(out.values))
+    for values, _ in evaluate.calls:
+        assert E_BOUNDS[0] <= values["elevation"] <= E_BOUNDS[1]
+        assert S_BOUNDS[0] <= values["spacing"] <= S_BOUNDS[1]
+    assert len(out.history) <= 6
+    # finite differences once (4 sides), then secant updates
+    assert sum(p == "difference" for _, p in evaluate.calls) == 4
+
+
+def test_only_the_optimised_parameter_moves():
+    evaluate = Recorder()
+    out = optimise(evaluate, settings(optimise=("elevation",)), {"elevation": 0.008, "spacing": 0.04})
+    assert out.converged
+    assert all(v["spacing"] == 0.04 for v, _ in evaluate.calls)
+    assert sum(p == "difference" for _, p in evaluate.calls) == 2
+
+
+def test_finite_differences_are_central_and_recorded():
+    evaluate = Recorder()
+    out = optimise(evaluate, settings(max_iterations=1, target_n=0.034),
+                   {"elevation": 0.006, "spacing": 0.04})
+    first = out.history[0]
+    h = 0.15 * 0.012
+    expected = (law({"elevation": 0.006 + h, "spacing": 0.04})
+                - law({"elevation": 0.006 - h, "spacing": 0.04})) / (2 * h)
+    assert first.dn_de == pytest.approx(expected, rel=1e-12)
+    assert first.gradient_source == "finite_difference"
+    assert not out.converged and out.status.startswith("not converged")
+
+
+@pytest.mark.parametrize("target,corner_n", [
+    (0.010, law({"elevation": 0.012, "spacing": 0.03})),   # below the smoothest layout
+    (0.080, law({"elevation": 0.0, "spacing": 0.06}))])    # above the roughest layout
+def test_unreachable_target_reports_the_reachable_range(target, corner_n):
+    evaluate = Recorder()
+    out = optimise(evaluate, settings(target_n=target, max_iterations=20),
+                   {"elevation": 0.006, "spacing": 0.04})
+    assert not out.converged and out.status == "unreachable"
+    low = law({"elevation": 0.0, "spacing": 0.06})
+    high = law({"elevation": 0.012, "spacing": 0.03})
+    assert out.reachable == pytest.approx((low, high), rel=1e-9)
+    assert any(p == "corner" for _, p in evaluate.calls)
+    assert corner_n in (pytest.approx(low), pytest.approx(high))
+
+
+def test_noisy_measurements_still_converge():
+    import random
+
+    rng = random.Random(3)
+    noisy = Recorder(lambda v: law(v) * (1 + 0.003 * rng.gauss(0, 1)))
+    out = optimise(noisy, settings(max_iterations=12), {"elevation": 0.008, "spacing": 0.04})
+    assert out.converged, out.status
+    assert abs(law(out.values) - 0.030) / 0.030 < 0.02
