@@ -5,7 +5,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import sphks
 from sphks import Model, PhysicsOptions, RoughnessLayout, channel
 from sphks.calibration import layout_cell
 from sphks.driver import advance_fn

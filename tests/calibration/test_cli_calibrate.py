@@ -2,8 +2,6 @@
 exits 4 with the measured reachable range and keeps the history (a short end-to-end run)."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
@@ -32,16 +30,24 @@ def test_quick_config_is_a_calibration(capsys):
     ("calibration.checkpoint_steps=7", "calibration.checkpoint_steps"),
     ("geometry.roughness=\"none\"", "geometry.roughness"),
 ])
-def test_bad_calibration_settings_exit_2(tmp_path, override, key):
-    out = tmp_path / "cal.h5"
-    proc = subprocess.run([sys.executable, "-m", "sphks.cli", "calibrate", QUICK_CONFIG,
-                           "--set", override, "-o", str(out)],
-                          capture_output=True, text=True, cwd=tmp_path)
-    assert proc.returncode == EXIT_CONFIG, proc.stderr
-    assert "Traceback" not in proc.stderr
-    assert proc.stderr.startswith(f"sphks: config error: {key}"), proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+def test_bad_calibration_settings_exit_2(tmp_path, monkeypatch, capsys, override, key):
+    monkeypatch.chdir(tmp_path)
+    code = main(["calibrate", QUICK_CONFIG, "--set", override, "-o", str(tmp_path / "cal.h5")])
+    captured = capsys.readouterr()
+    assert code == EXIT_CONFIG, captured.err
+    assert captured.err.startswith(f"sphks: config error: {key}"), captured.err
+    assert len(captured.err.strip().splitlines()) == 1
+    assert captured.out == ""
     assert list(tmp_path.iterdir()) == []
+
+
+def test_calibrate_without_a_target_is_a_config_error(tmp_path, capsys):
+    config = tmp_path / "c.toml"
+    text = Path(QUICK_CONFIG).read_text().replace("target_n = 0.030", "")
+    config.write_text(text)
+    assert main(["calibrate", str(config), "-o", str(tmp_path / "cal.h5")]) == EXIT_CONFIG
+    assert "calibration.target_n = None: required" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
 
 
 def test_unreachable_target_exits_4_and_keeps_the_history(tmp_path, capsys):

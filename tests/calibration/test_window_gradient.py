@@ -11,9 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import sphks
 from sphks import Model, PhysicsOptions, RoughnessLayout, channel
-from sphks.calibration import Controls, bed_drag_fn, layout_cell
+from sphks.calibration import bed_drag_fn, layout_cell
 from sphks.calibration.gradient import checkpointed_advance, controls_at
 from sphks.driver import advance_fn
 from sphks.step import make_simulation

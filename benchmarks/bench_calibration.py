@@ -1,0 +1,111 @@
+"""Calibration benchmark: the adjoint window's cost and memory, and the quick calibration.
+
+    python benchmarks/bench_calibration.py            # gradient windows, then the quick calibration
+    python benchmarks/bench_calibration.py gradient   # only the gradient windows
+    python benchmarks/bench_calibration.py quick      # only `sphks calibrate configs/quick.toml`
+
+gradient: on the quick cell (configs/quick.toml, 188 particles, float32), for windows of
+K = 100 .. 1600 steps: wall time of one reverse-mode window (value and gradient of the
+window's mean drag with respect to e, s, D, lambda) against one forward window of the same
+K in the same process (both compiled first, best of 3), and the compiled programs'
+temporary memory (XLA's memory analysis) of the checkpointed adjoint (a checkpoint every
+20 steps) against plain reverse mode through the same scan.
+
+quick: the wall time of the README's main command, end to end, in a subprocess.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+QUICK = os.path.join(HERE, "..", "configs", "quick.toml")
+
+
+def _best(fn, repeats=3):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def gradient(windows=(100, 200, 400, 800, 1600), checkpoint=20):
+    import sphks  # noqa: F401  (first: XLA flags)
+    import jax
+
+    from sphks.calibration import layout_cell
+    from sphks.calibration.gradient import bed_drag_fn, controls_at
+    from sphks.config import build_case, load
+    from sphks.driver import advance_fn, run
+    from sphks.step import make_simulation
+
+    cfg, _ = load(QUICK)
+    case = build_case(cfg, variable_box=True)
+    cell = layout_cell(case)
+    sim = make_simulation(case)
+    state, nbrs, _ = run(case, 4, 250, sim=sim)  # a flowing state
+    params = case.params
+    controls = controls_at(cell.reference, params)
+    rows = []
+    for k in windows:
+        forward = jax.jit(advance_fn(sim, k))
+        adjoint = jax.jit(jax.value_and_grad(
+            lambda c, s, n, k=k: bed_drag_fn(sim, cell, k, checkpoint)(
+                c, s, cell.reference, n, params), has_aux=True))
+        plain = jax.jit(jax.value_and_grad(
+            lambda c, s, n, k=k: bed_drag_fn(sim, cell, k, k)(
+                c, s, cell.reference, n, params), has_aux=True))
+        jax.block_until_ready(forward(state, nbrs, params))
+        jax.block_until_ready(adjoint(controls, state, nbrs))
+        t_forward = _best(lambda: jax.block_until_ready(forward(state, nbrs, params)))
+        t_adjoint = _best(lambda: jax.block_until_ready(adjoint(controls, state, nbrs)))
+        mem = {}
+        for name, fn, fargs in (("forward", forward, (state, nbrs, params)),
+                                ("adjoint_checkpointed", adjoint, (controls, state, nbrs)),
+                                ("adjoint_plain", plain, (controls, state, nbrs))):
+            analysis = fn.lower(*fargs).compile().memory_analysis()
+            mem[name] = getattr(analysis, "temp_size_in_bytes", float("nan")) / 2**20
+        rows.append(dict(window_steps=k, forward_s=t_forward, adjoint_s=t_adjoint,
+                         ratio=t_adjoint / t_forward, temp_mib=mem))
+        print(json.dumps(rows[-1]), flush=True)
+    return dict(case="gradient windows", particles=case.n_fluid + case.n_boundary,
+                checkpoint_steps=checkpoint, rows=rows)
+
+
+def quick():
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "sphks.cli", "calibrate", QUICK, "--quiet",
+                           "-o", os.path.join(HERE, "quick_calibration_bench.h5")],
+                          capture_output=True, text=True)
+    seconds = time.perf_counter() - t0
+    for suffix in (".h5", ".json", ".md", "_convergence.png"):
+        path = os.path.join(HERE, "quick_calibration_bench" + suffix)
+        if suffix == ".json" and os.path.exists(path):
+            with open(path) as f:
+                report = json.load(f)
+        if os.path.exists(path):
+            os.remove(path)
+    return dict(case="quick calibration end to end", exit=proc.returncode, seconds=seconds,
+                iterations=len(report["history"]), achieved_n=report["achieved_n"],
+                confirmed_n=report["confirmation"].get("manning_n"), status=report["status"])
+
+
+def main():
+    which = sys.argv[1:] or ["gradient", "quick"]
+    out = dict(machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+               python=platform.python_version(), date=time.strftime("%Y-%m-%d"))
+    for name in which:
+        out[name] = {"gradient": gradient, "quick": quick}[name]()
+        print(json.dumps(out[name]), flush=True)
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,131 @@
+"""Steady-state gradient check: the adjoint force-balance rule against finite differences.
+
+On the quick calibration cell (configs/quick.toml, layout e = 8 mm, s = 40 mm):
+
+1. central finite differences of the steady-state Manning n in e and s: each side is
+   warm-started from the centre's steady flow, spun up and averaged over a long window;
+   the centre itself is measured over the same window, so the noise of n is known;
+2. the adjoint estimate dn/dtheta = n (df/dtheta) / (df/dlambda) (sphks.calibration.gradient)
+   from reverse-mode windows of K steps started at states spread over the centre's
+   steady window, for several K, with the windows' standard errors.
+
+    python experiments/gradient_check.py [--average 6] [--windows 16] [--steps 20 100 400]
+
+Writes experiments/results/gradient_check.json and prints a markdown table (docs/gradients.md
+holds the last one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import sphks  # noqa: F401  (first: XLA flags)
+import numpy as np
+
+from sphks.calibration import GradientEstimator, layout_cell
+from sphks.calibration.steady import SteadyRunner
+from sphks.config import build_case, load
+from sphks.geometry.roughness import RoughnessLayout
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+QUICK = os.path.join(HERE, "..", "configs", "quick.toml")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--average", type=float, default=6.0, help="averaging window, s")
+    parser.add_argument("--spin-up", type=float, default=2.0, help="spin-up of each side, s")
+    parser.add_argument("--windows", type=int, default=16, help="adjoint windows")
+    parser.add_argument("--steps", type=int, nargs="+", default=[20, 100, 400],
+                        help="adjoint window lengths (steps)")
+    parser.add_argument("--de", type=float, default=0.0018, help="FD step in e, m")
+    parser.add_argument("--ds", type=float, default=0.0045, help="FD step in s, m")
+    args = parser.parse_args()
+
+    cfg, _ = load(QUICK)
+    case = build_case(cfg, variable_box=True)
+    cell = layout_cell(case)
+    slope = cfg["geometry"]["slope"]
+    runner = SteadyRunner(cell, slope=slope, n_samples=args.windows, steps_per_chunk=250,
+                          max_extensions=0)
+    dtype = case.dtype
+    e0, s0 = float(cell.reference.elevation), float(cell.reference.spacing)
+
+    def layout(e, s):
+        return RoughnessLayout(np.asarray(e, dtype), np.asarray(s, dtype))
+
+    t0 = time.perf_counter()
+    centre = runner.measure(case.state, cell.params(cell.reference), spin_up=4.0,
+                            average=args.average)
+    # a second centre window: the run-to-run scatter of a steady n
+    again = runner.measure(centre.state, cell.params(cell.reference), centre.nbrs, spin_up=0.0,
+                           average=args.average)
+    print(f"centre n = {centre.manning_n:.5f}, again {again.manning_n:.5f} "
+          f"({time.perf_counter() - t0:.0f} s)", flush=True)
+
+    fd = {}
+    for name, step in (("elevation", args.de), ("spacing", args.ds)):
+        sides = []
+        for sign in (-1, 1):
+            e = e0 + sign * step if name == "elevation" else e0
+            s = s0 + sign * step if name == "spacing" else s0
+            new = layout(e, s)
+            state = cell.restretch(centre.state, cell.reference, new)
+            flow = runner.measure(state, cell.params(new), centre.nbrs, spin_up=args.spin_up,
+                                  average=args.average)
+            sides.append(flow.manning_n)
+            print(f"  {name} {sign:+d}: n = {flow.manning_n:.5f}", flush=True)
+        noise = abs(centre.manning_n - again.manning_n)
+        fd[name] = dict(value=(sides[1] - sides[0]) / (2 * step), step=step, sides=sides,
+                        uncertainty=np.sqrt(2) * noise / (2 * step))
+
+    adjoint = []
+    for steps in args.steps:
+        estimator = GradientEstimator(runner.sim, cell, window_steps=steps,
+                                      checkpoint_steps=min(20, steps))
+        t1 = time.perf_counter()
+        g = estimator(centre.samples, cell.reference, cell.params(cell.reference),
+                      centre.manning_n)
+        seconds = time.perf_counter() - t1
+        scale = centre.manning_n / g.ddrag.velocity_scale
+        adjoint.append(dict(
+            window_steps=steps, window_seconds=steps * float(case.params.dt), windows=g.n_windows,
+            dn_de=g.dn_de, dn_ds=g.dn_ds, df_de=g.ddrag.elevation, df_de_sem=g.spread.elevation,
+            df_ds=g.ddrag.spacing, df_ds_sem=g.spread.spacing,
+            df_dlambda=g.ddrag.velocity_scale, df_dlambda_sem=g.spread.velocity_scale,
+            dn_de_sem=abs(scale) * g.spread.elevation, dn_ds_sem=abs(scale) * g.spread.spacing,
+            drag=g.drag, seconds=seconds))
+        print(f"  adjoint K = {steps}: dn/de = {g.dn_de:.4g}, dn/ds = {g.dn_ds:.4g} "
+              f"({seconds:.0f} s)", flush=True)
+
+    result = dict(case="configs/quick.toml", layout=dict(elevation=e0, spacing=s0),
+                  centre=centre.summary(), again=again.summary(), finite_difference=fd,
+                  adjoint=adjoint, average=args.average, spin_up=args.spin_up,
+                  weight_per_length=float(np.sum(np.asarray(case.state.mass))
+                                          * float(case.params.gravity[0]) / cell.reference_length),
+                  wall_seconds=time.perf_counter() - t0)
+    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
+    with open(os.path.join(HERE, "results", "gradient_check.json"), "w") as f:
+        json.dump(result, f, indent=2)
+    print(table(result))
+
+
+def table(r: dict) -> str:
+    fd = r["finite_difference"]
+    lines = ["| method | window | dn/de (1/m) | dn/ds (1/m) |", "|---|---|---|---|",
+             f"| central FD of steady n | {r['average']:g} s average per side, steps "
+             f"{fd['elevation']['step'] * 1e3:g} / {fd['spacing']['step'] * 1e3:g} mm | "
+             f"{fd['elevation']['value']:.3g} ± {fd['elevation']['uncertainty']:.2g} | "
+             f"{fd['spacing']['value']:.3g} ± {fd['spacing']['uncertainty']:.2g} |"]
+    for a in r["adjoint"]:
+        lines.append(f"| adjoint force balance | {a['windows']} windows x {a['window_steps']} "
+                     f"steps ({a['window_seconds'] * 1e3:.1f} ms) | {a['dn_de']:.3g} ± "
+                     f"{a['dn_de_sem']:.2g} | {a['dn_ds']:.3g} ± {a['dn_ds_sem']:.2g} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
