@@ -35,7 +35,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a config value, e.g. --set run.end_time=0.5 (repeatable)")
     run.add_argument("--output", "-o", default=None,
                      help="HDF5 output file (default: the config's run.output)")
-    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--quiet", action="store_true", help="no progress bar (default: shown on stderr)")
     run.add_argument("--resume", metavar="RUN.h5", default=None,
                      help="continue the interrupted run RUN.h5 from its checkpoint RUN.ckpt.h5 "
                      "(same config and --set overrides); RUN.h5 is the output")
@@ -57,8 +57,9 @@ def _parser() -> argparse.ArgumentParser:
                          description="Draw RUN_profile.png (velocity profile, fitted log law at the "
                          "pseudo-bottom) and RUN_snapshot.png (particles coloured by speed).")
     plo.add_argument("run", help="HDF5 run file")
-    plo.add_argument("--pdf", action="store_true", help="also write PDF files")
-    plo.add_argument("--window", type=float, default=None, help="averaging window, s")
+    plo.add_argument("--pdf", action="store_true", help="also write PDF files (default: PNG only)")
+    plo.add_argument("--window", type=float, default=None,
+                     help="averaging window at the end of the run, s (default: last half)")
 
     exp = sub.add_parser("export", help="write particle files ParaView opens (XDMF or VTK)",
                          description="Export a run's particles: XDMF beside the HDF5 file "

@@ -1,0 +1,208 @@
+"""The reference study in 2D: the smooth channel and R1-R4 at slopes 0.005, 0.01, 0.02.
+
+    python experiments/reference_study.py [--end-time 150] [--window 30] [--jobs 2]
+                                          [--cases smooth_S001 R4_S001 ...] [--no-sensitivity]
+                                          [--set SECTION.KEY=VALUE ...]
+
+Runs each configs/study/<case>.toml (SPS, no artificial viscosity; see the configs) with
+``sphks run`` in its own process (``--jobs`` at a time), analyses the last ``--window``
+seconds with ``sphks.analyze``, and writes to experiments/results/:
+
+- reference_study.csv / .md: case, layout, slope, H, V, q, Fr, u*, d, ks (fit, eq. 7,
+  eq. 8), n, S_f, fit qualities (log law and parabola), profile shape, steadiness;
+- reference_study_fig9.png: ks against n for every run with the two theoretical relations
+  (the log law at the runs' mean depth, eq. 7 as corrected in SPEC, and Manning-Strickler,
+  eq. 8): the study's figure 9;
+- reference_study_fig10.png: ks and n against the unit discharge q, per layout (figure 10);
+- the sensitivity check on R4, S = 0.01: n with alpha = 0.002 and 0.001 (halved) and with
+  c0 raised by 50 %, against the base run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+
+import sphks  # noqa: F401  (first: XLA flags)
+import numpy as np
+
+from sphks.analysis.hydraulics import ks_from_n_loglaw, ks_from_n_strickler
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+STUDY = os.path.join(HERE, "..", "configs", "study")
+RESULTS = os.path.join(HERE, "results", "reference_study")
+LAYOUTS = ("smooth", "R1", "R2", "R3", "R4")
+SLOPES = {"S0005": 0.005, "S001": 0.01, "S002": 0.02}
+COLUMNS = ("case", "layout", "slope", "depth", "bulk_velocity", "unit_discharge", "froude",
+           "friction_velocity", "zero_plane_displacement", "ks_fit", "ks_loglaw_from_n",
+           "ks_strickler_from_n", "manning_n", "energy_slope", "loglaw_r_squared",
+           "parabola_r_squared", "profile_shape", "steady", "velocity_drift", "end_time")
+
+
+def run_case(name: str, end_time: float, overrides=(), tag: str = "") -> str:
+    """Run one study config; returns the run file (kept if it exists: rerun by deleting it)."""
+    out = os.path.join(RESULTS, f"{name}{tag}.h5")
+    if os.path.exists(out):
+        return out
+    cmd = [sys.executable, "-m", "sphks.cli", "run", os.path.join(STUDY, f"{name}.toml"),
+           "--quiet", "-o", out, "--set", f"run.end_time={end_time}",
+           "--set", "run.steps_per_chunk=1000", "--set", "run.snapshot_every=1",
+           "--set", "run.checkpoint_every=0"]
+    for item in overrides:
+        cmd += ["--set", item]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{name}{tag} failed ({proc.returncode}): {proc.stderr[-500:]}")
+    return out
+
+
+def analyse(path: str, name: str, window: float) -> dict:
+    table = sphks.analyze(path, window=window)
+    layout, slope_key = name.split("_")
+    row = {k: table.get(k) for k in COLUMNS if k in table}
+    row.update(case=name, layout=layout, slope=SLOPES[slope_key])
+    import h5py
+
+    with h5py.File(path) as f:
+        row["end_time"] = float(f["snapshots/time"][-1])
+    return row
+
+
+def figure9(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    depth = float(np.mean([r["depth"] for r in rows]))
+    n_line = np.linspace(0.005, max(0.06, max(r["manning_n"] for r in rows) * 1.1), 200)
+    ax.plot(n_line, ks_from_n_loglaw(n_line, depth), "k-",
+            label=f"log law, eq. 7 (H = {depth:.3f} m)")
+    ax.plot(n_line, ks_from_n_strickler(n_line), "k--", label="Manning–Strickler, eq. 8")
+    markers = dict(S0005="o", S001="s", S002="^")
+    for layout, colour in zip(LAYOUTS, ("grey", "tab:blue", "tab:orange", "tab:green", "tab:red")):
+        for r in rows:
+            if r["layout"] == layout and r["ks_fit"] is not None and math.isfinite(r["ks_fit"]):
+                key = [k for k, v in SLOPES.items() if v == r["slope"]][0]
+                ax.plot(r["manning_n"], r["ks_fit"], markers[key], color=colour, ms=7,
+                        label=f"{layout}, S = {r['slope']:g}")
+    ax.set_yscale("log")
+    ax.set_xlabel("Manning n (s/m$^{1/3}$)")
+    ax.set_ylabel("equivalent sand roughness ks, log-law fit (m)")
+    ax.set_title("ks against n (the study's figure 9)")
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def figure10(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    for layout, colour in zip(LAYOUTS, ("grey", "tab:blue", "tab:orange", "tab:green", "tab:red")):
+        sel = sorted((r for r in rows if r["layout"] == layout), key=lambda r: r["unit_discharge"])
+        if not sel:
+            continue
+        q = [r["unit_discharge"] for r in sel]
+        ax1.plot(q, [r["ks_fit"] for r in sel], "o-", color=colour, label=layout)
+        ax2.plot(q, [r["manning_n"] for r in sel], "o-", color=colour, label=layout)
+    ax1.set_yscale("log")
+    ax1.set_xlabel("unit discharge q (m$^2$/s)")
+    ax1.set_ylabel("ks, log-law fit (m)")
+    ax2.set_xlabel("unit discharge q (m$^2$/s)")
+    ax2.set_ylabel("Manning n (s/m$^{1/3}$)")
+    ax1.set_title("ks against q (figure 10)")
+    ax2.set_title("n against q (figure 10)")
+    ax1.legend(fontsize=8)
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_table(rows, stem):
+    with open(stem + ".csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS)
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: r.get(k) for k in COLUMNS})
+    head = ("| case | S | H (m) | V (m/s) | q (m²/s) | Fr | u* (m/s) | d (mm) | ks fit (mm) | "
+            "ks eq.7 (mm) | ks eq.8 (mm) | n | S_f | R² log / parabola | profile | steady | t (s) |")
+    lines = [head, "|" + "---|" * 17]
+    for r in rows:
+        lines.append(
+            f"| {r['case']} | {r['slope']:g} | {r['depth']:.3f} | {r['bulk_velocity']:.3f} | "
+            f"{r['unit_discharge']:.3f} | {r['froude']:.2f} | {r['friction_velocity']:.3f} | "
+            f"{r['zero_plane_displacement'] * 1e3:.1f} | {r['ks_fit'] * 1e3:.3g} | "
+            f"{r['ks_loglaw_from_n'] * 1e3:.3g} | {r['ks_strickler_from_n'] * 1e3:.3g} | "
+            f"{r['manning_n']:.4f} | {r['energy_slope']:.4f} | {r['loglaw_r_squared']:.2f} / "
+            f"{r['parabola_r_squared']:.2f} | {r['profile_shape']} | {r['steady']} "
+            f"({r['velocity_drift']:.1%}) | {r['end_time']:.0f} |")
+    with open(stem + ".md", "w") as f:
+        f.write("\n".join(lines) + "\n")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--end-time", type=float, default=150.0, help="simulated time, s")
+    parser.add_argument("--window", type=float, default=30.0, help="averaging window, s")
+    parser.add_argument("--jobs", type=int, default=2, help="runs at a time")
+    parser.add_argument("--cases", nargs="+", default=None, help="subset, e.g. R4_S001")
+    parser.add_argument("--no-sensitivity", action="store_true")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        help="a config override for every run, e.g. geometry.expected_velocity=4")
+    args = parser.parse_args()
+    os.makedirs(RESULTS, exist_ok=True)
+    names = args.cases or [f"{lay}_{s}" for lay in LAYOUTS for s in SLOPES]
+    common = tuple(args.overrides)
+    jobs = [(n, common, "") for n in names]
+    sensitivity = [("R4_S001", ("physics.alpha=0.002", "model.viscosity=\"artificial+laminar\""),
+                    "_alpha0.002"),
+                   ("R4_S001", ("physics.alpha=0.001", "model.viscosity=\"artificial+laminar\""),
+                    "_alpha0.001"),
+                   ("R4_S001", ("physics.sound_speed=60.0",), "_c0x1.5")]
+    if not args.no_sensitivity:
+        jobs += [(n, common + o, t) for n, o, t in sensitivity]
+    with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
+        futures = {pool.submit(run_case, n, args.end_time, o, t): (n, t) for n, o, t in jobs}
+        for future in concurrent.futures.as_completed(futures):
+            n, t = futures[future]
+            try:
+                print(f"done {n}{t}: {future.result()}", flush=True)
+            except RuntimeError as err:
+                print(f"FAILED {n}{t}: {err}", flush=True)
+    rows = []
+    for n in names:
+        path = os.path.join(RESULTS, f"{n}.h5")
+        if os.path.exists(path):
+            rows.append(analyse(path, n, args.window))
+    stem = os.path.join(RESULTS, "reference_study")
+    print(write_table(rows, stem))
+    figure9(rows, stem + "_fig9.png")
+    figure10(rows, stem + "_fig10.png")
+    if not args.no_sensitivity and os.path.exists(os.path.join(RESULTS, "R4_S001.h5")):
+        base = analyse(os.path.join(RESULTS, "R4_S001.h5"), "R4_S001", args.window)
+        out = {"base (alpha = 0, c0 = 40 m/s)": base["manning_n"]}
+        for n, _, t in sensitivity:
+            path = os.path.join(RESULTS, f"{n}{t}.h5")
+            if os.path.exists(path):
+                out[t.strip("_")] = analyse(path, n, args.window)["manning_n"]
+        with open(stem + "_sensitivity.json", "w") as f:
+            json.dump(out, f, indent=2)
+        print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
