@@ -251,7 +251,8 @@ def _run(args) -> int:
         simulate(case, cfg["run"]["end_time"], steps_per_chunk=cfg["run"]["steps_per_chunk"],
                  output=output, snapshot_every=cfg["run"]["snapshot_every"], config_text=text,
                  overrides=tuple(args.overrides),
-                 guards=Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"]),
+                 guards=Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"],
+                    cfg["run"]["max_courant"]),
                  checkpoint_every=cfg["run"]["checkpoint_every"], resume=bool(args.resume),
                  progress=None if args.quiet else sys.stderr)
     except CheckpointMismatch as err:
@@ -295,7 +296,8 @@ def _calibrate(args) -> int:
         f" particles, dt = {float(case.params.dt):.3e} s; e in {list(settings.elevation_bounds)} "
         f"m, s in {list(settings.spacing_bounds)} m")
     versions = package_versions()
-    guards = Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"])
+    guards = Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"],
+                    cfg["run"]["max_courant"])
     try:
         result = calibrate(cell, settings, slope=cfg["geometry"]["slope"], log=log,
                            guards=guards)

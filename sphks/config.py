@@ -176,6 +176,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                 "(0: never)", check=lambda v: v >= 0, allowed="an integer >= 0"),
         "max_speed": Key(NUMBER, None, "stop when a particle is faster (default: the sound "
                          "speed c0)", **_positive("m/s")),
+        "max_courant": Key(NUMBER, 0.5, "stop when the Courant number dt (c0 + max|v|) / h "
+                           "exceeds this", **_range(0.0, 2.0, lo_open=True)),
         "max_escaped": Key(int, 0, "stop when more fluid particles than this are beyond the walls",
                            check=lambda v: v >= 0, allowed="an integer >= 0"),
         "neighbor_skin": Key(NUMBER, 0.3, "neighbour-list margin in units of dx", **_range(0.0, 2.0)),

@@ -33,12 +33,15 @@ class Guards(NamedTuple):
 
     max_speed: the largest particle speed allowed, m/s (None: the sound speed c0; beyond
     it the weakly-compressible model and the time step are no longer valid).
+    max_courant: the largest Courant number dt (c0 + max |v|) / h allowed (the time step
+    was sized for the expected speed; a faster flow violates the CFL condition).
     max_escaped: how many fluid particles may be beyond the walls: below the lowest, or
     beside the outermost, boundary particles along a non-periodic axis (the top is open).
     """
 
     max_speed: float | None = None
     max_escaped: int = 0
+    max_courant: float = 0.5
 
 
 def escaped_count(state: State, params: Params, periodic) -> jax.Array:
@@ -157,6 +160,14 @@ def run(case: Case, n_chunks: int, steps_per_chunk: int, *, state: State | None 
                 f"particle speed {speed:.4g} m/s exceeds the limit {max_speed:.4g} m/s in "
                 f"{where}; likely cause: a wall or pressure force too strong for the time step, "
                 "or a sound speed too low for the flow (raise physics.sound_speed)", state)
+        courant = float(params.dt) * (float(params.sound_speed) + speed) / float(
+            params.smoothing_length)
+        if courant > guards.max_courant:
+            raise SimulationUnstable(
+                f"CFL condition violated in {where}: Courant number dt (c0 + max|v|) / h = "
+                f"{courant:.3g} exceeds {guards.max_courant:g} (max |v| = {speed:.4g} m/s); likely "
+                "cause: the flow is faster than the expected velocity the time step was sized "
+                "for (raise geometry.expected_velocity or lower run.cfl)", state)
         escaped = int(escaped_count(new_state, params, case.domain.periodic))
         if escaped > guards.max_escaped:
             raise SimulationUnstable(

@@ -52,3 +52,17 @@ def test_escape_count_sees_particles_below_the_bed():
     assert int(escaped_count(sunk, case.params, case.domain.periodic)) == 3
     up = case.state.set(position=case.state.position.at[:2, -1].add(10.0))  # the top is open
     assert int(escaped_count(up, case.params, case.domain.periodic)) == 0
+
+
+def test_cfl_violation_stops_the_run():
+    # A fixed dt four times what the CFL condition allows: Courant = dt c0 / h ~ 0.9 > 0.5.
+    case = sphks.hydrostatic_tank(width=0.1, fluid_depth=0.05, spacing=0.01,
+                                  model=sphks.Model(wall="lennard_jones"),
+                                  options=sphks.PhysicsOptions(alpha=0.05, dt=2e-3))
+    courant = 2e-3 * float(case.params.sound_speed) / float(case.params.smoothing_length)
+    assert courant > 0.5
+    with pytest.raises(SimulationUnstable, match="CFL condition violated") as info:
+        run(case, 3, 1)
+    assert int(info.value.last_good.step) == 0
+    assert f"{courant:.2g}"[:3] in str(info.value)
+    run(case, 1, 1, guards=Guards(max_courant=2.0))  # a looser limit lets it through
