@@ -24,15 +24,13 @@ import argparse
 import concurrent.futures
 import csv
 import json
-import math
 import os
 import subprocess
 import sys
 
 import sphks  # noqa: F401  (first: XLA flags)
-import numpy as np
 
-from sphks.analysis.hydraulics import ks_from_n_loglaw, ks_from_n_strickler
+from sphks.plots import plot_against_discharge, plot_ks_against_n
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 STUDY = os.path.join(HERE, "..", "configs", "study")
@@ -72,63 +70,6 @@ def analyse(path: str, name: str, window: float) -> dict:
     with h5py.File(path) as f:
         row["end_time"] = float(f["snapshots/time"][-1])
     return row
-
-
-def figure9(rows, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    depth = float(np.mean([r["depth"] for r in rows]))
-    n_line = np.linspace(0.005, max(0.06, max(r["manning_n"] for r in rows) * 1.1), 200)
-    ax.plot(n_line, ks_from_n_loglaw(n_line, depth), "k-",
-            label=f"log law, eq. 7 (H = {depth:.3f} m)")
-    ax.plot(n_line, ks_from_n_strickler(n_line), "k--", label="Manning–Strickler, eq. 8")
-    markers = dict(S0005="o", S001="s", S002="^")
-    for layout, colour in zip(LAYOUTS, ("grey", "tab:blue", "tab:orange", "tab:green", "tab:red")):
-        for r in rows:
-            if r["layout"] == layout and r["ks_fit"] is not None and math.isfinite(r["ks_fit"]):
-                key = [k for k, v in SLOPES.items() if v == r["slope"]][0]
-                ax.plot(r["manning_n"], r["ks_fit"], markers[key], color=colour, ms=7,
-                        label=f"{layout}, S = {r['slope']:g}")
-    ax.set_yscale("log")
-    ax.set_xlabel("Manning n (s/m$^{1/3}$)")
-    ax.set_ylabel("equivalent sand roughness ks, log-law fit (m)")
-    ax.set_title("ks against n (the study's figure 9)")
-    ax.legend(fontsize=6, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def figure10(rows, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    for layout, colour in zip(LAYOUTS, ("grey", "tab:blue", "tab:orange", "tab:green", "tab:red")):
-        sel = sorted((r for r in rows if r["layout"] == layout), key=lambda r: r["unit_discharge"])
-        if not sel:
-            continue
-        q = [r["unit_discharge"] for r in sel]
-        ax1.plot(q, [r["ks_fit"] for r in sel], "o-", color=colour, label=layout)
-        ax2.plot(q, [r["manning_n"] for r in sel], "o-", color=colour, label=layout)
-    ax1.set_yscale("log")
-    ax1.set_xlabel("unit discharge q (m$^2$/s)")
-    ax1.set_ylabel("ks, log-law fit (m)")
-    ax2.set_xlabel("unit discharge q (m$^2$/s)")
-    ax2.set_ylabel("Manning n (s/m$^{1/3}$)")
-    ax1.set_title("ks against q (figure 10)")
-    ax2.set_title("n against q (figure 10)")
-    ax1.legend(fontsize=8)
-    ax2.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def write_table(rows, stem):
@@ -190,8 +131,8 @@ def main() -> None:
             rows.append(analyse(path, n, args.window))
     stem = os.path.join(RESULTS, "reference_study")
     print(write_table(rows, stem))
-    figure9(rows, stem + "_fig9.png")
-    figure10(rows, stem + "_fig10.png")
+    plot_ks_against_n(rows, stem + "_fig9.png")
+    plot_against_discharge(rows, stem + "_fig10.png")
     if not args.no_sensitivity and os.path.exists(os.path.join(RESULTS, "R4_S001.h5")):
         base = analyse(os.path.join(RESULTS, "R4_S001.h5"), "R4_S001", args.window)
         out = {"base (alpha = 0, c0 = 40 m/s)": base["manning_n"]}

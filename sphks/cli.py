@@ -94,6 +94,21 @@ def _parser() -> argparse.ArgumentParser:
                      help="report file STEM.h5 (default: calibration.output)")
     cal.add_argument("--quiet", action="store_true", help="no progress lines")
 
+    swp = sub.add_parser(
+        "sweep", help="run a batch of channel members (slopes, layouts, D, r0) in one vmapped run",
+        description="Run every combination of the [sweep] lists (slope, elevation, spacing, "
+        "wall_strength, wall_range) of a channel cell with evenly spaced rows as one batched "
+        "simulation (the member axis vmapped, and sharded over all visible devices), then "
+        "analyse each member. Writes STEM.h5 (member axis) and STEM.csv (H, V, q, Fr, u*, d, "
+        "ks, n, ... per member).")
+    swp.add_argument("config", help="TOML config of a channel with evenly spaced rows and a "
+                     "[sweep] section")
+    swp.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
+    swp.add_argument("--output", "-o", default=None,
+                     help="sweep file STEM.h5 (default: sweep.output)")
+    swp.add_argument("--quiet", action="store_true", help="no progress line (default: shown)")
+
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
     val.add_argument("config", help="TOML config file")
@@ -106,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return {"run": _run, "validate": _validate, "analyze": _analyze, "plot": _plot,
-                "export": _export, "calibrate": _calibrate}[args.command](args)
+                "export": _export, "calibrate": _calibrate,
+                "sweep": _sweep}[args.command](args)
     except ConfigError as err:
         print(f"sphks: config error: {err}", file=sys.stderr)
         return EXIT_CONFIG
@@ -193,13 +209,48 @@ def _plot(args) -> int:
 
     from .plots import plot_profile, plot_snapshot
 
+    stem = args.run.rsplit(".", 1)[0]
+    if _is_sweep(args.run):
+        return _plot_sweep(args.run, stem, args.pdf)
     data, info, result = _analysis_of(args.run, args.window)
     offset = np.asarray(info["origin_offset"])
-    stem = args.run.rsplit(".", 1)[0]
     written = plot_profile(result, stem + "_profile.png", args.pdf)
     written += plot_snapshot(data["position"][-1] - offset, data["velocity"][-1],
                              data["boundary_position"] - offset, stem + "_snapshot.png", args.pdf,
                              title=f"t = {data['time'][-1]:.2f} s")
+    print("\n".join(written))
+    return 0
+
+
+def _is_sweep(path: str) -> bool:
+    import h5py
+
+    if not os.path.isfile(path):
+        raise ConfigError("run", path, "no such file")
+    try:
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("format") == "sphks-sweep"
+    except OSError as err:
+        raise ConfigError("run", path, f"is not an HDF5 file ({err})") from None
+
+
+def _plot_sweep(path: str, stem: str, pdf: bool) -> int:
+    """Figures 9 and 10 of the study from a sweep file's analysis table."""
+    import h5py
+
+    from .plots import plot_against_discharge, plot_ks_against_n
+
+    with h5py.File(path, "r") as f:
+        a = {k: f["analysis"][k][()] for k in f["analysis"]}
+    rows = []
+    for k in range(len(a["manning_n"])):
+        row = {key: (v[k].decode() if isinstance(v[k], bytes) else float(v[k]))
+               for key, v in a.items()}
+        row["layout"] = (f"e = {row['elevation'] * 1e3:g} mm, s = {row['spacing'] * 1e3:g} mm, "
+                         f"D = {row['wall_strength']:g}")
+        rows.append(row)
+    written = plot_ks_against_n(rows, stem + "_fig9.png", pdf)
+    written += plot_against_discharge(rows, stem + "_fig10.png", pdf)
     print("\n".join(written))
     return 0
 
@@ -263,6 +314,58 @@ def _run(args) -> int:
               file=sys.stderr)
         return EXIT_UNSTABLE
     print(output)
+    return 0
+
+
+def _sweep(args) -> int:
+    from .calibration import layout_cell
+    from .config import build_case, load
+    from .driver import SimulationUnstable
+    from .sweep import SWEEP_KEYS, BatchRunner, members_of, sweep_table, write_sweep
+
+    cfg, text = load(args.config, args.overrides)
+    sw, geo = cfg["sweep"], cfg["geometry"]
+    if cfg["case"]["geometry"] != "channel" or geo["roughness"] != "custom":
+        raise ConfigError("geometry.roughness", geo.get("roughness"), "a sweep needs a channel "
+                          "with roughness = \"custom\" (evenly spaced rows)")
+    s0 = geo["roughness_spacing"]
+    for s in sw["spacing"] or []:
+        if not 0.5 * s0 <= s <= 2.0 * s0:
+            raise ConfigError("sweep.spacing", sw["spacing"], f"values within [s0/2, 2 s0] = "
+                              f"[{0.5 * s0:g}, {2 * s0:g}] m (the cell stretches from s0)")
+    for e in sw["elevation"] or []:
+        if e > 0.5 * geo["depth"]:
+            raise ConfigError("sweep.elevation", sw["elevation"], f"values <= depth / 2 = "
+                              f"{0.5 * geo['depth']:g} m")
+    output = args.output or sw["output"]
+    if os.path.isdir(output):
+        raise ConfigError("--output", output, "is a directory; give a file path")
+    cell = layout_cell(build_case(cfg, variable_box=True))
+    members = members_of(cell, geo["slope"], **{k: sw[k] for k in SWEEP_KEYS if sw[k]})
+    end_time = sw["end_time"] or cfg["run"]["end_time"]
+    runner = BatchRunner(cell, steps_per_chunk=cfg["run"]["steps_per_chunk"])
+    print(f"sphks sweep: {len(members)} members x {cell.case.n_fluid + cell.case.n_boundary} "
+          f"particles on {len(runner.devices)} device(s), {end_time:g} s each", file=sys.stderr)
+
+    def progress(chunk, n_chunks):
+        if not args.quiet:
+            print(f"\rchunk {chunk}/{n_chunks}", end="\n" if chunk == n_chunks else "",
+                  file=sys.stderr, flush=True)
+
+    try:
+        result = runner.run(members, end_time, ramp_time=sw["ramp_time"],
+                            snapshot_every=cfg["run"]["snapshot_every"], on_chunk=progress)
+    except SimulationUnstable as err:
+        print(f"sphks: sweep stopped: {err}", file=sys.stderr)
+        return EXIT_UNSTABLE
+    rows = sweep_table(cell, result, window=sw["window"])
+    paths = write_sweep(output, cell, result, rows, config_text=text)
+    for r in rows:
+        print(f"S = {r['slope']:<6g} e = {r['elevation'] * 1e3:6.2f} mm  s = "
+              f"{r['spacing'] * 1e3:6.2f} mm  D = {r['wall_strength']:<5g} r0 = "
+              f"{r['wall_range']:<6g}  V = {r['bulk_velocity']:.4f} m/s  n = "
+              f"{r['manning_n']:.5f}  {r['profile_shape']}{'' if r['steady'] else ' (drifting)'}")
+    print("\n".join(paths))
     return 0
 
 

@@ -64,6 +64,11 @@ NUMBER = (int, float)
 _CAL = Settings(target_n=1.0, elevation_bounds=(0.0, 1.0), spacing_bounds=(0.0, 1.0))
 
 
+def _numbers(v, lo, hi) -> bool:
+    return len(v) > 0 and all(isinstance(c, NUMBER) and not isinstance(c, bool)
+                              and math.isfinite(c) and lo < c < hi for c in v)
+
+
 def _pair(v) -> bool:
     return (len(v) == 2 and all(isinstance(c, NUMBER) and not isinstance(c, bool)
                                 and math.isfinite(c) for c in v) and v[0] < v[1])
@@ -183,6 +188,29 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "neighbor_skin": Key(NUMBER, 0.3, "neighbour-list margin in units of dx", **_range(0.0, 2.0)),
         "output": Key(str, "run.h5", "HDF5 output file", check=lambda v: len(v) > 0,
                       allowed="a non-empty path"),
+    },
+    "sweep": {
+        "slope": Key(list, None, "bed slopes of the members (default: geometry.slope)",
+                     check=lambda v: _numbers(v, 0.0, 1.0), allowed="a list of numbers in (0, 1)"),
+        "elevation": Key(list, None, "row elevations e (default: the config's)", unit="m",
+                         check=lambda v: _numbers(v, -1e-12, 10.0), allowed="a list of numbers >= 0"),
+        "spacing": Key(list, None, "row spacings s (default: the config's; the cell stretches "
+                       "from it, within [s0/2, 2 s0])", unit="m",
+                       check=lambda v: _numbers(v, 0.0, 10.0), allowed="a list of numbers > 0"),
+        "wall_strength": Key(list, None, "Lennard-Jones D values (default: physics.wall_strength)",
+                             unit="m^2/s^2", check=lambda v: _numbers(v, 0.0, 1e6),
+                             allowed="a list of numbers > 0"),
+        "wall_range": Key(list, None, "Lennard-Jones r0 values (default: physics.wall_range)",
+                          unit="m", check=lambda v: _numbers(v, 0.0, 10.0),
+                          allowed="a list of numbers > 0"),
+        "end_time": Key(NUMBER, None, "simulated time of every member (default: run.end_time)",
+                        **_positive("s")),
+        "ramp_time": Key(NUMBER, 0.5, "the rows rise from the bed to their elevation over this",
+                         **_range(0.0, 1e4), unit="s"),
+        "window": Key(NUMBER, None, "averaging window of the analysis (default: last half)",
+                      **_positive("s")),
+        "output": Key(str, "sweep.h5", "sweep file (STEM.h5 and STEM.csv)",
+                      check=lambda v: len(v) > 0, allowed="a non-empty path"),
     },
     "calibration": {
         "target_n": Key(NUMBER, None, "target Manning n (sphks calibrate; --target-n overrides)",

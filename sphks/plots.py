@@ -61,3 +61,57 @@ def plot_snapshot(position, velocity, boundary, path: str, pdf: bool = False,
     ax.set_title(title)
     ax.legend(fontsize=7, loc="upper right")
     return _save(fig, path, pdf)
+
+
+def _groups(rows):
+    """Rows grouped by their ``layout`` label, in first-seen order."""
+    groups: dict[str, list] = {}
+    for r in rows:
+        groups.setdefault(r["layout"], []).append(r)
+    return groups
+
+
+def plot_ks_against_n(rows, path: str, pdf: bool = False) -> list[str]:
+    """The study's figure 9: fitted ks against n for every run, with eq. 7 (the log law at the
+    runs' mean depth) and eq. 8 (Manning-Strickler). ``rows``: dicts with layout, slope,
+    manning_n, ks_fit, depth."""
+    from .analysis.hydraulics import ks_from_n_loglaw, ks_from_n_strickler
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    depth = float(np.mean([r["depth"] for r in rows]))
+    n_line = np.linspace(0.005, max(0.06, 1.1 * max(r["manning_n"] for r in rows)), 200)
+    ax.plot(n_line, ks_from_n_loglaw(n_line, depth), "k-", label=f"log law, eq. 7 (H = {depth:.3f} m)")
+    ax.plot(n_line, ks_from_n_strickler(n_line), "k--", label="Manning–Strickler, eq. 8")
+    markers = "os^vD<>p"
+    slopes = sorted({r["slope"] for r in rows})
+    for (layout, group), colour in zip(_groups(rows).items(), plt.cm.tab10.colors):
+        for r in group:
+            if r["ks_fit"] is not None and np.isfinite(r["ks_fit"]):
+                ax.plot(r["manning_n"], r["ks_fit"], markers[slopes.index(r["slope"]) % 8],
+                        color=colour, ms=7, label=f"{layout}, S = {r['slope']:g}")
+    ax.set_yscale("log")
+    ax.set_xlabel("Manning n (s/m$^{1/3}$)")
+    ax.set_ylabel("equivalent sand roughness ks, log-law fit (m)")
+    ax.set_title("ks against n (the study's figure 9)")
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    return _save(fig, path, pdf)
+
+
+def plot_against_discharge(rows, path: str, pdf: bool = False) -> list[str]:
+    """The study's figure 10: ks and n against the unit discharge q, one line per layout."""
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    for (layout, group), colour in zip(_groups(rows).items(), plt.cm.tab10.colors):
+        group = sorted(group, key=lambda r: r["unit_discharge"])
+        q = [r["unit_discharge"] for r in group]
+        ax1.plot(q, [r["ks_fit"] for r in group], "o-", color=colour, label=layout)
+        ax2.plot(q, [r["manning_n"] for r in group], "o-", color=colour, label=layout)
+    ax1.set_yscale("log")
+    for ax, label, what in ((ax1, "ks, log-law fit (m)", "ks"),
+                            (ax2, "Manning n (s/m$^{1/3}$)", "n")):
+        ax.set_xlabel("unit discharge q (m$^2$/s)")
+        ax.set_ylabel(label)
+        ax.set_title(f"{what} against q (figure 10)")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path, pdf)

@@ -1,0 +1,296 @@
+"""Batched sweeps: many members of one channel cell in one vmapped, optionally sharded run.
+
+A sweep varies what the step takes as traced inputs: the slope (gravity), the roughness
+layout (e, s) through the stretched layout cell (``calibration.cell``: every member has the
+same particle counts, so no padding is needed), the Lennard-Jones D and r0. The members'
+``Params`` and ``State`` are stacked along a leading member axis and advanced by
+``jax.vmap`` of the chunk; each member has its own neighbour list (stacked, one capacity
+for the batch). After each chunk the host checks, for the whole batch at once, the
+overflow flags (one member overflowing reallocates every member's list larger and redoes
+the chunk) and finiteness (naming the member).
+
+With several devices the member axis is sharded over them (``jax.sharding.NamedSharding``
+on a 1-D mesh ``("members",)``); XLA partitions the vmapped chunk, so each device advances
+its own members. The batch is padded to a multiple of the device count with copies of the
+last member, dropped from the results. On several hosts call
+``jax.distributed.initialize()`` first (see the README); ``jax.devices()`` then lists every
+host's devices and the same code shards over all of them.
+
+Rows are raised from the bed to each member's elevation over ``ramp_time`` (the cell's
+fluid was placed for the reference layout; a row appearing inside the fluid would explode
+the Lennard-Jones force).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from .calibration.cell import LayoutCell
+from .case import Params, State
+from .driver import SimulationUnstable, advance_fn
+from .geometry.roughness import RoughnessLayout
+from .physics.vectors import norm2
+from .step import make_simulation
+
+GRAVITY = 9.81
+SWEEP_KEYS = ("slope", "elevation", "spacing", "wall_strength", "wall_range")
+
+
+class Member(NamedTuple):
+    """One member of a sweep (SI units): bed slope S, row elevation e and spacing s (m),
+    Lennard-Jones D (m^2/s^2) and r0 (m)."""
+
+    slope: float
+    elevation: float
+    spacing: float
+    wall_strength: float
+    wall_range: float
+
+
+def members_of(cell: LayoutCell, base_slope: float, **lists) -> list[Member]:
+    """The Cartesian product of the given lists (keys of ``SWEEP_KEYS``); missing keys take
+    the cell's value (the reference layout, its D and r0, ``base_slope``)."""
+    unknown = set(lists) - set(SWEEP_KEYS)
+    if unknown:
+        raise ValueError(f"unknown sweep keys {sorted(unknown)}; allowed: {list(SWEEP_KEYS)}")
+    base = dict(slope=base_slope, elevation=float(cell.reference.elevation),
+                spacing=float(cell.reference.spacing),
+                wall_strength=float(cell.case.params.wall_strength),
+                wall_range=float(cell.case.params.wall_range))
+    axes = [lists.get(k) or [base[k]] for k in SWEEP_KEYS]
+    return [Member(*(float(v) for v in combo)) for combo in itertools.product(*axes)]
+
+
+def member_params(cell: LayoutCell, member: Member, elevation_fraction: float = 1.0) -> Params:
+    """A member's ``Params``: the stretched cell, tilted gravity, D and r0."""
+    dtype = cell.case.dtype
+    layout = RoughnessLayout(jnp.asarray(member.elevation * elevation_fraction, dtype),
+                             jnp.asarray(member.spacing, dtype))
+    params = cell.params(layout)
+    theta = math.asin(member.slope)
+    g = np.zeros(params.gravity.shape[0])
+    g[0], g[-1] = GRAVITY * math.sin(theta), -GRAVITY * math.cos(theta)
+    return params.set(gravity=jnp.asarray(g, dtype),
+                      wall_strength=jnp.asarray(member.wall_strength, dtype),
+                      wall_range=jnp.asarray(member.wall_range, dtype))
+
+
+def member_state(cell: LayoutCell, member: Member) -> State:
+    """A member's initial state: the cell's, stretched to the member's spacing."""
+    dtype = cell.case.dtype
+    return cell.initial_state(RoughnessLayout(jnp.asarray(member.elevation, dtype),
+                                              jnp.asarray(member.spacing, dtype)))
+
+
+def stack(trees):
+    """Stack pytrees of equal structure along a new leading (member) axis."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def unstack(tree, count: int):
+    """The ``count`` members of a stacked pytree."""
+    return [jax.tree_util.tree_map(lambda x, k=k: x[k], tree) for k in range(count)]
+
+
+class SweepResult(NamedTuple):
+    """Per-member time series at chunk ends and the final states (members in order).
+
+    time (T,) s; bulk_velocity (T, B) m/s; wall_impulse (T, B, d) N s; snapshots: positions
+    and velocities (T_s, B, N, d) of every ``snapshot_every``-th chunk with their times;
+    final: the stacked final states; reallocations: batch list reallocations.
+    """
+
+    members: list
+    time: np.ndarray
+    bulk_velocity: np.ndarray
+    wall_impulse: np.ndarray
+    snapshot_time: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    masses: np.ndarray
+    final: State
+    reallocations: int
+
+
+class BatchRunner:
+    """Compiles the vmapped chunk once for a cell; ``run`` advances a batch of members."""
+
+    def __init__(self, cell: LayoutCell, steps_per_chunk: int = 500, devices=None):
+        self.cell = cell
+        self.sim = make_simulation(cell.case)
+        self.steps_per_chunk = steps_per_chunk
+        self.devices = list(devices) if devices is not None else jax.devices()
+        self.mesh = Mesh(np.asarray(self.devices), ("members",))
+        self.advance = jax.jit(jax.vmap(advance_fn(self.sim, steps_per_chunk)))
+        self.init = jax.jit(jax.vmap(self.sim.init))
+
+    def _shard(self, tree):
+        if len(self.devices) == 1:
+            return tree
+        sharding = NamedSharding(self.mesh, PartitionSpec("members"))
+        return jax.device_put(tree, sharding)
+
+    def allocate(self, states, params, count: int, extra: int = 0):
+        """Per-member lists with one capacity (the largest any member needs, plus ``extra``)."""
+        members = [(jax.tree_util.tree_map(lambda x, k=k: x[k], states),
+                    jax.tree_util.tree_map(lambda x, k=k: x[k], params)) for k in range(count)]
+        lists = [self.sim.allocate(s, p) for s, p in members]
+        capacity = max(nb.max_occupancy for nb in lists) + extra
+        lists = [self.sim.allocate(s, p, extra_capacity=capacity - nb.max_occupancy)
+                 for (s, p), nb in zip(members, lists)]
+        return stack(lists)
+
+    def run(self, members: list[Member], end_time: float, *, ramp_time: float = 0.0,
+            snapshot_every: int = 1, growth: float = 1.5, max_reallocations: int = 4,
+            on_chunk: Callable | None = None) -> SweepResult:
+        """Advance every member for ``end_time`` s (whole chunks)."""
+        cell = self.cell
+        count = len(members)
+        n_dev = len(self.devices)
+        padded = members + [members[-1]] * (-count % n_dev)
+        batch = len(padded)
+        dt = float(cell.case.params.dt)
+        n_chunks = max(1, math.ceil(end_time / (dt * self.steps_per_chunk)))
+
+        def params_at(t):
+            fraction = 1.0 if ramp_time <= 0 else min(1.0, t / ramp_time)
+            return self._shard(stack([member_params(cell, m, fraction) for m in padded]))
+
+        states = stack([member_state(cell, m) for m in padded])
+        params = params_at(0.0)
+        nbrs = self._shard(self.allocate(states, params, batch))
+        states = self._shard(self.init(self._shard(states), nbrs, params))
+        times, bulk, impulse, snap_t, snap_x, snap_v = [], [], [], [], [], []
+        reallocations = 0
+        chunk, retries = 0, 0
+        t = 0.0
+        while chunk < n_chunks:
+            params = params_at(t)
+            new_states, new_nbrs = self.advance(states, nbrs, params)
+            finite = np.asarray(jnp.all(jnp.isfinite(new_states.position), axis=(1, 2))
+                                & jnp.all(jnp.isfinite(new_states.velocity), axis=(1, 2)))
+            if not finite.all():
+                k = int(np.argmin(finite))
+                raise SimulationUnstable(
+                    f"member {k} ({members[min(k, count - 1)]}) went non-finite in chunk "
+                    f"{chunk + 1} (t = {t:.4g} s)", unstack(states, batch)[k])
+            if bool(jnp.any(new_nbrs.did_buffer_overflow)):
+                retries += 1
+                if retries > max_reallocations:
+                    raise SimulationUnstable(f"neighbour lists still overflow after "
+                                             f"{max_reallocations} reallocations", states)
+                extra = max(int((growth - 1.0) * nbrs.max_occupancy), 1)
+                nbrs = self._shard(self.allocate(states, params, batch, extra))
+                reallocations += 1
+                continue
+            retries = 0
+            speed = float(jnp.sqrt(jnp.max(norm2(jnp.moveaxis(new_states.velocity, -1, 0)))))
+            if speed > float(cell.case.params.sound_speed):
+                raise SimulationUnstable(f"a member's particle speed {speed:.4g} m/s exceeds "
+                                         f"c0 in chunk {chunk + 1}", states)
+            states, nbrs = new_states, new_nbrs
+            chunk += 1
+            t = chunk * self.steps_per_chunk * dt
+            m = np.asarray(states.mass)
+            times.append(t)
+            bulk.append((np.asarray(states.velocity[..., 0]) * m).sum(1) / m.sum(1))
+            impulse.append(np.asarray(states.wall_impulse))
+            if chunk % snapshot_every == 0 or chunk == n_chunks:
+                snap_t.append(t)
+                snap_x.append(np.asarray(states.position))
+                snap_v.append(np.asarray(states.velocity))
+            if on_chunk is not None:
+                on_chunk(chunk, n_chunks)
+        keep = slice(0, count)
+        return SweepResult(
+            members=list(members), time=np.asarray(times), bulk_velocity=np.asarray(bulk)[:, keep],
+            wall_impulse=np.asarray(impulse)[:, keep], snapshot_time=np.asarray(snap_t),
+            positions=np.asarray(snap_x)[:, keep], velocities=np.asarray(snap_v)[:, keep],
+            masses=np.asarray(states.mass)[keep],
+            final=jax.tree_util.tree_map(lambda x: x[:count], states),
+            reallocations=reallocations)
+
+
+def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None = None,
+                tolerance: float = 0.02) -> list[dict]:
+    """The channel table (``analysis.analyze_channel``) of every member, over the last
+    ``window`` s of the snapshots (default: the last half)."""
+    from .analysis.channel_run import analyze_channel
+
+    info = dict(cell.case.info)
+    offset = np.asarray(info["origin_offset"])
+    spacing = float(info["spacing"])
+    breadth = float(info.get("breadth", 0.0)) or None
+    impulse_at = {float(t): k for k, t in enumerate(result.time)}
+    rows = []
+    for k, member in enumerate(result.members):
+        index = [impulse_at[float(t)] for t in result.snapshot_time]
+        length = cell.reference_length * member.spacing / float(cell.reference.spacing)
+        table = analyze_channel(
+            result.snapshot_time, result.positions[:, k] - offset, result.velocities[:, k],
+            result.masses[k], np.zeros((len(index), offset.shape[0])), slope=member.slope,
+            length=length, spacing=spacing, breadth=breadth, window=window,
+            tolerance=tolerance, wall_impulse=result.wall_impulse[index, k])
+        row = dict(member._asdict())
+        row.update({key: value for key, value in table.items()
+                    if key not in ("profile", "loglaw", "parabola")})
+        rows.append(row)
+    return rows
+
+
+def write_sweep(path: str, cell: LayoutCell, result: SweepResult, rows: list[dict],
+                config_text: str = "") -> list[str]:
+    """STEM.h5 (member axis first after time) and STEM.csv, written atomically.
+
+    STEM.h5: attrs config, members (JSON); /members/<key> (B,); /series/time (T,),
+    /series/bulk_velocity (T, B), /series/wall_impulse (T, B, d); /snapshots/time (T_s,),
+    /snapshots/position and /velocity (T_s, B, N, d); /mass (B, N); /analysis/<column> (B,).
+    """
+    import csv
+    import json
+    import os
+
+    import h5py
+
+    stem = path[:-3] if path.endswith(".h5") else path
+    h5_path, csv_path = stem + ".h5", stem + ".csv"
+    columns = list(rows[0])
+    for target, write in ((h5_path, "h5"), (csv_path, "csv")):
+        partial = target + ".partial"
+        try:
+            if write == "h5":
+                with h5py.File(partial, "w") as f:
+                    f.attrs["format"] = "sphks-sweep"
+                    f.attrs["config"] = config_text
+                    f.attrs["info"] = json.dumps(dict(cell.case.info), default=list)
+                    f.attrs["members"] = json.dumps([m._asdict() for m in result.members])
+                    for key in Member._fields:
+                        f[f"members/{key}"] = np.asarray([getattr(m, key) for m in result.members])
+                    f["series/time"] = result.time
+                    f["series/bulk_velocity"] = result.bulk_velocity
+                    f["series/wall_impulse"] = result.wall_impulse
+                    f["snapshots/time"] = result.snapshot_time
+                    f["snapshots/position"] = result.positions
+                    f["snapshots/velocity"] = result.velocities
+                    f["mass"] = result.masses
+                    for key in columns:
+                        values = [r[key] for r in rows]
+                        f[f"analysis/{key}"] = np.asarray(
+                            values, dtype="S" if isinstance(values[0], str) else None)
+            else:
+                with open(partial, "w", newline="") as f:
+                    writer = csv.DictWriter(f, fieldnames=columns)
+                    writer.writeheader()
+                    writer.writerows(rows)
+            os.replace(partial, target)
+        finally:
+            if os.path.exists(partial):
+                os.remove(partial)
+    return [h5_path, csv_path]

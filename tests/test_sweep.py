@@ -1,0 +1,128 @@
+"""Batched sweeps: a vmapped batch equals its members run one by one, and sharding the
+batch over 4 (forced) CPU devices equals one device."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sphks import Model, PhysicsOptions, RoughnessLayout, channel
+from sphks.calibration import layout_cell
+from sphks.driver import run
+from sphks.step import make_simulation
+from sphks.sweep import BatchRunner, member_params, member_state, members_of
+
+CHUNK, CHUNKS = 20, 2
+
+
+def small_cell(dtype=jnp.float64):
+    case = channel(dimension=2, length=0.16, depth=0.05, slope=0.01, spacing=0.01,
+                   boundary_spacing=0.005, initial_velocity=0.5, expected_velocity=2.0,
+                   roughness=RoughnessLayout(jnp.asarray(0.004, dtype), jnp.asarray(0.04, dtype)),
+                   model=Model(dimension=2, viscosity="laminar", wall="lennard_jones",
+                               turbulence="sps"),
+                   options=PhysicsOptions(alpha=0.0, wall_range=0.01, sound_speed=20.0),
+                   variable_box=True, dtype=dtype)
+    return layout_cell(case)
+
+
+@pytest.fixture(scope="module")
+def batch():
+    cell = small_cell()
+    members = members_of(cell, 0.01, slope=[0.01, 0.02], elevation=[0.004, 0.005],
+                         spacing=[0.04, 0.044])
+    runner = BatchRunner(cell, steps_per_chunk=CHUNK, devices=jax.devices()[:1])
+    result = runner.run(members, CHUNKS * CHUNK * float(cell.case.params.dt) * 0.999)
+    return cell, members, result
+
+
+def test_members_are_the_cartesian_product(batch):
+    _, members, result = batch
+    assert len(members) == 8 and len(set(members)) == 8
+    assert result.positions.shape[1] == 8 and result.bulk_velocity.shape == (CHUNKS, 8)
+
+
+def test_batched_run_equals_members_one_by_one(batch):
+    cell, members, result = batch
+    sim = make_simulation(cell.case)
+    for k, member in enumerate(members):
+        params = member_params(cell, member)
+        start = member_state(cell, member)
+        nbrs = sim.allocate(start, params)
+        state, _, _ = run(cell.case, CHUNKS, CHUNK, state=sim.init(start, nbrs, params),
+                          params=params, nbrs=nbrs, sim=sim)
+        np.testing.assert_allclose(result.final.position[k], state.position, atol=1e-10)
+        np.testing.assert_allclose(result.final.velocity[k], state.velocity, atol=1e-8)
+        np.testing.assert_allclose(result.wall_impulse[-1, k], state.wall_impulse, rtol=1e-9)
+    # the members really differ
+    assert np.abs(result.final.velocity[0] - result.final.velocity[-1]).max() > 1e-4
+
+
+SHARDED = textwrap.dedent("""
+    import json, sys
+    import sphks, jax, jax.numpy as jnp, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    sys.path.insert(0, {tests!r})
+    from test_sweep import small_cell
+    from sphks.sweep import BatchRunner, members_of
+    cell = small_cell()
+    members = members_of(cell, 0.01, slope=[0.01, 0.015, 0.02], wall_strength=[8.0, 10.0])
+    t = 30 * float(cell.case.params.dt) * 0.999
+    many = BatchRunner(cell, steps_per_chunk=10).run(members, t)
+    one = BatchRunner(cell, steps_per_chunk=10, devices=jax.devices()[:1]).run(members, t)
+    print(json.dumps(dict(devices=len(jax.devices()), members=len(members),
+        dx=float(np.abs(many.positions - one.positions).max()),
+        dv=float(np.abs(many.velocities - one.velocities).max()),
+        sharded=str(many.final.position.sharding))))
+""")
+
+
+def test_sharded_sweep_on_4_cpu_devices_equals_one_device():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    code = SHARDED.format(tests=os.path.dirname(__file__))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["devices"] == 4 and out["members"] == 6   # padded to 8 inside
+    assert out["dx"] < 1e-12 and out["dv"] < 1e-10
+
+
+def test_sweep_command_writes_a_member_table_and_the_figures(tmp_path, capsys):
+    from pathlib import Path
+
+    import h5py
+
+    from sphks.cli import QUICK_CONFIG, main
+
+    out = tmp_path / "sw.h5"
+    code = main(["sweep", QUICK_CONFIG, "-o", str(out), "--quiet",
+                 "--set", "sweep.end_time=0.1", "--set", "sweep.window=0.05",
+                 "--set", "sweep.slope=[0.01, 0.02]", "--set", "sweep.elevation=[0.008]",
+                 "--set", "sweep.ramp_time=0.05", "--set", "run.steps_per_chunk=100"])
+    assert code == 0, capsys.readouterr().err
+    rows = (tmp_path / "sw.csv").read_text().strip().splitlines()
+    assert len(rows) == 3 and "manning_n" in rows[0]
+    with h5py.File(out) as f:
+        assert f.attrs["format"] == "sphks-sweep"
+        assert list(f["members/slope"][()]) == [0.01, 0.02]
+        assert f["snapshots/position"].shape[1] == 2          # the member axis
+        assert np.all(f["analysis/manning_n"][()] > 0)
+    assert main(["plot", str(out)]) == 0
+    assert Path(str(tmp_path / "sw_fig9.png")).stat().st_size > 1000
+    assert Path(str(tmp_path / "sw_fig10.png")).stat().st_size > 1000
+
+
+def test_sweep_spacing_outside_the_stretch_range_is_a_config_error(tmp_path, capsys):
+    from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
+
+    code = main(["sweep", QUICK_CONFIG, "-o", str(tmp_path / "sw.h5"),
+                 "--set", "sweep.spacing=[0.04, 0.1]"])
+    assert code == EXIT_CONFIG
+    assert capsys.readouterr().err.startswith("sphks: config error: sweep.spacing")
+    assert list(tmp_path.iterdir()) == []
