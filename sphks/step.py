@@ -56,6 +56,10 @@ class Simulation(NamedTuple):
     init(state, nbrs, params) -> state with its derivatives filled in.
     step(state, nbrs, params) -> (state, nbrs): one leapfrog step.
     displacement, shift: jax-md space functions of the domain.
+    drift(state, params) -> (v_half, x'); kick(state, v_half, x', nbrs, params) -> state:
+    the two halves of ``step`` around the list update, for batched runs that decide the
+    rebuild for the whole batch (needs_rebuild(x', nbrs, params) -> bool;
+    rebuild(x', nbrs, params) -> nbrs).
     """
 
     neighbor_fn: partition.NeighborListFns
@@ -67,6 +71,10 @@ class Simulation(NamedTuple):
     step: Callable
     displacement: Callable
     shift: Callable
+    drift: Callable
+    kick: Callable
+    needs_rebuild: Callable
+    rebuild: Callable
 
 
 def _boundary_mask(n_fluid: int, keep_boundary_rows: bool):
@@ -315,14 +323,18 @@ def make_simulation(case: Case) -> Simulation:
         return state.set(acceleration=d.acceleration, density_rate=d.density_rate,
                          wall_acceleration=d.wall_acceleration, density=d.density)
 
-    def step(state: State, nbrs, params: Params):
-        dt = params.dt
-        velocity_half = state.velocity + 0.5 * dt * state.acceleration
-        position = shift(state.position, dt * velocity_half,
+    def drift(state: State, params: Params):
+        """The first half kick and the drift: (v_half, x')."""
+        velocity_half = state.velocity + 0.5 * params.dt * state.acceleration
+        position = shift(state.position, params.dt * velocity_half,
                          params.box if variable_box else None)
-        nbrs = update(position, nbrs, params)
+        return velocity_half, position
+
+    def kick(state: State, velocity_half, position, nbrs, params: Params) -> State:
+        """Derivatives at (x', v_half) with an up-to-date list, and the second half kick."""
+        dt = params.dt
         d = derivatives(position, velocity_half, state.density, state.mass, nbrs, params, dt)
-        new_state = state.set(
+        return state.set(
             position=position,
             velocity=velocity_half + 0.5 * dt * d.acceleration,
             density=d.density,
@@ -334,7 +346,29 @@ def make_simulation(case: Case) -> Simulation:
             time=state.time + dt,
             step=state.step + 1,
         )
-        return new_state, nbrs
+
+    def step(state: State, nbrs, params: Params):
+        velocity_half, position = drift(state, params)
+        nbrs = update(position, nbrs, params)
+        return kick(state, velocity_half, position, nbrs, params), nbrs
+
+    # Batched runs decide the rebuild for the whole batch (under vmap jax-md's per-member
+    # lax.cond becomes a select that rebuilds every step): needs_rebuild is jax-md's test,
+    # rebuild an unconditional rebuild at the same capacity and cutoff.
+    rebuild_fn = partition.neighbor_list(
+        displacement, box, r_cutoff=case.cutoff + case.skin, dr_threshold=0.0,
+        custom_mask_function=_boundary_mask(n_fluid, keep_boundary_rows=no_slip),
+        format=partition.Dense, disable_cell_list=variable_box)
+
+    def needs_rebuild(position, nbrs, params: Params):
+        """Has any particle moved more than half the skin since the list was built?"""
+        moved = displacement(all_positions(position, params), nbrs.reference_position,
+                             box=params.box if variable_box else None)
+        return jnp.any(jnp.sum(moved**2, axis=-1) > (0.5 * case.skin) ** 2)
+
+    def rebuild(position, nbrs, params: Params):
+        """The list rebuilt for ``position`` (same capacity)."""
+        return rebuild_fn.update(all_positions(position, params), nbrs, **box_of(params))
 
     return Simulation(neighbor_fn, all_positions, allocate, update, derivatives, init, step,
-                      displacement, shift)
+                      displacement, shift, drift, kick, needs_rebuild, rebuild)

@@ -30,11 +30,12 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .calibration.cell import LayoutCell
 from .case import Params, State
-from .driver import SimulationUnstable, advance_fn
+from .driver import SimulationUnstable
 from .geometry.roughness import RoughnessLayout
 from .physics.vectors import norm2
 from .step import make_simulation
@@ -99,6 +100,30 @@ def unstack(tree, count: int):
     return [jax.tree_util.tree_map(lambda x, k=k: x[k], tree) for k in range(count)]
 
 
+def batched_advance(sim, n_steps: int):
+    """(states, nbrs, params) -> (states, nbrs): ``n_steps`` steps of a stacked batch.
+
+    Each step is the members' vmapped drift, one batch-wide rebuild decision (any member
+    past half its skin rebuilds every member's list: a ``lax.cond`` outside the vmap, so a
+    step without rebuild costs no rebuild), and the vmapped kick.
+    """
+    drift, kick = jax.vmap(sim.drift), jax.vmap(sim.kick)
+    needs, rebuild = jax.vmap(sim.needs_rebuild), jax.vmap(sim.rebuild)
+
+    def advance(states, nbrs, params):
+        def body(carry, _):
+            states, nbrs = carry
+            velocity_half, position = drift(states, params)
+            nbrs = lax.cond(jnp.any(needs(position, nbrs, params)),
+                            lambda n: rebuild(position, n, params), lambda n: n, nbrs)
+            return (kick(states, velocity_half, position, nbrs, params), nbrs), None
+
+        (states, nbrs), _ = lax.scan(body, (states, nbrs), None, length=n_steps)
+        return states, nbrs
+
+    return advance
+
+
 class SweepResult(NamedTuple):
     """Per-member time series at chunk ends and the final states (members in order).
 
@@ -128,7 +153,7 @@ class BatchRunner:
         self.steps_per_chunk = steps_per_chunk
         self.devices = list(devices) if devices is not None else jax.devices()
         self.mesh = Mesh(np.asarray(self.devices), ("members",))
-        self.advance = jax.jit(jax.vmap(advance_fn(self.sim, steps_per_chunk)))
+        self.advance = jax.jit(batched_advance(self.sim, steps_per_chunk))
         self.init = jax.jit(jax.vmap(self.sim.init))
 
     def _shard(self, tree):
