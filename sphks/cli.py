@@ -321,18 +321,13 @@ def _sweep(args) -> int:
     from .calibration import layout_cell
     from .config import build_case, load
     from .driver import SimulationUnstable
-    from .sweep import SWEEP_KEYS, BatchRunner, members_of, sweep_table, write_sweep
+    from .sweep import SWEEP_KEYS, BatchRunner, fits_cell, members_of, sweep_table, write_sweep
 
     cfg, text = load(args.config, args.overrides)
     sw, geo = cfg["sweep"], cfg["geometry"]
     if cfg["case"]["geometry"] != "channel" or geo["roughness"] != "custom":
         raise ConfigError("geometry.roughness", geo.get("roughness"), "a sweep needs a channel "
                           "with roughness = \"custom\" (evenly spaced rows)")
-    s0 = geo["roughness_spacing"]
-    for s in sw["spacing"] or []:
-        if not 0.5 * s0 <= s <= 2.0 * s0:
-            raise ConfigError("sweep.spacing", sw["spacing"], f"values within [s0/2, 2 s0] = "
-                              f"[{0.5 * s0:g}, {2 * s0:g}] m (the cell stretches from s0)")
     for e in sw["elevation"] or []:
         if e > 0.5 * geo["depth"]:
             raise ConfigError("sweep.elevation", sw["elevation"], f"values <= depth / 2 = "
@@ -341,7 +336,16 @@ def _sweep(args) -> int:
     if os.path.isdir(output):
         raise ConfigError("--output", output, "is a directory; give a file path")
     cell = layout_cell(build_case(cfg, variable_box=True))
-    members = members_of(cell, geo["slope"], **{k: sw[k] for k in SWEEP_KEYS if sw[k]})
+    members = members_of(cell, geo["slope"], layouts=sw["layout"],
+                         **{k: sw[k] for k in SWEEP_KEYS if sw[k]})
+    s0 = geo["roughness_spacing"]
+    for m in members:
+        if not fits_cell(cell, m.spacing) and not 0.5 * s0 <= m.spacing <= 2.0 * s0:
+            key = "sweep.layout" if sw["layout"] else "sweep.spacing"
+            raise ConfigError(key, sw["layout"] or sw["spacing"], f"spacings that divide the "
+                              f"cell length {cell.reference_length:g} m into at most "
+                              f"{cell.n_rows} rows, or within [s0/2, 2 s0] = [{0.5 * s0:g}, "
+                              f"{2 * s0:g}] m (the cell stretches from s0)")
     end_time = sw["end_time"] or cfg["run"]["end_time"]
     runner = BatchRunner(cell, steps_per_chunk=cfg["run"]["steps_per_chunk"])
     print(f"sphks sweep: {len(members)} members x {cell.case.n_fluid + cell.case.n_boundary} "

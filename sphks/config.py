@@ -69,6 +69,12 @@ def _numbers(v, lo, hi) -> bool:
                               and math.isfinite(c) and lo < c < hi for c in v)
 
 
+def _layouts(v) -> bool:
+    return len(v) > 0 and all(
+        (isinstance(x, str) and x in ("R1", "R2", "R3", "R4", "smooth"))
+        or (isinstance(x, list) and len(x) == 2 and _numbers(x, -1e-12, 10.0)) for x in v)
+
+
 def _pair(v) -> bool:
     return (len(v) == 2 and all(isinstance(c, NUMBER) and not isinstance(c, bool)
                                 and math.isfinite(c) for c in v) and v[0] < v[1])
@@ -203,6 +209,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wall_range": Key(list, None, "Lennard-Jones r0 values (default: physics.wall_range)",
                           unit="m", check=lambda v: _numbers(v, 0.0, 10.0),
                           allowed="a list of numbers > 0"),
+        "layout": Key(list, None, "layouts instead of elevation x spacing: presets \"R1\".."
+                      "\"R4\", \"smooth\" or [e, s] pairs (m)", check=_layouts,
+                      allowed="a list of \"R1\"-\"R4\", \"smooth\" or [e, s] number pairs"),
         "end_time": Key(NUMBER, None, "simulated time of every member (default: run.end_time)",
                         **_positive("s")),
         "ramp_time": Key(NUMBER, 0.5, "the rows rise from the bed to their elevation over this",

@@ -1,8 +1,11 @@
 """Batched sweeps: many members of one channel cell in one vmapped, optionally sharded run.
 
 A sweep varies what the step takes as traced inputs: the slope (gravity), the roughness
-layout (e, s) through the stretched layout cell (``calibration.cell``: every member has the
-same particle counts, so no padding is needed), the Lennard-Jones D and r0. The members'
+layout (e, s) and the Lennard-Jones D and r0. Every member has the cell's particle counts:
+a spacing that divides the cell's length uses as many of the cell's row slots as it needs
+and parks the others below the bed, out of every fluid particle's reach (padding with
+inert particles: R1-R4 share one cell); any other spacing stretches the cell
+(``calibration.cell``). The members'
 ``Params`` and ``State`` are stacked along a leading member axis and advanced by
 ``jax.vmap`` of the chunk; each member has its own neighbour list (stacked, one capacity
 for the batch). After each chunk the host checks, for the whole batch at once, the
@@ -45,8 +48,8 @@ SWEEP_KEYS = ("slope", "elevation", "spacing", "wall_strength", "wall_range")
 
 
 class Member(NamedTuple):
-    """One member of a sweep (SI units): bed slope S, row elevation e and spacing s (m),
-    Lennard-Jones D (m^2/s^2) and r0 (m)."""
+    """One member of a sweep (SI units): bed slope S, row elevation e and spacing s (m;
+    s = 0: no rows, the smooth bed), Lennard-Jones D (m^2/s^2) and r0 (m)."""
 
     slope: float
     elevation: float
@@ -55,9 +58,13 @@ class Member(NamedTuple):
     wall_range: float
 
 
-def members_of(cell: LayoutCell, base_slope: float, **lists) -> list[Member]:
+def members_of(cell: LayoutCell, base_slope: float, layouts=None, **lists) -> list[Member]:
     """The Cartesian product of the given lists (keys of ``SWEEP_KEYS``); missing keys take
-    the cell's value (the reference layout, its D and r0, ``base_slope``)."""
+    the cell's value (the reference layout, its D and r0, ``base_slope``). ``layouts``: a
+    list of (e, s) pairs (or preset names R1-R4, or "smooth") used instead of the product
+    of elevation and spacing."""
+    from .geometry.roughness import PRESETS
+
     unknown = set(lists) - set(SWEEP_KEYS)
     if unknown:
         raise ValueError(f"unknown sweep keys {sorted(unknown)}; allowed: {list(SWEEP_KEYS)}")
@@ -65,16 +72,60 @@ def members_of(cell: LayoutCell, base_slope: float, **lists) -> list[Member]:
                 spacing=float(cell.reference.spacing),
                 wall_strength=float(cell.case.params.wall_strength),
                 wall_range=float(cell.case.params.wall_range))
-    axes = [lists.get(k) or [base[k]] for k in SWEEP_KEYS]
-    return [Member(*(float(v) for v in combo)) for combo in itertools.product(*axes)]
+    axes = {k: lists.get(k) or [base[k]] for k in SWEEP_KEYS}
+    if layouts:
+        pairs = [(0.0, 0.0) if item == "smooth" else PRESETS[item] if isinstance(item, str)
+                 else tuple(item) for item in layouts]
+    else:
+        pairs = list(itertools.product(axes["elevation"], axes["spacing"]))
+    return [Member(float(slope), float(e), float(sp), float(d), float(r0))
+            for slope, (e, sp), d, r0 in itertools.product(
+                axes["slope"], pairs, axes["wall_strength"], axes["wall_range"])]
+
+
+def fits_cell(cell: LayoutCell, spacing: float) -> int:
+    """Rows of ``spacing`` in the reference cell's length if it holds them in its row slots
+    (the spacing divides the length, at most ``n_rows`` rows), -1 for no rows at all
+    (spacing 0: the smooth bed), else 0 (the cell stretches)."""
+    if spacing == 0.0:
+        return -1
+    count = cell.reference_length / spacing
+    whole = int(round(count))
+    return whole if abs(count - whole) < 1e-6 and 1 <= whole <= cell.n_rows else 0
+
+
+def parked_level(cell: LayoutCell) -> float:
+    """Height (box frame, m) where unused row slots wait: below the bed by more than the
+    neighbour search radius, so no fluid particle above the bed ever lists them."""
+    return cell.bed_level - 1.5 * (cell.case.cutoff + cell.case.skin)
 
 
 def member_params(cell: LayoutCell, member: Member, elevation_fraction: float = 1.0) -> Params:
-    """A member's ``Params``: the stretched cell, tilted gravity, D and r0."""
+    """A member's ``Params``: its rows, tilted gravity, D and r0.
+
+    A spacing that divides the cell's length into at most its ``n_rows`` slots keeps the
+    cell as built: the member's rows take the first slots at x = (k + 1/2) s, the other
+    slots are parked below the bed (``parked_level``) where they interact with nothing
+    (the study's presets R1-R4 share one 0.32 m cell this way: 4 or 2 rows). Any other
+    spacing stretches the cell (``LayoutCell.params``). ``elevation_fraction`` scales e
+    (the rows rise from the bed at the start of a sweep).
+    """
     dtype = cell.case.dtype
-    layout = RoughnessLayout(jnp.asarray(member.elevation * elevation_fraction, dtype),
-                             jnp.asarray(member.spacing, dtype))
-    params = cell.params(layout)
+    elevation = member.elevation * elevation_fraction
+    fit = fits_cell(cell, member.spacing)
+    if fit:
+        rows = max(fit, 0)
+        params = cell.params(RoughnessLayout(jnp.asarray(elevation, dtype), cell.reference.spacing))
+        position = np.array(params.boundary.position)
+        per_row = cell.n_row_particles // cell.n_rows
+        slots = position[-cell.n_row_particles:].reshape(cell.n_rows, per_row, -1)
+        slots[:rows, :, 0] = ((np.arange(rows) + 0.5) * member.spacing)[:, None]
+        slots[rows:, :, -1] = parked_level(cell)
+        position[-cell.n_row_particles:] = slots.reshape(-1, position.shape[-1])
+        params = params.set(boundary=params.boundary.set(position=jnp.asarray(position, dtype)))
+    else:
+        params = cell.params(RoughnessLayout(jnp.asarray(elevation, dtype),
+                                             jnp.asarray(member.spacing, dtype)))
     theta = math.asin(member.slope)
     g = np.zeros(params.gravity.shape[0])
     g[0], g[-1] = GRAVITY * math.sin(theta), -GRAVITY * math.cos(theta)
@@ -84,7 +135,9 @@ def member_params(cell: LayoutCell, member: Member, elevation_fraction: float = 
 
 
 def member_state(cell: LayoutCell, member: Member) -> State:
-    """A member's initial state: the cell's, stretched to the member's spacing."""
+    """A member's initial state: the cell's (stretched to the spacing if it must be)."""
+    if fits_cell(cell, member.spacing):
+        return cell.case.state
     dtype = cell.case.dtype
     return cell.initial_state(RoughnessLayout(jnp.asarray(member.elevation, dtype),
                                               jnp.asarray(member.spacing, dtype)))
@@ -257,7 +310,8 @@ def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None =
     rows = []
     for k, member in enumerate(result.members):
         index = [impulse_at[float(t)] for t in result.snapshot_time]
-        length = cell.reference_length * member.spacing / float(cell.reference.spacing)
+        length = (cell.reference_length if fits_cell(cell, member.spacing) else
+                  cell.reference_length * member.spacing / float(cell.reference.spacing))
         table = analyze_channel(
             result.snapshot_time, result.positions[:, k] - offset, result.velocities[:, k],
             result.masses[k], np.zeros((len(index), offset.shape[0])), slope=member.slope,

@@ -126,3 +126,58 @@ def test_sweep_spacing_outside_the_stretch_range_is_a_config_error(tmp_path, cap
     assert code == EXIT_CONFIG
     assert capsys.readouterr().err.startswith("sphks: config error: sweep.spacing")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_parked_row_slots_do_not_interact():
+    # A member with 2 rows (s = 0.08 m) in the 4-slot cell parks 2 slots below the bed; the
+    # same run with those particles removed altogether must give the same flow.
+    from sphks.sweep import Member, parked_level
+
+    cell = small_cell()
+    member = Member(0.01, 0.004, 0.08, 10.0, 0.01)
+    params = member_params(cell, member)
+    z = np.asarray(params.boundary.position[:, -1])
+    parked = np.isclose(z, parked_level(cell))
+    assert parked.sum() == 2
+    rows = np.asarray(params.boundary.position[-4:])
+    np.testing.assert_allclose(rows[~parked[-4:], 0], [0.04, 0.12], atol=1e-12)
+    reach = cell.case.cutoff + cell.case.skin
+    assert float(cell.case.state.position[:, -1].min()) - parked_level(cell) > reach
+    reduced = params.set(boundary=params.boundary.set(
+        position=params.boundary.position[~parked], normal=params.boundary.normal[~parked],
+        mass=params.boundary.mass[~parked]))
+    finals = []
+    for p, case in ((params, cell.case), (reduced, cell.case.set(params=reduced))):
+        sim = make_simulation(case)
+        nbrs = sim.allocate(case.state, p)
+        state, _, _ = run(case, 2, 20, state=sim.init(case.state, nbrs, p), params=p,
+                          nbrs=nbrs, sim=sim)
+        finals.append(state)
+    np.testing.assert_allclose(finals[0].position, finals[1].position, atol=1e-13)
+    np.testing.assert_allclose(finals[0].velocity, finals[1].velocity, atol=1e-11)
+
+
+def test_presets_share_one_cell_with_padding():
+    from sphks.geometry.roughness import PRESETS
+    from sphks.sweep import parked_level
+
+    case = channel(dimension=2, length=0.32, depth=0.1, slope=0.01, spacing=0.02,
+                   boundary_spacing=0.01, initial_velocity=0.5, expected_velocity=2.0,
+                   roughness=RoughnessLayout(jnp.asarray(0.02), jnp.asarray(0.08)),
+                   model=Model(dimension=2, viscosity="laminar", wall="lennard_jones"),
+                   options=PhysicsOptions(alpha=0.0, wall_range=0.02), variable_box=True,
+                   dtype=jnp.float64)
+    cell = layout_cell(case)
+    members = members_of(cell, 0.01, layouts=["smooth", "R1", "R2", "R3", "R4"])
+    assert [(m.elevation, m.spacing) for m in members] == [(0.0, 0.0)] + [
+        PRESETS[k] for k in ("R1", "R2", "R3", "R4")]
+    for m, active in zip(members, (0, 4, 2, 2, 4)):
+        params = member_params(cell, m)
+        rows = np.asarray(params.boundary.position[-4:])
+        raised = ~np.isclose(rows[:, -1], parked_level(cell))
+        assert raised.sum() == active
+        np.testing.assert_allclose(rows[raised, -1], cell.bed_level + m.elevation, atol=1e-12)
+        if active:
+            np.testing.assert_allclose(rows[raised, 0], (np.arange(active) + 0.5) * m.spacing,
+                                       atol=1e-12)
+        assert float(params.box[0]) == pytest.approx(0.32)   # one cell, no stretch
