@@ -92,7 +92,9 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
     cal.add_argument("--output", "-o", default=None,
                      help="report file STEM.h5 (default: calibration.output)")
-    cal.add_argument("--quiet", action="store_true", help="no progress lines")
+    cal.add_argument("--quiet", action="store_true", help="no progress lines (default: on stderr)")
+    cal.add_argument("--pdf", action="store_true",
+                     help="also write STEM_convergence.pdf (default: PNG only)")
 
     swp = sub.add_parser(
         "sweep", help="run a batch of channel members (slopes, layouts, D, r0) in one vmapped run",
@@ -409,13 +411,14 @@ def _calibrate(args) -> int:
         result = calibrate(cell, settings, slope=cfg["geometry"]["slope"], log=log,
                            guards=guards)
     except TargetUnreachable as err:
-        paths = write_report(err.result, output, config_text=text, versions=versions)
+        paths = write_report(err.result, output, config_text=text, versions=versions,
+                             pdf=args.pdf)
         print(f"sphks: calibration stopped: {err}; history in {paths[0]}", file=sys.stderr)
         return EXIT_UNREACHABLE
     except SimulationUnstable as err:
         print(f"sphks: calibration stopped, a run went unstable: {err}", file=sys.stderr)
         return EXIT_UNSTABLE
-    paths = write_report(result, output, config_text=text, versions=versions)
+    paths = write_report(result, output, config_text=text, versions=versions, pdf=args.pdf)
     c = result.confirmation
     print(f"{result.status}\nlayout: e = {result.layout[0] * 1e3:.3f} mm, s = "
           f"{result.layout[1] * 1e3:.3f} mm; n = {result.achieved_n:.5f} (target "

@@ -181,3 +181,32 @@ def test_presets_share_one_cell_with_padding():
             np.testing.assert_allclose(rows[raised, 0], (np.arange(active) + 0.5) * m.spacing,
                                        atol=1e-12)
         assert float(params.box[0]) == pytest.approx(0.32)   # one cell, no stretch
+
+
+def test_vmapped_gradient_equals_members_one_by_one():
+    # jax.grad of a window's wall drag, vmapped over members (slope and D differ).
+    from sphks.calibration import bed_drag_fn
+    from sphks.calibration.gradient import controls_at
+    from sphks.sweep import Member, stack
+
+    cell = small_cell()
+    sim = make_simulation(cell.case)
+    members = [Member(0.01, 0.004, 0.04, 10.0, 0.01), Member(0.02, 0.004, 0.04, 6.0, 0.01)]
+    params = [member_params(cell, m) for m in members]
+    nbrs = [sim.allocate(cell.case.state, p, extra_capacity=4) for p in params]
+    states = [sim.init(cell.case.state, nb, p) for nb, p in zip(nbrs, params)]
+    drag = bed_drag_fn(sim, cell, 20, 10)
+
+    def value_and_grad(state, nb, p):
+        (f, _), g = jax.value_and_grad(
+            lambda c: drag(c, state, cell.reference, nb, p), has_aux=True)(controls_at(cell.reference, p))
+        return f, g
+
+    batched = jax.jit(jax.vmap(value_and_grad))(stack(states), stack(nbrs), stack(params))
+    for k in range(2):
+        f, g = jax.jit(value_and_grad)(states[k], nbrs[k], params[k])
+        assert float(batched[0][k]) == pytest.approx(float(f), rel=1e-10)
+        for name in ("elevation", "spacing", "wall_strength", "velocity_scale"):
+            assert float(getattr(batched[1], name)[k]) == pytest.approx(
+                float(getattr(g, name)), rel=1e-8, abs=1e-10)
+    assert abs(float(batched[0][0]) - float(batched[0][1])) > 1e-6   # members differ

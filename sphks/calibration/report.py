@@ -100,7 +100,7 @@ def markdown(result: Result) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_convergence(result: Result, path: str) -> None:
+def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     """n per iteration with the target and its tolerance band; e and s on a second panel."""
     import matplotlib
 
@@ -129,13 +129,14 @@ def plot_convergence(result: Result, path: str) -> None:
     ax2.set_ylabel("layout (mm)")
     ax2.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, format="png", dpi=120)
+    fig.savefig(path, format=fmt, dpi=120)
     plt.close(fig)
 
 
 def write_report(result: Result, output: str, *, config_text: str = "",
-                 versions: dict | None = None) -> list[str]:
-    """Write the report files for ``output`` (``STEM.h5`` etc.); returns their paths."""
+                 versions: dict | None = None, pdf: bool = False) -> list[str]:
+    """Write the report files for ``output`` (``STEM.h5`` etc.; with ``pdf`` also
+    ``STEM_convergence.pdf``); returns their paths."""
     import h5py
 
     from ..io import save_pytree
@@ -171,4 +172,7 @@ def write_report(result: Result, output: str, *, config_text: str = "",
     _atomic(paths[1], _write_text(json.dumps(data, indent=2) + "\n"))
     _atomic(paths[2], _write_text(markdown(result)))
     _atomic(paths[3], lambda p: plot_convergence(result, p))
+    if pdf:
+        paths.append(stem + "_convergence.pdf")
+        _atomic(paths[4], lambda p: plot_convergence(result, p, "pdf"))
     return paths

@@ -35,7 +35,10 @@ def strain_rate(gradient):
     s = 0.5 * (gradient + jnp.swapaxes(gradient, 0, 1))
     d = s.shape[0]
     contraction = sum(s[a, b] ** 2 for a in range(d) for b in range(d))
-    return s, jnp.sqrt(2.0 * contraction)
+    # sqrt'(0) is infinite: at exactly zero strain (a uniform flow) the gradient of |S|
+    # would be inf * 0 = NaN; the double where keeps |S| = 0 there with a zero derivative.
+    positive = contraction > 0.0
+    return s, jnp.where(positive, jnp.sqrt(2.0 * jnp.where(positive, contraction, 1.0)), 0.0)
 
 
 def smagorinsky_viscosity(strain_magnitude, smagorinsky, filter_width):

@@ -52,7 +52,7 @@ def test_calibrate_without_a_target_is_a_config_error(tmp_path, capsys):
 
 def test_unreachable_target_exits_4_and_keeps_the_history(tmp_path, capsys):
     out = tmp_path / "cal.h5"
-    code = main(["calibrate", QUICK_CONFIG, "--target-n", "0.5", "-o", str(out), "--quiet",
+    code = main(["calibrate", QUICK_CONFIG, "--target-n", "0.5", "-o", str(out), "--quiet", "--pdf",
                  "--set", "calibration.optimise=[\"elevation\"]", *SHORT])
     err = capsys.readouterr().err
     assert code == EXIT_UNREACHABLE, err
@@ -73,4 +73,5 @@ def test_unreachable_target_exits_4_and_keeps_the_history(tmp_path, capsys):
         assert len(f["history/manning_n"]) == len(history)
     assert (tmp_path / "cal.md").read_text().startswith("# Roughness calibration")
     assert (tmp_path / "cal_convergence.png").stat().st_size > 1000
+    assert (tmp_path / "cal_convergence.pdf").read_bytes().startswith(b"%PDF")
     assert not list(tmp_path.glob("*.partial"))

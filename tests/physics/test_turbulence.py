@@ -88,3 +88,21 @@ def test_uniform_shear_feels_no_net_force_in_the_bulk(closure):
     assert np.abs(a).max() < 0.05 * scale
     total = np.asarray(jnp.sum(case.state.mass[:, None] * d.acceleration, axis=0))
     assert np.abs(total).max() < 1e-10 * float(jnp.sum(case.state.mass)) * scale
+
+
+def test_strain_magnitude_has_a_finite_gradient_at_zero_strain():
+    # A uniform flow has S = 0 exactly; d|S|/dG must not be inf * 0 = NaN there (it is 0),
+    # and away from zero it is the analytic 2 S / |S| (simple shear: d|S|/dG_xz = 1).
+    import jax
+    import jax.numpy as jnp
+
+    from sphks.physics.turbulence import strain_rate
+
+    def magnitude(g):
+        return strain_rate(g.reshape(2, 2, 1))[1][0]
+
+    at_rest = jax.grad(magnitude)(jnp.zeros(4))
+    assert bool(jnp.all(jnp.isfinite(at_rest))) and float(jnp.abs(at_rest).max()) == 0.0
+    shear = jax.grad(magnitude)(jnp.array([0.0, 3.0, 0.0, 0.0]))   # G_xz = du/dz = 3
+    assert float(magnitude(jnp.array([0.0, 3.0, 0.0, 0.0]))) == pytest.approx(3.0)
+    assert float(shear[1]) == pytest.approx(1.0) and float(shear[2]) == pytest.approx(1.0)
