@@ -1,12 +1,15 @@
 """The reference study in 2D: the smooth channel and R1-R4 at slopes 0.005, 0.01, 0.02.
 
-    python experiments/reference_study.py [--end-time 150] [--window 30] [--jobs 2]
+    python experiments/reference_study.py [--end-time 150] [--window 30] [--separate --jobs 2]
                                           [--cases smooth_S001 R4_S001 ...] [--no-sensitivity]
                                           [--set SECTION.KEY=VALUE ...]
 
-Runs each configs/study/<case>.toml (SPS, no artificial viscosity; see the configs) with
-``sphks run`` in its own process (``--jobs`` at a time), analyses the last ``--window``
-seconds with ``sphks.analyze``, and writes to experiments/results/:
+By default the 15 cases run as ONE batched ``sphks sweep`` (configs/study/R4_S001.toml's
+cell, 0.32 m long with 4 row slots; ``sweep.layout`` = smooth, R1-R4, ``sweep.slope`` =
+0.005, 0.01, 0.02: R2/R3 use 2 slots, the smooth bed none, the unused slots are parked
+below the bed). With ``--separate`` each configs/study/<case>.toml runs with ``sphks run``
+in its own process (``--jobs`` at a time; the 2026-12-15 results were made this way).
+Either way the last ``--window`` seconds are analysed and experiments/results/ receives:
 
 - reference_study.csv / .md: case, layout, slope, H, V, q, Fr, u*, d, ks (fit, eq. 7,
   eq. 8), n, S_f, fit qualities (log law and parabola), profile shape, steadiness;
@@ -72,6 +75,43 @@ def analyse(path: str, name: str, window: float) -> dict:
     return row
 
 
+def run_sweep(end_time: float, window: float, overrides=()) -> list[dict]:
+    """The 15 cases as one batched sweep; rows in the table's layout."""
+    out = os.path.join(RESULTS, "reference_study_sweep.h5")
+    cmd = [sys.executable, "-m", "sphks.cli", "sweep", os.path.join(STUDY, "R4_S001.toml"),
+           "--quiet", "-o", out, "--set", "geometry.roughness=\"custom\"",
+           "--set", "geometry.roughness_elevation=0.02", "--set", "geometry.roughness_spacing=0.08",
+           "--set", "sweep.layout=[\"smooth\", \"R1\", \"R2\", \"R3\", \"R4\"]",
+           "--set", "sweep.slope=[0.005, 0.01, 0.02]", "--set", f"sweep.end_time={end_time}",
+           "--set", f"sweep.window={window}", "--set", "run.steps_per_chunk=1000",
+           "--set", "run.snapshot_every=1"]
+    for item in overrides:
+        cmd += ["--set", item]
+    if not os.path.exists(out):
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"sweep failed ({proc.returncode}): {proc.stderr[-800:]}")
+    import h5py
+
+    names = {(0.0, 0.0): "smooth", (0.01, 0.08): "R1", (0.01, 0.16): "R2", (0.02, 0.16): "R3",
+             (0.02, 0.08): "R4"}
+    keys = {0.005: "S0005", 0.01: "S001", 0.02: "S002"}
+    with h5py.File(out) as f:
+        a = {k: f["analysis"][k][()] for k in f["analysis"]}
+        end = float(f["snapshots/time"][-1])
+    rows = []
+    for k in range(len(a["manning_n"])):
+        row = {key: (v[k].decode() if isinstance(v[k], bytes) else v[k].item())
+               for key, v in a.items()}
+        layout = names[(round(row["elevation"], 6), round(row["spacing"], 6))]
+        row.update(case=f"{layout}_{keys[round(row['slope'], 6)]}", layout=layout,
+                   end_time=end)
+        rows.append(row)
+    order = {f"{lay}_{s}": i for i, (lay, s) in enumerate(
+        (lay, s) for lay in LAYOUTS for s in SLOPES)}
+    return sorted(rows, key=lambda r: order[r["case"]])
+
+
 def write_table(rows, stem):
     with open(stem + ".csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=COLUMNS)
@@ -102,13 +142,15 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time")
     parser.add_argument("--cases", nargs="+", default=None, help="subset, e.g. R4_S001")
     parser.add_argument("--no-sensitivity", action="store_true")
+    parser.add_argument("--separate", action="store_true",
+                        help="one sphks run per case instead of one batched sweep")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         help="a config override for every run, e.g. geometry.expected_velocity=4")
     args = parser.parse_args()
     os.makedirs(RESULTS, exist_ok=True)
     names = args.cases or [f"{lay}_{s}" for lay in LAYOUTS for s in SLOPES]
     common = tuple(args.overrides)
-    jobs = [(n, common, "") for n in names]
+    jobs = [(n, common, "") for n in names] if args.separate else []
     sensitivity = [("R4_S001", ("physics.alpha=0.002", "model.viscosity=\"artificial+laminar\""),
                     "_alpha0.002"),
                    ("R4_S001", ("physics.alpha=0.001", "model.viscosity=\"artificial+laminar\""),
@@ -124,11 +166,14 @@ def main() -> None:
                 print(f"done {n}{t}: {future.result()}", flush=True)
             except RuntimeError as err:
                 print(f"FAILED {n}{t}: {err}", flush=True)
-    rows = []
-    for n in names:
-        path = os.path.join(RESULTS, f"{n}.h5")
-        if os.path.exists(path):
-            rows.append(analyse(path, n, args.window))
+    if args.separate:
+        rows = []
+        for n in names:
+            path = os.path.join(RESULTS, f"{n}.h5")
+            if os.path.exists(path):
+                rows.append(analyse(path, n, args.window))
+    else:
+        rows = [r for r in run_sweep(args.end_time, args.window, common) if r["case"] in names]
     stem = os.path.join(RESULTS, "reference_study")
     print(write_table(rows, stem))
     plot_ks_against_n(rows, stem + "_fig9.png")

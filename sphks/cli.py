@@ -153,11 +153,14 @@ def _analysis_of(path: str, window=None, band=None, tolerance=0.02):
     offset = np.asarray(info["origin_offset"])
     with h5py.File(path, "r") as f:
         mass = f["state/mass"][()]
-    result = analyze_channel(
-        data["time"], data["position"] - offset, data["velocity"], mass, data["wall_force"],
-        slope=info["slope"], length=info["length"], spacing=info["spacing"],
-        breadth=info.get("breadth") or None, window=window, band=band, tolerance=tolerance,
-        wall_impulse=data.get("wall_impulse"))
+    try:
+        result = analyze_channel(
+            data["time"], data["position"] - offset, data["velocity"], mass, data["wall_force"],
+            slope=info["slope"], length=info["length"], spacing=info["spacing"],
+            breadth=info.get("breadth") or None, window=window, band=band, tolerance=tolerance,
+            wall_impulse=data.get("wall_impulse"))
+    except ValueError as err:
+        raise ConfigError("--window", window, str(err)) from None
     return data, info, result
 
 
@@ -364,7 +367,12 @@ def _sweep(args) -> int:
     except SimulationUnstable as err:
         print(f"sphks: sweep stopped: {err}", file=sys.stderr)
         return EXIT_UNSTABLE
-    rows = sweep_table(cell, result, window=sw["window"])
+    try:
+        rows = sweep_table(cell, result, window=sw["window"])
+    except ValueError as err:
+        raise ConfigError("sweep.window", sw["window"], f"{err} (snapshots every "
+                          f"{cfg['run']['snapshot_every']} chunk(s) of "
+                          f"{cfg['run']['steps_per_chunk']} steps)") from None
     paths = write_sweep(output, cell, result, rows, config_text=text)
     for r in rows:
         print(f"S = {r['slope']:<6g} e = {r['elevation'] * 1e3:6.2f} mm  s = "
