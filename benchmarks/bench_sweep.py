@@ -37,6 +37,7 @@ def main():
     from sphks.config import build_case, load
     from sphks.driver import advance_fn
     from sphks.sweep import BatchRunner, Member, member_params, member_state, stack
+    from bench_calibration import _best as best  # same directory: best of 3 wall times
 
     cfg, _ = load(args.config, ["geometry.roughness=\"custom\"",
                                 "geometry.roughness_elevation=0.02",
@@ -46,14 +47,6 @@ def main():
     runner = BatchRunner(cell, steps_per_chunk=args.steps, devices=jax.devices()[:1])
     single = jax.jit(advance_fn(runner.sim, args.steps))
     init = jax.jit(runner.sim.init)
-
-    def best(fn, repeats=3):
-        out = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fn()
-            out.append(time.perf_counter() - t0)
-        return min(out)
 
     rows = []
     for b in args.batches:

@@ -39,11 +39,11 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from .calibration.cell import LayoutCell
 from .case import Params, State
 from .driver import SimulationUnstable
+from .geometry.channel import tilted_gravity
 from .geometry.roughness import RoughnessLayout
 from .physics.vectors import norm2
 from .step import make_simulation
 
-GRAVITY = 9.81
 SWEEP_KEYS = ("slope", "elevation", "spacing", "wall_strength", "wall_range")
 
 
@@ -126,9 +126,7 @@ def member_params(cell: LayoutCell, member: Member, elevation_fraction: float = 
     else:
         params = cell.params(RoughnessLayout(jnp.asarray(elevation, dtype),
                                              jnp.asarray(member.spacing, dtype)))
-    theta = math.asin(member.slope)
-    g = np.zeros(params.gravity.shape[0])
-    g[0], g[-1] = GRAVITY * math.sin(theta), -GRAVITY * math.cos(theta)
+    g = tilted_gravity(member.slope, params.gravity.shape[0])
     return params.set(gravity=jnp.asarray(g, dtype),
                       wall_strength=jnp.asarray(member.wall_strength, dtype),
                       wall_range=jnp.asarray(member.wall_range, dtype))

@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .hydraulics import (GRAVITY, flow_regime, froude_number, ks_from_n_loglaw,
+from .hydraulics import (GRAVITY, channel_section, flow_regime, froude_number, ks_from_n_loglaw,
                          ks_from_n_strickler, manning_n)
 from .loglaw import compare_profiles, fit_log_law, fit_parabola
 
@@ -110,13 +110,12 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     t, x, u, f = time[late], position[late], velocity[late], wall_force[late]
     dim = x.shape[-1]
     depth = free_surface_level(x, spacing, length)
-    hydraulic_radius = depth if dim == 2 else breadth * depth / (breadth + 2 * depth)
+    hydraulic_radius, wetted = channel_section(depth, None if dim == 2 else breadth)
     bulk = (u[..., 0] * mass).sum(axis=1) / mass.sum()
     energy = 0.5 * (mass * (u**2).sum(axis=-1)).sum(axis=1)
     steady = steady_state(t, bulk, energy, tolerance)
     v = float(bulk.mean())
     width = 1.0 if dim == 2 else breadth
-    wetted = 1.0 if dim == 2 else breadth + 2 * depth
     if wall_impulse is not None:
         impulse = np.asarray(wall_impulse)[late]
         mean_force = (impulse[-1, 0] - impulse[0, 0]) / (t[-1] - t[0])

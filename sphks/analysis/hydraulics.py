@@ -53,3 +53,12 @@ def flow_regime(froude) -> str:
     if abs(froude - 1.0) < 0.01:
         return "critical"
     return "subcritical" if froude < 1.0 else "supercritical"
+
+
+def channel_section(depth, breadth=None):
+    """(hydraulic radius R, wetted perimeter P) of a rectangular section, m: the 2D
+    wide-channel limit (``breadth`` None: R = H, P = 1 per unit width) or breadth b with
+    side walls (R = b H / (b + 2 H), P = b + 2 H)."""
+    if breadth is None:
+        return depth, 1.0
+    return breadth * depth / (breadth + 2 * depth), breadth + 2 * depth

@@ -10,7 +10,6 @@ neighbour list) pairs from the window as starting points of the gradient windows
 from __future__ import annotations
 
 import math
-import time as wallclock
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -19,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..analysis.channel_run import free_surface_level, steady_state
-from ..analysis.hydraulics import manning_n
+from ..analysis.hydraulics import channel_section, manning_n
 from ..case import Params, State
 from ..driver import Guards, advance_fn, run
 from ..step import make_simulation
@@ -150,8 +149,7 @@ class SteadyRunner:
         positions = np.stack([np.asarray(s.position) for s, _ in keep[window]])
         positions = positions - np.eye(positions.shape[-1])[-1] * self.cell.bed_level
         depth = free_surface_level(positions, self.spacing, length)
-        radius = depth if self.breadth is None else self.breadth * depth / (self.breadth + 2 * depth)
-        wetted = 1.0 if self.breadth is None else self.breadth + 2 * depth
+        radius, wetted = channel_section(depth, self.breadth)
         shear = float(-(j[-1, 0] - j[0, 0]) / (t[-1] - t[0]) / (length * wetted))
         rho0 = float(params.rest_density)
         gravity = float(jnp.linalg.norm(params.gravity))
@@ -169,10 +167,3 @@ class SteadyRunner:
 class _Report(NamedTuple):
     state: State
     nbrs: object
-
-
-def timed(fn, *args, **kwargs):
-    """(fn(*args, **kwargs), wall seconds)."""
-    started = wallclock.perf_counter()
-    out = fn(*args, **kwargs)
-    return out, wallclock.perf_counter() - started

@@ -18,6 +18,12 @@ from .common import PhysicsOptions, assemble_case, lattice, merge_boundaries, wa
 from .roughness import RoughnessLayout, RowList, roughness_particles, row_count, rows_of
 
 
+def tilted_gravity(slope: float, dimension: int) -> tuple[float, ...]:
+    """Gravity tilted by the bed slope S (m/s^2): 9.81 (sin(theta), [0,] -cos(theta)), sin(theta) = S."""
+    theta = math.asin(slope)
+    return (GRAVITY * math.sin(theta),) + (0.0,) * (dimension - 2) + (-GRAVITY * math.cos(theta),)
+
+
 def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spacing=0.02,
             boundary_spacing=None, initial_velocity=0.0, expected_velocity=None,
             roughness: RoughnessLayout | RowList | None = None, model: Model,
@@ -91,8 +97,7 @@ def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spa
         boundary = np.concatenate([boundary, rough])
         normals = np.concatenate([normals, rough_normals])
 
-    theta = math.asin(slope)
-    g = (GRAVITY * math.sin(theta),) + (0.0,) * (dimension - 2) + (-GRAVITY * math.cos(theta),)
+    g = tilted_gravity(slope, dimension)
     velocity = np.zeros_like(fluid)
     velocity[:, 0] = initial_velocity
     u_expected = expected_velocity or max(initial_velocity, 2.0 * math.sqrt(GRAVITY * depth))
