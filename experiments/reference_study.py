@@ -75,16 +75,26 @@ def analyse(path: str, name: str, window: float) -> dict:
     return row
 
 
-def run_sweep(end_time: float, window: float, overrides=()) -> list[dict]:
-    """The 15 cases as one batched sweep; rows in the table's layout."""
+def run_sweep(names, end_time: float, window: float, overrides=(),
+              initial_velocity=None) -> list[dict]:
+    """The cases ``names`` as one batched sweep (every layout among them at every slope
+    among them); rows in the table's layout. ``initial_velocity``: {case: m/s}."""
+    layouts = [lay for lay in LAYOUTS if any(n.startswith(lay + "_") for n in names)]
+    slopes = [key for key in SLOPES if any(n.endswith("_" + key) for n in names)]
     out = os.path.join(RESULTS, "reference_study_sweep.h5")
     cmd = [sys.executable, "-m", "sphks.cli", "sweep", os.path.join(STUDY, "R4_S001.toml"),
            "--quiet", "-o", out, "--set", "geometry.roughness=\"custom\"",
            "--set", "geometry.roughness_elevation=0.02", "--set", "geometry.roughness_spacing=0.08",
-           "--set", "sweep.layout=[\"smooth\", \"R1\", \"R2\", \"R3\", \"R4\"]",
-           "--set", "sweep.slope=[0.005, 0.01, 0.02]", "--set", f"sweep.end_time={end_time}",
+           "--set", "sweep.layout=" + json.dumps(layouts),
+           "--set", "sweep.slope=" + json.dumps([SLOPES[k] for k in slopes]),
+           "--set", f"sweep.end_time={end_time}",
            "--set", f"sweep.window={window}", "--set", "run.steps_per_chunk=1000",
            "--set", "run.snapshot_every=1"]
+    if initial_velocity:
+        # members run slope-major, then layout (sphks.sweep.members_of)
+        order = [f"{lay}_{key}" for key in slopes for lay in layouts]
+        cmd += ["--set", "sweep.initial_velocity=" + json.dumps(
+            [round(initial_velocity[c], 4) for c in order])]
     for item in overrides:
         cmd += ["--set", item]
     if not os.path.exists(out):
@@ -136,6 +146,7 @@ def write_table(rows, stem):
 
 
 def main() -> None:
+    global RESULTS
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--end-time", type=float, default=150.0, help="simulated time, s")
     parser.add_argument("--window", type=float, default=30.0, help="averaging window, s")
@@ -146,7 +157,12 @@ def main() -> None:
                         help="one sphks run per case instead of one batched sweep")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         help="a config override for every run, e.g. geometry.expected_velocity=4")
+    parser.add_argument("--initial-velocity-from", metavar="CSV", default=None,
+                        help="start each case at the bulk velocity of a previous table "
+                             "(reference_study.csv), closer to its uniform flow")
+    parser.add_argument("--results", default=RESULTS, help="output folder")
     args = parser.parse_args()
+    RESULTS = args.results
     os.makedirs(RESULTS, exist_ok=True)
     names = args.cases or [f"{lay}_{s}" for lay in LAYOUTS for s in SLOPES]
     common = tuple(args.overrides)
@@ -173,7 +189,12 @@ def main() -> None:
             if os.path.exists(path):
                 rows.append(analyse(path, n, args.window))
     else:
-        rows = [r for r in run_sweep(args.end_time, args.window, common) if r["case"] in names]
+        start = None
+        if args.initial_velocity_from:
+            with open(args.initial_velocity_from) as f:
+                start = {r["case"]: float(r["bulk_velocity"]) for r in csv.DictReader(f)}
+        rows = [r for r in run_sweep(names, args.end_time, args.window, common, start)
+                if r["case"] in names]
     stem = os.path.join(RESULTS, "reference_study")
     print(write_table(rows, stem))
     plot_ks_against_n(rows, stem + "_fig9.png")

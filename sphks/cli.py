@@ -326,7 +326,8 @@ def _sweep(args) -> int:
     from .calibration import layout_cell
     from .config import build_case, load
     from .driver import SimulationUnstable
-    from .sweep import SWEEP_KEYS, BatchRunner, fits_cell, members_of, sweep_table, write_sweep
+    from .sweep import (SWEEP_KEYS, BatchRunner, fits_cell, members_of, sweep_table,
+                        with_initial_velocities, write_sweep)
 
     cfg, text = load(args.config, args.overrides)
     sw, geo = cfg["sweep"], cfg["geometry"]
@@ -343,6 +344,11 @@ def _sweep(args) -> int:
     cell = layout_cell(build_case(cfg, variable_box=True))
     members = members_of(cell, geo["slope"], layouts=sw["layout"],
                          **{k: sw[k] for k in SWEEP_KEYS if sw[k]})
+    if sw["initial_velocity"]:
+        try:
+            members = with_initial_velocities(members, sw["initial_velocity"])
+        except ValueError as err:
+            raise ConfigError("sweep.initial_velocity", sw["initial_velocity"], str(err)) from None
     s0 = geo["roughness_spacing"]
     for m in members:
         if not fits_cell(cell, m.spacing) and not 0.5 * s0 <= m.spacing <= 2.0 * s0:

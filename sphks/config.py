@@ -212,6 +212,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "layout": Key(list, None, "layouts instead of elevation x spacing: presets \"R1\".."
                       "\"R4\", \"smooth\" or [e, s] pairs (m)", check=_layouts,
                       allowed="a list of \"R1\"-\"R4\", \"smooth\" or [e, s] number pairs"),
+        "initial_velocity": Key(list, None, "uniform initial velocities along x: one value "
+                                "for every member or one per member, in member order (default: "
+                                "geometry.initial_velocity)", unit="m/s",
+                                check=lambda v: _numbers(v, -1e3, 1e3),
+                                allowed="a list of numbers in (-1000, 1000)"),
         "end_time": Key(NUMBER, None, "simulated time of every member (default: run.end_time)",
                         **_positive("s")),
         "ramp_time": Key(NUMBER, 0.5, "the rows rise from the bed to their elevation over this",

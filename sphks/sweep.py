@@ -49,13 +49,15 @@ SWEEP_KEYS = ("slope", "elevation", "spacing", "wall_strength", "wall_range")
 
 class Member(NamedTuple):
     """One member of a sweep (SI units): bed slope S, row elevation e and spacing s (m;
-    s = 0: no rows, the smooth bed), Lennard-Jones D (m^2/s^2) and r0 (m)."""
+    s = 0: no rows, the smooth bed), Lennard-Jones D (m^2/s^2) and r0 (m), and the uniform
+    initial velocity of its fluid along x (m/s; NaN: the cell's own)."""
 
     slope: float
     elevation: float
     spacing: float
     wall_strength: float
     wall_range: float
+    initial_velocity: float = math.nan
 
 
 def members_of(cell: LayoutCell, base_slope: float, layouts=None, **lists) -> list[Member]:
@@ -133,12 +135,28 @@ def member_params(cell: LayoutCell, member: Member, elevation_fraction: float = 
 
 
 def member_state(cell: LayoutCell, member: Member) -> State:
-    """A member's initial state: the cell's (stretched to the spacing if it must be)."""
-    if fits_cell(cell, member.spacing):
-        return cell.case.state
+    """A member's initial state: the cell's (stretched to the spacing if it must be), its
+    fluid moving at the member's initial velocity if it has one."""
     dtype = cell.case.dtype
-    return cell.initial_state(RoughnessLayout(jnp.asarray(member.elevation, dtype),
-                                              jnp.asarray(member.spacing, dtype)))
+    state = cell.case.state
+    if not fits_cell(cell, member.spacing):
+        state = cell.initial_state(RoughnessLayout(jnp.asarray(member.elevation, dtype),
+                                                   jnp.asarray(member.spacing, dtype)))
+    if math.isfinite(member.initial_velocity):
+        state = state.set(velocity=state.velocity.at[:, 0].set(member.initial_velocity))
+    return state
+
+
+def with_initial_velocities(members: list[Member], velocities) -> list[Member]:
+    """The members with uniform initial velocities (m/s): one value for all of them or one
+    per member, in member order."""
+    velocities = [float(v) for v in velocities]
+    if len(velocities) == 1:
+        velocities = velocities * len(members)
+    if len(velocities) != len(members):
+        raise ValueError(f"{len(velocities)} initial velocities for {len(members)} members: "
+                         f"give one value or one per member")
+    return [m._replace(initial_velocity=v) for m, v in zip(members, velocities)]
 
 
 def stack(trees):

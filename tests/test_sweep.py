@@ -104,7 +104,8 @@ def test_sweep_command_writes_a_member_table_and_the_figures(tmp_path, capsys):
     code = main(["sweep", QUICK_CONFIG, "-o", str(out), "--quiet",
                  "--set", "sweep.end_time=0.1", "--set", "sweep.window=0.05",
                  "--set", "sweep.slope=[0.01, 0.02]", "--set", "sweep.elevation=[0.008]",
-                 "--set", "sweep.ramp_time=0.05", "--set", "run.steps_per_chunk=100"])
+                 "--set", "sweep.ramp_time=0.05", "--set", "run.steps_per_chunk=100",
+                 "--set", "sweep.initial_velocity=[0.3, 0.9]"])
     assert code == 0, capsys.readouterr().err
     rows = (tmp_path / "sw.csv").read_text().strip().splitlines()
     assert len(rows) == 3 and "manning_n" in rows[0]
@@ -113,6 +114,9 @@ def test_sweep_command_writes_a_member_table_and_the_figures(tmp_path, capsys):
         assert list(f["members/slope"][()]) == [0.01, 0.02]
         assert f["snapshots/position"].shape[1] == 2          # the member axis
         assert np.all(f["analysis/manning_n"][()] > 0)
+        # each member starts at its own velocity (g S t ~ 2e-3 m/s of change by chunk 1)
+        assert list(f["members/initial_velocity"][()]) == [0.3, 0.9]
+        np.testing.assert_allclose(f["series/bulk_velocity"][0], [0.3, 0.9], atol=0.05)
     assert main(["plot", str(out)]) == 0
     assert Path(str(tmp_path / "sw_fig9.png")).stat().st_size > 1000
     assert Path(str(tmp_path / "sw_fig10.png")).stat().st_size > 1000
@@ -125,6 +129,19 @@ def test_sweep_spacing_outside_the_stretch_range_is_a_config_error(tmp_path, cap
                  "--set", "sweep.spacing=[0.04, 0.1]"])
     assert code == EXIT_CONFIG
     assert capsys.readouterr().err.startswith("sphks: config error: sweep.spacing")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_initial_velocities_must_match_the_members(tmp_path, capsys):
+    from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
+
+    code = main(["sweep", QUICK_CONFIG, "-o", str(tmp_path / "sw.h5"),
+                 "--set", "sweep.slope=[0.01, 0.02, 0.03]", "--set", "sweep.elevation=[0.008]",
+                 "--set", "sweep.spacing=[0.04]", "--set", "sweep.initial_velocity=[1.0, 2.0]"])
+    assert code == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert err.startswith("sphks: config error: sweep.initial_velocity")
+    assert "2 initial velocities for 3 members" in err
     assert list(tmp_path.iterdir()) == []
 
 
