@@ -5,9 +5,10 @@ physics into a pure ``step``; ``driver.run``/``simulate`` advance it in chunked 
 ``io`` writes HDF5.
 """
 
-from . import _xla_cpu
+from . import _jax_md, _xla_cpu
 
 _xla_cpu.apply()  # before anything imports jax: see sphks/_xla_cpu.py
+_jax_md.install()  # jax-md's submodules load on first use: see sphks/_jax_md.py
 
 
 from .case import Boundary, Case, Domain, Model, Params, State
