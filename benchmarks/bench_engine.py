@@ -15,6 +15,8 @@ Cases:
                   with respect to all Params, against the forward run of the same K steps
                   in the same process (both compiled first).
 
+The end-to-end cases run with the persistent compilation cache off (a cold start), and
+the default case once more with the sphks command's cache warm (a second process).
 Each case runs in a fresh subprocess so that its peak resident memory (ru_maxrss) is
 its own. One pass over the neighbour pairs per step: force evaluations per second equal
 steps per second.
@@ -23,6 +25,7 @@ steps per second.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import resource
 import subprocess
@@ -39,9 +42,11 @@ def poiseuille(smoothing_ratio=1.5, n_steps=10_000, chunk=1_000):
     started = time.perf_counter()
     import sphks  # first: it sets XLA's CPU flags
     import jax
+    from sphks import _compilation_cache
     from sphks.driver import run
 
     imported = time.perf_counter()
+    cache = _compilation_cache.enable()  # as the sphks command does; SPHKS_COMPILATION_CACHE
 
     case = sphks.poiseuille(channel_width=1.0, length=0.4, spacing=0.0167, body_force=0.8,
                             model=sphks.Model(wall="no_slip", viscosity="laminar"),
@@ -53,6 +58,7 @@ def poiseuille(smoothing_ratio=1.5, n_steps=10_000, chunk=1_000):
     after_import = time.perf_counter() - imported
     n = case.n_fluid + case.n_boundary
     return dict(case=f"poiseuille 2D h={smoothing_ratio}dx", particles=n, fluid=case.n_fluid,
+                compilation_cache=cache,
                 steps=n_steps, seconds_end_to_end=wall, seconds_import=imported - started,
                 seconds_setup_compile_run=after_import,
                 particle_steps_per_s=n * n_steps / wall,
@@ -143,10 +149,21 @@ def main(argv):
     header = dict(machine=platform.processor() or platform.machine(), python=platform.python_version(),
                   jax=jax.__version__, devices=str(jax.devices()), date=time.strftime("%Y-%m-%d"))
     print(json.dumps(header))
-    for name in CASES:
-        out = subprocess.run([sys.executable, __file__, name], capture_output=True, text=True)
+    import tempfile
+
+    cache = tempfile.mkdtemp(prefix="sphks-bench-cache-")
+    runs = [(name, "0", name) for name in CASES]
+    # the sphks command's persistent compilation cache: a first process fills it, the
+    # second (reported) finds every program compiled
+    runs += [("poiseuille", cache, None), ("poiseuille", cache, "poiseuille, warm cache")]
+    for name, cache_setting, label in runs:
+        env = dict(os.environ, SPHKS_COMPILATION_CACHE=cache_setting)
+        out = subprocess.run([sys.executable, __file__, name], capture_output=True, text=True,
+                             env=env)
+        if label is None:
+            continue
         if out.returncode != 0:
-            print(json.dumps(dict(case=name, error=out.stderr[-2000:])))
+            print(json.dumps(dict(case=label, error=out.stderr[-2000:])))
         else:
             print(out.stdout.strip().splitlines()[-1])
         sys.stdout.flush()

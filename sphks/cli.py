@@ -10,6 +10,7 @@ import argparse
 import os
 import sys
 
+from . import _compilation_cache
 from .config import ConfigError
 
 EXIT_CONFIG = 2
@@ -121,6 +122,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    _compilation_cache.enable()
     try:
         return {"run": _run, "validate": _validate, "analyze": _analyze, "plot": _plot,
                 "export": _export, "calibrate": _calibrate,

@@ -5,8 +5,14 @@ makes float64 possible for the gradient and conservation tests; float32 tests ch
 their results stay float32.
 """
 
-import sphks  # noqa: F401  (first: it sets XLA's CPU flags before jax starts)
+import os
 
-import jax
+# The CLI's persistent compilation cache stays off in tests (hermetic, nothing written to
+# the user's cache folder); tests/test_cli.py switches it on for its own test.
+os.environ["SPHKS_COMPILATION_CACHE"] = "0"
+
+import sphks  # noqa: E402, F401  (first: it sets XLA's CPU flags before jax starts)
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)

@@ -225,3 +225,25 @@ def test_run_file_config_reproduces_the_run(tiny_run):
     assert cfg["geometry"]["side"] == 0.05, "the --set overrides are not recorded in the run file"
     assert cfg["run"]["end_time"] == 0.002
     assert cfg["run"]["steps_per_chunk"] == 5
+
+
+def test_compilation_cache_is_reused_and_changes_nothing(tmp_path):
+    # Two `sphks run` processes of the same tiny case with the cache on: the first fills
+    # the folder, the second reads it and writes the same snapshots.
+    env = dict(os.environ, SPHKS_COMPILATION_CACHE=str(tmp_path / "cache"))
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}.h5"
+        proc = subprocess.run([sys.executable, "-m", "sphks.cli", "run", str(PERIODIC_BOX),
+                               *_set_args(RUN_OVERRIDES), "-o", str(out), "--quiet"],
+                              capture_output=True, text=True, env=env)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        outs.append(out)
+        if k == 0:
+            entries = sorted(p.name for p in (tmp_path / "cache").iterdir())
+            assert entries, "the first run cached nothing"
+    with h5py.File(outs[0]) as a, h5py.File(outs[1]) as b:
+        np.testing.assert_array_equal(a["snapshots/position"][()], b["snapshots/position"][()])
+        np.testing.assert_array_equal(a["snapshots/velocity"][()], b["snapshots/velocity"][()])
+    # the second run added no new program of its own: it found them all
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == entries
