@@ -90,10 +90,7 @@ def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spa
         # Fluid starts clear of the rows: drop fluid particles inside a row's wall range
         # (periodic in x), as if the rows had been there when the channel was filled.
         reach = options.wall_range if options.wall_range is not None else spacing
-        dxr = fluid[:, None, 0] - rough[None, :, 0]
-        dxr -= length * np.round(dxr / length)
-        dist2 = dxr**2 + np.sum((fluid[:, None, 1:] - rough[None, :, 1:]) ** 2, axis=-1)
-        fluid = fluid[np.min(dist2, axis=1) >= reach**2]
+        fluid = fluid[_clear_of(fluid, rough, reach, length)]
         boundary = np.concatenate([boundary, rough])
         normals = np.concatenate([normals, rough_normals])
 
@@ -114,3 +111,19 @@ def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spa
                   breadth=breadth if dimension == 3 else 0.0, depth=depth,
                   n_roughness_particles=n_rough, free_surface_level=surface, **layout_info),
     )
+
+
+def _clear_of(points, obstacles, reach: float, length: float, block: int = 2048):
+    """Mask of the ``points`` farther than ``reach`` (m) from every obstacle, periodic in x
+    with period ``length``; in blocks of points, so memory stays O(block x obstacles)."""
+    keep = np.ones(len(points), dtype=bool)
+    for start in range(0, len(points), block):
+        p = points[start:start + block]
+        dx = p[:, None, 0] - obstacles[None, :, 0]
+        dx -= length * np.round(dx / length)
+        dist2 = dx**2
+        for axis in range(1, points.shape[1]):
+            dist2 += (p[:, None, axis] - obstacles[None, :, axis]) ** 2
+        keep[start:start + block] = dist2.min(axis=1) >= reach**2
+    return keep
+
