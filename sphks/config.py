@@ -266,6 +266,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "steady_tolerance": Key(NUMBER, _CAL.steady_tolerance, "steady when V and kinetic energy "
                                 "drift less than this over the window",
                                 **_range(0.0, 1.0, lo_open=True)),
+        "objective": Key(str, _CAL.objective, "the n each iterate steers by: Manning with the "
+                         "measured energy slope S_f (settles before V does) or with the bed "
+                         "slope S (right only once steady)",
+                         **_choice(("friction_n", "manning_n"))),
         "output": Key(str, "calibration.h5", "report file (STEM.h5, STEM.json, STEM.md, "
                       "STEM_convergence.png)", check=lambda v: len(v) > 0,
                       allowed="a non-empty path"),

@@ -357,6 +357,7 @@ def write_sweep(path: str, cell: LayoutCell, result: SweepResult, rows: list[dic
     stem = path[:-3] if path.endswith(".h5") else path
     h5_path, csv_path = stem + ".h5", stem + ".csv"
     columns = list(rows[0])
+    os.makedirs(os.path.dirname(os.path.abspath(h5_path)), exist_ok=True)
     for target, write in ((h5_path, "h5"), (csv_path, "csv")):
         partial = target + ".partial"
         try:

@@ -100,6 +100,7 @@ def test_sweep_command_writes_a_member_table_and_the_figures(tmp_path, capsys):
 
     from sphks.cli import QUICK_CONFIG, main
 
+    tmp_path = tmp_path / "sweeps"   # created by the command
     out = tmp_path / "sw.h5"
     code = main(["sweep", QUICK_CONFIG, "-o", str(out), "--quiet",
                  "--set", "sweep.end_time=0.1", "--set", "sweep.window=0.05",

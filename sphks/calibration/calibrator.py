@@ -53,6 +53,8 @@ class Iterate(NamedTuple):
     spacing: float
     manning_n: float
     relative_error: float
+    n_error: float
+    uniform_n: float
     bulk_velocity: float
     depth: float
     energy_slope: float
@@ -124,6 +126,9 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
     if unknown or not settings.optimise:
         raise ValueError(f"calibration.optimise = {list(settings.optimise)}: a non-empty list "
                          f"of {list(PARAMETERS)}")
+    if settings.objective not in ("friction_n", "manning_n"):
+        raise ValueError(f"calibration.objective = {settings.objective!r}: 'friction_n' or "
+                         "'manning_n'")
     if settings.gradient not in ("finite_difference", "adjoint"):
         raise ValueError(f"calibration.gradient = {settings.gradient!r}: 'finite_difference' "
                          "or 'adjoint'")
@@ -135,7 +140,10 @@ def _layout(values: dict, dtype) -> RoughnessLayout:
 
 
 class Measured(NamedTuple):
-    """What an ``evaluate`` callback returns for a layout (SI units)."""
+    """What an ``evaluate`` callback returns for a layout (SI units).
+
+    manning_n: the n the optimiser steers by (``Settings.objective``); uniform_n: the
+    bed-slope n R^(2/3) S^(1/2) / V of the same window, for the report."""
 
     manning_n: float
     bulk_velocity: float = math.nan
@@ -143,6 +151,8 @@ class Measured(NamedTuple):
     energy_slope: float = math.nan
     steady: bool = True
     simulated: float = 0.0
+    uniform_n: float = math.nan
+    n_error: float = math.nan
 
 
 class Outcome(NamedTuple):
@@ -194,7 +204,9 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
                     evaluate, settings, names, values, n, previous, gradient, lo, span, log)
         history.append(Iterate(
             iteration=iteration, elevation=values["elevation"], spacing=values["spacing"],
-            manning_n=n, relative_error=error, bulk_velocity=measured.bulk_velocity,
+            manning_n=n, relative_error=error, n_error=measured.n_error,
+            uniform_n=measured.uniform_n,
+            bulk_velocity=measured.bulk_velocity,
             depth=measured.depth, energy_slope=measured.energy_slope, steady=measured.steady,
             dn_de=gradient.get("elevation", math.nan) if gradient else math.nan,
             dn_ds=gradient.get("spacing", math.nan) if gradient else math.nan,
@@ -279,8 +291,10 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
                                   settings.spin_up)
         if purpose == "iterate":
             current.update(flow=new, layout=layout)
-        return Measured(new.manning_n, new.bulk_velocity, new.depth, new.energy_slope,
-                        new.steady, new.simulated)
+        friction = settings.objective == "friction_n"
+        return Measured(new.friction_n if friction else new.manning_n, new.bulk_velocity,
+                        new.depth, new.energy_slope, new.steady, new.simulated, new.manning_n,
+                        new.friction_error if friction else new.manning_error)
 
     adjoint = None
     if settings.gradient == "adjoint":
@@ -305,9 +319,15 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
             f"target n = {settings.target_n:g} is not reachable within the bounds: the layouts "
             f"allowed give n from {outcome.reachable[0]:.4g} to {outcome.reachable[1]:.4g} "
             "(measured at the bounds' corners)", result)
-    log("confirming with an independent forward run from the initial state ...")
+    # The confirmation: a fresh start from the cell's initial particles (nothing carried
+    # over from the iterates), its fluid set moving at the last iterate's bulk velocity,
+    # close to the uniform flow (as study runs start), run until steady.
+    log(f"confirming with an independent forward run from the initial state at "
+        f"V0 = {last.bulk_velocity:.3f} m/s ...")
+    fresh = cell.case.state
+    fresh = fresh.set(velocity=fresh.velocity.at[:, 0].set(last.bulk_velocity))
     confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing},
-                         cell.case.state, cell.reference, None, settings.confirm_spin_up)
+                         fresh, cell.reference, None, settings.confirm_spin_up)
     result.confirmation = dict(confirm.summary(), relative_error=(
         confirm.manning_n - settings.target_n) / settings.target_n)
     result.wall_seconds = wallclock.perf_counter() - started
@@ -357,6 +377,7 @@ def _iterate_line(it: Iterate, target: float) -> str:
              if not math.isnan(v)]
     grad = f"  {'  '.join(parts)} ({it.gradient_source})" if parts else ""
     return (f"iter {it.iteration:2d}  e = {it.elevation * 1e3:7.3f} mm  s = {it.spacing * 1e3:7.3f}"
-            f" mm  n = {it.manning_n:.5f} (target {target:.5f}, {it.relative_error:+.2%})  "
+            f" mm  n = {it.manning_n:.5f} ± {it.n_error:.1%} (target {target:.5f}, "
+            f"{it.relative_error:+.2%})  "
             f"V = {it.bulk_velocity:.3f} m/s{'' if it.steady else ' (drifting)'}{grad}  "
             f"[{it.wall_seconds:.0f} s]")

@@ -28,6 +28,7 @@ def _stem(output: str) -> str:
 
 
 def _atomic(path: str, write) -> None:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     partial = path + ".partial"
     try:
         write(partial)
@@ -75,8 +76,9 @@ def markdown(result: Result) -> str:
     if result.confirmation:
         c = result.confirmation
         lines += [
-            f"| confirmed n (independent run from scratch) | {c['manning_n']:.5f} "
+            f"| confirmed n (independent run from scratch; bed slope) | {c['manning_n']:.5f} "
             f"({c['relative_error']:+.2%} from the target) |",
+            f"| confirmation n with the energy slope S_f | {c['friction_n']:.5f} |",
             f"| confirmation V, H, S_f | {c['bulk_velocity']:.4f} m/s, {c['depth']:.4f} m, "
             f"{c['energy_slope']:.5f} |",
             f"| confirmation steady | {c['steady']} (V drift {c['velocity_drift']:.2%}) |",
@@ -84,17 +86,21 @@ def markdown(result: Result) -> str:
     if result.reachable is not None:
         lines.append(f"| reachable n within the bounds | {result.reachable[0]:.5f} .. "
                      f"{result.reachable[1]:.5f} |")
+    law = "R^(2/3) S_f^(1/2) / V" if s.objective == "friction_n" else "R^(2/3) S^(1/2) / V"
     lines += ["", f"Bounds: e in [{s.elevation_bounds[0] * 1e3:g}, {s.elevation_bounds[1] * 1e3:g}]"
               f" mm, s in [{s.spacing_bounds[0] * 1e3:g}, {s.spacing_bounds[1] * 1e3:g}] mm; "
               f"optimised: {', '.join(s.optimise)}; gradient: {s.gradient}; tolerance "
-              f"{s.tolerance:.0%}.", "", "## History", "",
-              "| iter | e (mm) | s (mm) | n | error | V (m/s) | H (m) | S_f | steady | dn/de (1/m) "
-              "| dn/ds (1/m) | gradient | wall (s) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              f"{s.tolerance:.0%}; iterates steer by {s.objective} ({law}).", "",
+              "## History", "",
+              "| iter | e (mm) | s (mm) | n (steered) | ± (s.e.) | error | n (bed slope) | V (m/s) "
+              "| H (m) | S_f | steady | dn/de (1/m) | dn/ds (1/m) | gradient | wall (s) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for it in result.history:
         lines.append(
             f"| {it.iteration} | {it.elevation * 1e3:.3f} | {it.spacing * 1e3:.3f} | "
-            f"{it.manning_n:.5f} | {it.relative_error:+.2%} | {it.bulk_velocity:.4f} | "
+            f"{it.manning_n:.5f} | {it.n_error:.1%} | {it.relative_error:+.2%} | "
+            f"{it.uniform_n:.5f} | "
+            f"{it.bulk_velocity:.4f} | "
             f"{it.depth:.4f} | {it.energy_slope:.5f} | {it.steady} | {it.dn_de:.4g} | "
             f"{it.dn_ds:.4g} | {it.gradient_source} | {it.wall_seconds:.0f} |")
     return "\n".join(lines) + "\n"
@@ -115,7 +121,10 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     ax1.axhspan(target * (1 - tol), target * (1 + tol), color="tab:green", alpha=0.2,
                 label=f"target ± {tol:.0%}")
     ax1.axhline(target, color="tab:green", lw=1)
-    ax1.plot(it, n, "o-", color="k", label="iterate (warm-started steady flow)")
+    ax1.plot(it, n, "o-", color="k", label=f"iterate: {result.settings.objective} (steered)")
+    if result.settings.objective != "manning_n":
+        ax1.plot(it, [h.uniform_n for h in result.history], "x:", color="0.4",
+                 label="iterate: n with the bed slope")
     if result.confirmation:
         ax1.plot([it[-1]], [result.confirmation["manning_n"]], "s", color="tab:red",
                  label="independent confirmation run")

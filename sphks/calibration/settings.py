@@ -24,7 +24,10 @@ class Settings:
     adjoint's reverse-mode windows (steps, steps per checkpoint, windows averaged).
     max_step: largest move per iteration as a fraction of each bound range.
     steady_tolerance: drift tolerance of the steady-state test. steps_per_chunk: steps
-    between host samples.
+    between host samples. objective: the n the iterates steer by: "friction_n" (Manning
+    with the measured energy slope, R^(2/3) S_f^(1/2) / V: the layout's resistance at the
+    current velocity, settled long before V is) or "manning_n" (with the bed slope S:
+    only right once each iterate is steady). The confirmation always reports both.
     """
 
     target_n: float
@@ -45,6 +48,7 @@ class Settings:
     max_step: float = 0.35
     steady_tolerance: float = 0.02
     steps_per_chunk: int = 250
+    objective: str = "friction_n"
 
     def bounds(self, name: str) -> tuple[float, float]:
         return self.elevation_bounds if name == "elevation" else self.spacing_bounds

@@ -28,10 +28,20 @@ from .cell import LayoutCell
 class SteadyFlow(NamedTuple):
     """A measured uniform flow (SI units; 2D quantities per unit width).
 
-    manning_n: n = R^(2/3) S^(1/2) / V. bulk_velocity: V, m/s, mean over the window.
+    manning_n: n = R^(2/3) S^(1/2) / V with the bed slope S: the uniform-flow n, exact
+    once the flow is steady. bulk_velocity: V, m/s, mean over the window.
     depth: H, m, mean free-surface height above the bed. hydraulic_radius: R, m.
     bed_shear: the walls' mean drag per unit wetted area, Pa (from the wall impulse).
-    energy_slope: S_f = tau_b / (rho g R), to compare with the bed slope.
+    energy_slope: S_f = S F / (M g_x), the walls' mean drag F over the window against the
+    driving weight component M g_x of the fluid (exactly S in uniform flow, by the momentum
+    balance; below S while the flow still accelerates).
+    friction_n: n = R^(2/3) S_f^(1/2) / V, Manning's law with the energy slope: the
+    resistance the layout puts up at the current velocity. It equals ``manning_n`` in
+    uniform flow and settles on it while V still creeps (the drag follows the velocity in
+    a few bed-layer times, V only over V / (2 g S)), so the calibrator steers by it.
+    manning_error, friction_error: relative standard errors of ``manning_n`` and
+    ``friction_n`` from the means of 4 consecutive blocks of the window (batch means; an
+    underestimate when the flow wanders on times longer than a block).
     velocity_drift, energy_drift: relative drifts over the window; steady: both below the
     tolerance. window: averaging time, s; simulated: simulated time of this call, s.
     state, nbrs: the last state and its list. samples: (state, nbrs) pairs spread over the
@@ -44,6 +54,9 @@ class SteadyFlow(NamedTuple):
     hydraulic_radius: float
     bed_shear: float
     energy_slope: float
+    friction_n: float
+    manning_error: float
+    friction_error: float
     velocity_drift: float
     energy_drift: float
     steady: bool
@@ -150,18 +163,38 @@ class SteadyRunner:
         positions = positions - np.eye(positions.shape[-1])[-1] * self.cell.bed_level
         depth = free_surface_level(positions, self.spacing, length)
         radius, wetted = channel_section(depth, self.breadth)
-        shear = float(-(j[-1, 0] - j[0, 0]) / (t[-1] - t[0]) / (length * wetted))
-        rho0 = float(params.rest_density)
-        gravity = float(jnp.linalg.norm(params.gravity))
+        drag = float(-(j[-1, 0] - j[0, 0]) / (t[-1] - t[0]))   # N (N/m in 2D)
+        shear = drag / (length * wetted)
+        driving = float(jnp.sum(state.mass)) * float(params.gravity[0])
+        energy_slope = self.slope * drag / driving
+        # 4 consecutive blocks of the window: their spread gives the standard errors
+        edges = np.linspace(0, len(t) - 1, 5).round().astype(int)
+        blocks = [slice(lo, hi + 1) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
+        vel = np.asarray(velocity[window])
+        block_v = np.array([vel[b].mean() for b in blocks])
+        block_drag = np.array([-(j[b][-1, 0] - j[b][0, 0]) / (t[b][-1] - t[b][0])
+                               for b in blocks])
+        block_n = manning_n(radius, self.slope, block_v)
+        block_nf = manning_n(radius, np.maximum(self.slope * block_drag / driving, 0.0), block_v)
+
         picks = np.linspace(0, len(t) - 2, self.n_samples).round().astype(int)
         samples = tuple(keep[window][i] for i in picks)
         return SteadyFlow(
             manning_n=float(manning_n(radius, self.slope, v)), bulk_velocity=v, depth=depth,
-            hydraulic_radius=radius, bed_shear=shear,
-            energy_slope=shear / (rho0 * gravity * radius),
+            hydraulic_radius=radius, bed_shear=shear, energy_slope=energy_slope,
+            friction_n=float(manning_n(radius, max(energy_slope, 0.0), v)),
+            manning_error=_standard_error(block_n), friction_error=_standard_error(block_nf),
             velocity_drift=drift.velocity_drift, energy_drift=drift.energy_drift,
             steady=drift.steady, window=float(t[-1] - t[0]),
             simulated=float(state.time) - started_at, state=state, nbrs=nbrs, samples=samples)
+
+
+def _standard_error(values) -> float:
+    """Relative standard error of the mean of ``values`` (NaN for fewer than 2)."""
+    values = np.asarray(values, dtype=float)
+    if len(values) < 2 or np.mean(values) == 0:
+        return math.nan
+    return float(np.std(values, ddof=1) / np.sqrt(len(values)) / abs(np.mean(values)))
 
 
 class _Report(NamedTuple):

@@ -51,6 +51,7 @@ def test_calibrate_without_a_target_is_a_config_error(tmp_path, capsys):
 
 
 def test_unreachable_target_exits_4_and_keeps_the_history(tmp_path, capsys):
+    tmp_path = tmp_path / "reports"   # a folder that does not exist yet: it is created
     out = tmp_path / "cal.h5"
     code = main(["calibrate", QUICK_CONFIG, "--target-n", "0.5", "-o", str(out), "--quiet", "--pdf",
                  "--set", "calibration.optimise=[\"elevation\"]", *SHORT])
