@@ -5,9 +5,13 @@ On the quick calibration cell (configs/quick.toml, layout e = 8 mm, s = 40 mm):
 1. central finite differences of the steady-state Manning n in e and s: each side is
    warm-started from the centre's steady flow, spun up and averaged over a long window;
    the centre itself is measured over the same window, so the noise of n is known;
-2. the adjoint estimate dn/dtheta = n (df/dtheta) / (df/dlambda) (sphks.calibration.gradient)
-   from reverse-mode windows of K steps started at states spread over the centre's
-   steady window, for several K, with the windows' standard errors.
+2. the adjoint estimate (sphks.calibration.gradient) from reverse-mode windows of K steps
+   started at states spread over the centre's steady window, for several K, with the
+   windows' standard errors, closed two ways: dn/dtheta = n (df/dtheta) / (df/dlambda)
+   with df/dlambda from the windows ("measured"), and dn/dtheta = n (df/dtheta) / (2 f)
+   with the Manning law ("manning", the default).
+
+Both the bed-slope n and the friction n (energy slope from the drag) are differenced.
 
     python experiments/gradient_check.py [--average 6] [--windows 16] [--steps 20 100 400]
 
@@ -76,11 +80,15 @@ def main() -> None:
             state = cell.restretch(centre.state, cell.reference, new)
             flow = runner.measure(state, cell.params(new), centre.nbrs, spin_up=args.spin_up,
                                   average=args.average)
-            sides.append(flow.manning_n)
-            print(f"  {name} {sign:+d}: n = {flow.manning_n:.5f}", flush=True)
+            sides.append((flow.manning_n, flow.friction_n))
+            print(f"  {name} {sign:+d}: n = {flow.manning_n:.5f}, n_f = {flow.friction_n:.5f}",
+                  flush=True)
         noise = abs(centre.manning_n - again.manning_n)
-        fd[name] = dict(value=(sides[1] - sides[0]) / (2 * step), step=step, sides=sides,
-                        uncertainty=np.sqrt(2) * noise / (2 * step))
+        noise_f = abs(centre.friction_n - again.friction_n)
+        fd[name] = dict(value=(sides[1][0] - sides[0][0]) / (2 * step), step=step, sides=sides,
+                        uncertainty=np.sqrt(2) * noise / (2 * step),
+                        friction_value=(sides[1][1] - sides[0][1]) / (2 * step),
+                        friction_uncertainty=np.sqrt(2) * noise_f / (2 * step))
 
     adjoint = []
     for steps in args.steps:
@@ -91,15 +99,22 @@ def main() -> None:
                       centre.manning_n)
         seconds = time.perf_counter() - t1
         scale = centre.manning_n / g.ddrag.velocity_scale
+        manning = centre.manning_n / (2.0 * g.drag)   # the default closure
         adjoint.append(dict(
             window_steps=steps, window_seconds=steps * float(case.params.dt), windows=g.n_windows,
-            dn_de=g.dn_de, dn_ds=g.dn_ds, df_de=g.ddrag.elevation, df_de_sem=g.spread.elevation,
+            dn_de_manning=manning * g.ddrag.elevation, dn_ds_manning=manning * g.ddrag.spacing,
+            dn_de_manning_sem=manning * g.spread.elevation,
+            dn_ds_manning_sem=manning * g.spread.spacing,
+            dn_de=scale * g.ddrag.elevation, dn_ds=scale * g.ddrag.spacing,
+            df_de=g.ddrag.elevation, df_de_sem=g.spread.elevation,
             df_ds=g.ddrag.spacing, df_ds_sem=g.spread.spacing,
             df_dlambda=g.ddrag.velocity_scale, df_dlambda_sem=g.spread.velocity_scale,
             dn_de_sem=abs(scale) * g.spread.elevation, dn_ds_sem=abs(scale) * g.spread.spacing,
             drag=g.drag, seconds=seconds))
-        print(f"  adjoint K = {steps}: dn/de = {g.dn_de:.4g}, dn/ds = {g.dn_ds:.4g} "
-              f"({seconds:.0f} s)", flush=True)
+        print(f"  adjoint K = {steps}: Manning closure dn/de = {adjoint[-1]['dn_de_manning']:.4g}"
+              f", dn/ds = {adjoint[-1]['dn_ds_manning']:.4g}; measured closure dn/de = "
+              f"{adjoint[-1]['dn_de']:.4g}, dn/ds = {adjoint[-1]['dn_ds']:.4g} ({seconds:.0f} s)",
+              flush=True)
 
     result = dict(case="configs/quick.toml", layout=dict(elevation=e0, spacing=s0),
                   centre=centre.summary(), again=again.summary(), finite_difference=fd,
@@ -119,10 +134,19 @@ def table(r: dict) -> str:
              f"| central FD of steady n | {r['average']:g} s average per side, steps "
              f"{fd['elevation']['step'] * 1e3:g} / {fd['spacing']['step'] * 1e3:g} mm | "
              f"{fd['elevation']['value']:.3g} ± {fd['elevation']['uncertainty']:.2g} | "
-             f"{fd['spacing']['value']:.3g} ± {fd['spacing']['uncertainty']:.2g} |"]
+             f"{fd['spacing']['value']:.3g} ± {fd['spacing']['uncertainty']:.2g} |",
+             f"| central FD of steady friction n | same runs | "
+             f"{fd['elevation']['friction_value']:.3g} ± "
+             f"{fd['elevation']['friction_uncertainty']:.2g} | "
+             f"{fd['spacing']['friction_value']:.3g} ± "
+             f"{fd['spacing']['friction_uncertainty']:.2g} |"]
     for a in r["adjoint"]:
-        lines.append(f"| adjoint force balance | {a['windows']} windows x {a['window_steps']} "
-                     f"steps ({a['window_seconds'] * 1e3:.1f} ms) | {a['dn_de']:.3g} ± "
+        window = (f"{a['windows']} windows x {a['window_steps']} steps "
+                  f"({a['window_seconds'] * 1e3:.1f} ms)")
+        lines.append(f"| adjoint, Manning closure n f_θ/(2f) | {window} | "
+                     f"{a['dn_de_manning']:.3g} ± {a['dn_de_manning_sem']:.2g} | "
+                     f"{a['dn_ds_manning']:.3g} ± {a['dn_ds_manning_sem']:.2g} |")
+        lines.append(f"| adjoint, measured closure n f_θ/f_λ | {window} | {a['dn_de']:.3g} ± "
                      f"{a['dn_de_sem']:.2g} | {a['dn_ds']:.3g} ± {a['dn_ds_sem']:.2g} |")
     return "\n".join(lines)
 

@@ -266,6 +266,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "steady_tolerance": Key(NUMBER, _CAL.steady_tolerance, "steady when V and kinetic energy "
                                 "drift less than this over the window",
                                 **_range(0.0, 1.0, lo_open=True)),
+        "adjoint_closure": Key(str, _CAL.adjoint_closure, "adjoint: df/dlambda of the force-"
+                               "balance rule, from the Manning law (2 f) or the windows",
+                               **_choice(("manning", "measured"))),
         "objective": Key(str, _CAL.objective, "the n each iterate steers by: Manning with the "
                          "measured energy slope S_f (settles before V does) or with the bed "
                          "slope S (right only once steady)",

@@ -129,6 +129,9 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
     if settings.objective not in ("friction_n", "manning_n"):
         raise ValueError(f"calibration.objective = {settings.objective!r}: 'friction_n' or "
                          "'manning_n'")
+    if settings.adjoint_closure not in ("manning", "measured"):
+        raise ValueError(f"calibration.adjoint_closure = {settings.adjoint_closure!r}: "
+                         "'manning' or 'measured'")
     if settings.gradient not in ("finite_difference", "adjoint"):
         raise ValueError(f"calibration.gradient = {settings.gradient!r}: 'finite_difference' "
                          "or 'adjoint'")
@@ -299,7 +302,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     adjoint = None
     if settings.gradient == "adjoint":
         estimator = GradientEstimator(runner.sim, cell, window_steps=settings.window_steps,
-                                      checkpoint_steps=settings.checkpoint_steps)
+                                      checkpoint_steps=settings.checkpoint_steps,
+                                      closure=settings.adjoint_closure)
 
         def adjoint(values: dict, n: float) -> dict:
             flow, layout = current["flow"], current["layout"]

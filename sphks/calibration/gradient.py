@@ -13,7 +13,15 @@ gives dV/dtheta = -(df/dtheta) / (df/dV), and since n = R^(2/3) S^(1/2) / V,
     dn/dtheta = n (df/dtheta) / (df/dlambda),
 
 where lambda scales the window's initial velocities by (1 + lambda) (so df/dlambda =
-V df/dV). Both partial derivatives come from one reverse pass through the window:
+V df/dV). Both partial derivatives come from one reverse pass through the window
+(``closure="measured"``). A short window hardly sees the flow respond to lambda, so the
+default closes the rule with the quadratic (Manning) resistance law instead, f ~ V^2 at a
+given layout, i.e. df/dlambda = 2 f (``closure="manning"``):
+
+    dn/dtheta = n (df/dtheta) / (2 f),
+
+which is also exactly the sensitivity of the calibrator's friction n, R^(2/3) S_f^(1/2)/V,
+at the current velocity. The windows give (f, df/dtheta):
 ``bed_drag`` maps controls (e, s, D, lambda) to the window's mean drag f (N/m; per unit
 width in 2D), from the wall impulse, exact for the leapfrog. The window is a scan of
 ``jax.checkpoint``-ed chunks: the reverse pass stores the state once per chunk and
@@ -134,8 +142,10 @@ class GradientEstimator:
     """Compiles the windowed value-and-gradient once; ``__call__`` averages it over samples."""
 
     def __init__(self, sim: Simulation, cell: LayoutCell, *, window_steps: int = 200,
-                 checkpoint_steps: int = 20):
-        self.sim, self.cell = sim, cell
+                 checkpoint_steps: int = 20, closure: str = "manning"):
+        if closure not in ("manning", "measured"):
+            raise ValueError(f"closure = {closure!r}: 'manning' or 'measured'")
+        self.sim, self.cell, self.closure = sim, cell, closure
         self.window_steps, self.checkpoint_steps = window_steps, checkpoint_steps
         drag = bed_drag_fn(sim, cell, window_steps, checkpoint_steps)
         self.value_and_grad = jax.jit(jax.value_and_grad(drag, has_aux=True))
@@ -165,8 +175,10 @@ class GradientEstimator:
         sem = jax.tree_util.tree_map(
             lambda x: float(jnp.std(x, ddof=1) / jnp.sqrt(count)) if count > 1 else float("nan"),
             stacked)
-        scale = manning / mean.velocity_scale
+        drag = float(sum(drags) / count)
+        df_dlambda = 2.0 * drag if self.closure == "manning" else mean.velocity_scale
+        scale = manning / df_dlambda
         return SteadyGradient(
             dn_de=scale * mean.elevation, dn_ds=scale * mean.spacing,
-            dn_dD=scale * mean.wall_strength, drag=float(sum(drags) / count), ddrag=mean,
+            dn_dD=scale * mean.wall_strength, drag=drag, ddrag=mean,
             spread=sem, n_windows=count, window_steps=self.window_steps)

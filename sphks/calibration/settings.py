@@ -28,6 +28,8 @@ class Settings:
     with the measured energy slope, R^(2/3) S_f^(1/2) / V: the layout's resistance at the
     current velocity, settled long before V is) or "manning_n" (with the bed slope S:
     only right once each iterate is steady). The confirmation always reports both.
+    adjoint_closure: df/dlambda of the adjoint's force-balance rule: "manning" (2 f, the
+    quadratic resistance law) or "measured" (from the windows).
     """
 
     target_n: float
@@ -49,6 +51,7 @@ class Settings:
     steady_tolerance: float = 0.02
     steps_per_chunk: int = 250
     objective: str = "friction_n"
+    adjoint_closure: str = "manning"
 
     def bounds(self, name: str) -> tuple[float, float]:
         return self.elevation_bounds if name == "elevation" else self.spacing_bounds

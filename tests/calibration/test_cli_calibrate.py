@@ -26,6 +26,8 @@ def test_quick_config_is_a_calibration(capsys):
     ("calibration.spacing_bounds=[0.005, 0.05]", "calibration.spacing_bounds"),
     ("calibration.target_n=-0.01", "calibration.target_n"),
     ("calibration.gradient=\"newton\"", "calibration.gradient"),
+    ("calibration.objective=\"velocity\"", "calibration.objective"),
+    ("calibration.adjoint_closure=\"linear\"", "calibration.adjoint_closure"),
     ("calibration.optimise=[\"height\"]", "calibration.optimise"),
     ("calibration.checkpoint_steps=7", "calibration.checkpoint_steps"),
     ("geometry.roughness=\"none\"", "geometry.roughness"),
