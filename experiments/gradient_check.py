@@ -14,6 +14,7 @@ On the quick calibration cell (configs/quick.toml, layout e = 8 mm, s = 40 mm):
 Both the bed-slope n and the friction n (energy slope from the drag) are differenced.
 
     python experiments/gradient_check.py [--average 6] [--windows 16] [--steps 20 100 400]
+                                         [--chunk 250]
 
 Writes experiments/results/gradient_check.json and prints a markdown table (docs/gradients.md
 holds the last one).
@@ -45,6 +46,8 @@ def main() -> None:
     parser.add_argument("--windows", type=int, default=16, help="adjoint windows")
     parser.add_argument("--steps", type=int, nargs="+", default=[20, 100, 400],
                         help="adjoint window lengths (steps)")
+    parser.add_argument("--chunk", type=int, default=250,
+                        help="steps per chunk: the adjoint windows start at chunk ends")
     parser.add_argument("--de", type=float, default=0.0018, help="FD step in e, m")
     parser.add_argument("--ds", type=float, default=0.0045, help="FD step in s, m")
     args = parser.parse_args()
@@ -53,8 +56,8 @@ def main() -> None:
     case = build_case(cfg, variable_box=True)
     cell = layout_cell(case)
     slope = cfg["geometry"]["slope"]
-    runner = SteadyRunner(cell, slope=slope, n_samples=args.windows, steps_per_chunk=250,
-                          max_extensions=0)
+    runner = SteadyRunner(cell, slope=slope, n_samples=args.windows,
+                          steps_per_chunk=args.chunk, max_extensions=0)
     dtype = case.dtype
     e0, s0 = float(cell.reference.elevation), float(cell.reference.spacing)
 

@@ -1,0 +1,62 @@
+"""The steady runner's measurements close the momentum balance of the fluid.
+
+float64, a small channel cell with rows, the fluid decelerating from 0.6 m/s: the energy
+slope S_f = S F / (M g_x) from the walls' drag F over the window must equal the one the
+fluid's own momentum change implies, S (1 - dV/dt / g_x) (the walls and gravity are the
+only external forces on a periodic cell), and the friction n = R^(2/3) S_f^(1/2) / V must
+equal the bed-slope n times (S_f / S)^(1/2).
+"""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sphks import Model, PhysicsOptions, RoughnessLayout, channel
+from sphks.calibration import layout_cell
+from sphks.calibration.steady import SteadyRunner, bulk_velocity
+
+SLOPE = 0.01
+
+
+@pytest.fixture(scope="module")
+def flow():
+    case = channel(dimension=2, length=0.08, depth=0.04, slope=SLOPE, spacing=0.01,
+                   boundary_spacing=0.005, initial_velocity=0.6, expected_velocity=2.0,
+                   roughness=RoughnessLayout(jnp.asarray(0.006), jnp.asarray(0.04)),
+                   model=Model(dimension=2, viscosity="laminar", wall="lennard_jones",
+                               turbulence="sps"),
+                   options=PhysicsOptions(alpha=0.0, wall_range=0.01, sound_speed=20.0),
+                   variable_box=True, dtype=jnp.float64)
+    cell = layout_cell(case)
+    runner = SteadyRunner(cell, slope=SLOPE, steps_per_chunk=20, n_samples=2,
+                          max_extensions=0)
+    dt = float(case.params.dt)
+    result = runner.measure(case.state, case.params, spin_up=100 * dt, average=200 * dt)
+    return case, result
+
+
+def test_energy_slope_is_the_momentum_balance(flow):
+    case, f = flow
+    start = f.samples[0][0]          # the window's first state
+    v0, v1 = float(bulk_velocity(start)), float(bulk_velocity(f.state))
+    g_x = float(case.params.gravity[0])
+    expected = SLOPE * (1.0 - (v1 - v0) / (f.window * g_x))
+    assert f.energy_slope == pytest.approx(expected, rel=1e-6)
+    # the rows drag the fast start hard: the fluid decelerates, S_f well above S
+    assert f.energy_slope > 2 * SLOPE
+
+
+def test_friction_n_is_manning_with_the_energy_slope(flow):
+    _, f = flow
+    assert f.friction_n == pytest.approx(f.manning_n * np.sqrt(f.energy_slope / SLOPE),
+                                         rel=1e-9)
+    assert f.manning_n == pytest.approx(f.hydraulic_radius ** (2 / 3) * np.sqrt(SLOPE)
+                                        / f.bulk_velocity, rel=1e-9)
+
+
+def test_block_standard_error():
+    from sphks.calibration.steady import _standard_error
+
+    # mean 2.5, sample std sqrt(5/3), 4 blocks: (sqrt(5/3) / 2) / 2.5
+    assert _standard_error([1.0, 2.0, 3.0, 4.0]) == pytest.approx(np.sqrt(5 / 3) / 2 / 2.5)
+    assert np.isnan(_standard_error([1.0]))
