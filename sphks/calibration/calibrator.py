@@ -174,9 +174,10 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     """The optimisation loop over layouts ``{"elevation": e, "spacing": s}`` (m).
 
     ``evaluate(values, purpose)`` measures the steady n of a layout; purpose is "iterate"
-    (the new iterate: the caller warm-starts later calls from it), "difference" (a
-    finite-difference side) or "corner" (a bound corner, for the reachable range); only
-    "iterate" calls move the warm start. ``adjoint(values, n)`` returns dn/dp when
+    (the new iterate: the caller warm-starts later calls from it), "settle" (the same
+    layout again after a long spin-up: an iterate on the bounds whose flow still drifted),
+    "difference" (a finite-difference side) or "corner" (a bound corner, for the reachable
+    range); "iterate" and "settle" calls move the warm start. ``adjoint(values, n)`` returns dn/dp when
     ``settings.gradient == "adjoint"``. See the module docstring for the method.
     """
     names = settings.optimise
@@ -192,14 +193,17 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     history: list[Iterate] = []
     gradient = None      # dn/dp of the optimised parameters (1/m)
     previous = None      # (values, n) of the previous iterate, for the secant update
+    settle = False       # the next iterate re-measures the same layout after a long spin-up
     for iteration in range(settings.max_iterations):
         t0 = wallclock.perf_counter()
-        measured = evaluate(dict(values), "iterate")
+        measured = evaluate(dict(values), "settle" if settle else "iterate")
         n = measured.manning_n
         error = (n - target) / target
         converged = abs(error) < settings.tolerance
         source = "none"
-        if not converged:
+        if settle and not converged:
+            source = "kept"   # same layout: the gradient stays
+        elif not converged:
             if settings.gradient == "adjoint":
                 gradient, source = adjoint(dict(values), n), "adjoint"
             else:
@@ -219,7 +223,9 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
         if converged:
             return Outcome(history, values, True, f"converged: |n - target| / target = "
                            f"{abs(error):.2%} < {settings.tolerance:.0%}", None)
-        previous = (dict(values), n)
+        settled, settle = settle, False
+        if source != "kept":
+            previous = (dict(values), n)
         # Gauss-Newton through optax: loss 1/2 r^2, r = ln(n / target), u in [0, 1].
         r = math.log(n / target)
         dr_du = {p: gradient[p] * span[p] / n for p in names}
@@ -232,6 +238,13 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
         new_u = optax.projections.projection_box(
             optax.apply_updates(u, updates), {p: 0.0 for p in names}, {p: 1.0 for p in names})
         if max(abs(float(new_u[p] - u[p])) for p in names) < 1e-4:
+            if not measured.steady and not settled and settings.settle_spin_up > 0:
+                # On a bound while the flow still drifts (a smooth bed accelerates for tens
+                # of seconds): its n is not final. Settle it before judging the target.
+                log(f"  on the bounds while the flow still drifts: settling this layout "
+                    f"({settings.settle_spin_up:g} s) before judging the target")
+                settle = True
+                continue
             # Stuck on the bounds with the target beyond them: measure the other extreme.
             corner = _opposite_corner(values, names, gradient, r, lo, span)
             log(f"  the target lies beyond the bounds; measuring the opposite corner "
@@ -290,9 +303,9 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
             new, layout = measure(values, cell.case.state, cell.reference, None,
                                   settings.initial_spin_up)
         else:
-            new, layout = measure(values, flow.state, current["layout"], flow.nbrs,
-                                  settings.spin_up)
-        if purpose == "iterate":
+            spin_up = settings.settle_spin_up if purpose == "settle" else settings.spin_up
+            new, layout = measure(values, flow.state, current["layout"], flow.nbrs, spin_up)
+        if purpose in ("iterate", "settle"):
             current.update(flow=new, layout=layout)
         friction = settings.objective == "friction_n"
         return Measured(new.friction_n if friction else new.manning_n, new.bulk_velocity,

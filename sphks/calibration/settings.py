@@ -19,6 +19,8 @@ class Settings:
     spin_up: spin-up after each layout change (warm start), s. average: averaging window
     of each iterate, s (extended up to 3 times while the flow drifts).
     confirm_spin_up: spin-up of the independent confirmation run from scratch, s.
+    settle_spin_up: spin-up of an iterate that reached the bounds while its flow still
+    drifted, measured again before the target is judged unreachable, s (0: never).
     gradient: "finite_difference" or "adjoint". fd_step: central-difference step as a
     fraction of each bound range. window_steps, checkpoint_steps, gradient_windows: the
     adjoint's reverse-mode windows (steps, steps per checkpoint, windows averaged).
@@ -42,6 +44,7 @@ class Settings:
     spin_up: float = 1.5
     average: float = 1.5
     confirm_spin_up: float = 5.0
+    settle_spin_up: float = 20.0
     gradient: str = "finite_difference"
     fd_step: float = 0.15
     window_steps: int = 200

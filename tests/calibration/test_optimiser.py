@@ -94,3 +94,42 @@ def test_noisy_measurements_still_converge():
     out = optimise(noisy, settings(max_iterations=12), {"elevation": 0.008, "spacing": 0.04})
     assert out.converged, out.status
     assert abs(law(out.values) - 0.030) / 0.030 < 0.02
+
+
+class DriftingSmoothBed:
+    """Low layouts (e < 2 mm) read too rough and unsteady until one long spin-up has
+    settled the flow: a warm-started smooth bed that is still accelerating."""
+
+    def __init__(self):
+        self.calls, self.settled = [], False
+
+    def __call__(self, values, purpose):
+        self.calls.append((dict(values), purpose))
+        self.settled = self.settled or purpose == "settle"
+        if values["elevation"] < 0.002 and not self.settled:
+            return Measured(law(values) + 0.008, steady=False)
+        return Measured(law(values), steady=True)
+
+
+def test_a_drifting_flow_on_the_bounds_is_settled_before_judging_the_target():
+    # The target (n = 0.0235 at e ~ 0.5 mm) lies where the unsettled flow reads n > 0.03:
+    # the loop runs to the lower bound, settles that flow, finds it below the target and
+    # comes back up to it instead of stopping with "unreachable".
+    evaluate = DriftingSmoothBed()
+    out = optimise(evaluate, settings(target_n=0.0235, max_iterations=20,
+                                      optimise=("elevation",)),
+                   {"elevation": 0.008, "spacing": 0.04})
+    purposes = [p for _, p in evaluate.calls]
+    assert "settle" in purposes and "corner" not in purposes
+    assert out.converged, out.status
+    assert abs(law(out.values) - 0.0235) / 0.0235 < 0.01
+
+
+def test_a_settled_flow_beyond_the_target_is_unreachable():
+    evaluate = DriftingSmoothBed()
+    out = optimise(evaluate, settings(target_n=0.015, max_iterations=20,
+                                      optimise=("elevation",)),
+                   {"elevation": 0.008, "spacing": 0.04})
+    assert [p for _, p in evaluate.calls].count("settle") == 1
+    assert out.status == "unreachable"
+    assert out.reachable[0] == pytest.approx(law({"elevation": 0.0, "spacing": 0.04}))
