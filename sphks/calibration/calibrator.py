@@ -177,8 +177,9 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     (the new iterate: the caller warm-starts later calls from it), "settle" (the same
     layout again after a long spin-up: an iterate on the bounds whose flow still drifted),
     "difference" (a finite-difference side) or "corner" (a bound corner, for the reachable
-    range); "iterate" and "settle" calls move the warm start. ``adjoint(values, n)`` returns dn/dp when
-    ``settings.gradient == "adjoint"``. See the module docstring for the method.
+    range); "iterate" and "settle" calls move the warm start. ``adjoint(values, n)``
+    returns dn/dp when ``settings.gradient == "adjoint"``. See the module docstring for the
+    method.
     """
     names = settings.optimise
     lo = {p: settings.bounds(p)[0] for p in PARAMETERS}
@@ -224,8 +225,7 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
             return Outcome(history, values, True, f"converged: |n - target| / target = "
                            f"{abs(error):.2%} < {settings.tolerance:.0%}", None)
         settled, settle = settle, False
-        if source != "kept":
-            previous = (dict(values), n)
+        previous = (dict(values), n)
         # Gauss-Newton through optax: loss 1/2 r^2, r = ln(n / target), u in [0, 1].
         r = math.log(n / target)
         dr_du = {p: gradient[p] * span[p] / n for p in names}
