@@ -2,6 +2,7 @@
 
     python experiments/calibration.py [--targets 0.010 0.012 0.014 0.026 0.030 0.034]
                                       [--config configs/quick.toml] [--set KEY=VALUE ...]
+                                      [--name calibration]
 
 Each target runs ``sphks calibrate CONFIG --target-n N --slope 0.01`` in its own process
 (reports in experiments/results/calibration_nXXXX.*) and the table (target, status,
@@ -29,11 +30,13 @@ def main() -> None:
     parser.add_argument("--config", default=os.path.join(HERE, "..", "configs", "quick.toml"))
     parser.add_argument("--slope", type=float, default=0.01)
     parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--name", default="calibration",
+                        help="stem of the reports and the table (e.g. calibration_study)")
     args = parser.parse_args()
     os.makedirs(RESULTS, exist_ok=True)
     rows = []
     for target in args.targets:
-        stem = os.path.join(RESULTS, f"calibration_n{round(target * 1e4):04d}")
+        stem = os.path.join(RESULTS, f"{args.name}_n{round(target * 1e4):04d}")
         cmd = [sys.executable, "-m", "sphks.cli", "calibrate", args.config, "--target-n",
                str(target), "--slope", str(args.slope), "-o", stem + ".h5", "--quiet"]
         for item in args.overrides:
@@ -48,22 +51,28 @@ def main() -> None:
             target=target, exit=proc.returncode, status=report["status"],
             achieved_n=report["achieved_n"], confirmed_n=confirmation.get("manning_n"),
             confirmed_error=confirmation.get("relative_error"),
+            confirmed_friction_n=confirmation.get("friction_n"),
+            confirmed_steady=confirmation.get("steady"),
             elevation=report["layout"]["elevation"], spacing=report["layout"]["spacing"],
             iterations=len(report["history"]), seconds=seconds,
             reachable=report.get("reachable")))
         print(json.dumps(rows[-1]), flush=True)
-    with open(os.path.join(RESULTS, "calibration.json"), "w") as f:
+    with open(os.path.join(RESULTS, f"{args.name}.json"), "w") as f:
         json.dump(rows, f, indent=2)
-    lines = ["| target n | exit | status | achieved n | confirmed n (from scratch) | e (mm) | "
-             "s (mm) | iterations | wall (s) | reachable n |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| target n | exit | status | achieved n | confirmed n (from scratch) | "
+             "confirmed n_f | e (mm) | s (mm) | iterations | wall (s) | reachable n |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         confirmed = ("—" if r["confirmed_n"] is None else
-                     f"{r['confirmed_n']:.5f} ({r['confirmed_error']:+.1%})")
+                     f"{r['confirmed_n']:.5f} ({r['confirmed_error']:+.1%}"
+                     f"{'' if r['confirmed_steady'] else ', drifting'})")
+        friction = "—" if r["confirmed_n"] is None else f"{r['confirmed_friction_n']:.5f}"
         reach = "—" if not r["reachable"] else f"{r['reachable'][0]:.4f}–{r['reachable'][1]:.4f}"
         lines.append(f"| {r['target']:.3f} | {r['exit']} | {r['status'].split(':')[0]} | "
-                     f"{r['achieved_n']:.5f} | {confirmed} | {r['elevation'] * 1e3:.2f} | "
+                     f"{r['achieved_n']:.5f} | {confirmed} | {friction} | "
+                     f"{r['elevation'] * 1e3:.2f} | "
                      f"{r['spacing'] * 1e3:.2f} | {r['iterations']} | {r['seconds']:.0f} | {reach} |")
-    with open(os.path.join(RESULTS, "calibration.md"), "w") as f:
+    with open(os.path.join(RESULTS, f"{args.name}.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -113,7 +113,7 @@ def main() -> None:
             df_ds=g.ddrag.spacing, df_ds_sem=g.spread.spacing,
             df_dlambda=g.ddrag.velocity_scale, df_dlambda_sem=g.spread.velocity_scale,
             dn_de_sem=abs(scale) * g.spread.elevation, dn_ds_sem=abs(scale) * g.spread.spacing,
-            drag=g.drag, seconds=seconds))
+            drag=g.drag, dropped=g.dropped, seconds=seconds))
         print(f"  adjoint K = {steps}: Manning closure dn/de = {adjoint[-1]['dn_de_manning']:.4g}"
               f", dn/ds = {adjoint[-1]['dn_ds_manning']:.4g}; measured closure dn/de = "
               f"{adjoint[-1]['dn_de']:.4g}, dn/ds = {adjoint[-1]['dn_ds']:.4g} ({seconds:.0f} s)",
@@ -145,7 +145,7 @@ def table(r: dict) -> str:
              f"{fd['spacing']['friction_uncertainty']:.2g} |"]
     for a in r["adjoint"]:
         window = (f"{a['windows']} windows x {a['window_steps']} steps "
-                  f"({a['window_seconds'] * 1e3:.1f} ms)")
+                  f"({a['window_seconds'] * 1e3:.1f} ms; {a.get('dropped', 0)} overflowed)")
         lines.append(f"| adjoint, Manning closure n f_θ/(2f) | {window} | "
                      f"{a['dn_de_manning']:.3g} ± {a['dn_de_manning_sem']:.2g} | "
                      f"{a['dn_ds_manning']:.3g} ± {a['dn_ds_manning_sem']:.2g} |")

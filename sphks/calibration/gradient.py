@@ -125,7 +125,9 @@ class SteadyGradient(NamedTuple):
 
     dn_de (1/m), dn_ds (1/m), dn_dD (s^2/m^2). drag: mean window drag f (N/m).
     ddrag: the mean of df/d(controls) over the windows (a ``Controls``). spread: the
-    standard error of the mean of each partial derivative, same layout.
+    standard error of the mean of each partial derivative, same layout. n_windows: windows
+    averaged; dropped: windows left out because their sensitivities overflowed (chaotic
+    growth beyond the float range).
     """
 
     dn_de: float
@@ -136,6 +138,7 @@ class SteadyGradient(NamedTuple):
     spread: Controls
     n_windows: int
     window_steps: int
+    dropped: int = 0
 
 
 class GradientEstimator:
@@ -164,14 +167,20 @@ class GradientEstimator:
                  manning: float) -> SteadyGradient:
         """The steady-state gradient of Manning n from windows started at ``samples``."""
         controls = controls_at(layout, base)
-        drags, grads = [], []
+        drags, grads, dropped = [], [], 0
         for state, nbrs in samples:
             f, g = self.window(controls, state, layout, nbrs, base)
+            if not all(bool(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(g)):
+                dropped += 1   # its sensitivities outgrew the float range: no information
+                continue
             drags.append(f)
             grads.append(g)
+        if not grads:
+            raise FloatingPointError(f"all {dropped} gradient windows overflowed: shorten "
+                                     "calibration.window_steps")
         stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *grads)
         mean = jax.tree_util.tree_map(lambda x: float(jnp.mean(x)), stacked)
-        count = len(samples)
+        count = len(grads)
         sem = jax.tree_util.tree_map(
             lambda x: float(jnp.std(x, ddof=1) / jnp.sqrt(count)) if count > 1 else float("nan"),
             stacked)
@@ -181,4 +190,4 @@ class GradientEstimator:
         return SteadyGradient(
             dn_de=scale * mean.elevation, dn_ds=scale * mean.spacing,
             dn_dD=scale * mean.wall_strength, drag=drag, ddrag=mean,
-            spread=sem, n_windows=count, window_steps=self.window_steps)
+            spread=sem, n_windows=count, window_steps=self.window_steps, dropped=dropped)
