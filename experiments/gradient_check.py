@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 
@@ -96,7 +97,7 @@ def main() -> None:
     adjoint = []
     for steps in args.steps:
         estimator = GradientEstimator(runner.sim, cell, window_steps=steps,
-                                      checkpoint_steps=min(20, steps))
+                                      checkpoint_steps=math.gcd(steps, 20))
         t1 = time.perf_counter()
         g = estimator(centre.samples, cell.reference, cell.params(cell.reference),
                       centre.manning_n)
