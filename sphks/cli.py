@@ -79,7 +79,8 @@ def _parser() -> argparse.ArgumentParser:
         "confirms the layout. Writes STEM.h5, STEM.json, STEM.md and STEM_convergence.png. "
         f"Exit status: 0 converged, {EXIT_CONFIG} config error, {EXIT_UNSTABLE} unstable run, "
         f"{EXIT_UNREACHABLE} target outside the reachable range, {EXIT_NOT_CONVERGED} not "
-        "converged within calibration.max_iterations.")
+        "converged within calibration.max_iterations, or the confirmation run missed the "
+        "target by more than 3 tolerances.")
     cal.add_argument("config", nargs="?", default=None,
                      help="TOML config of a channel with evenly spaced rows and a [calibration] "
                      "section (default: configs/quick.toml, the quick 2D case)")

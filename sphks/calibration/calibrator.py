@@ -21,7 +21,8 @@ The gradient dn/d(e, s) comes from one of:
 
 The loop stops when |n - n_target| / n_target < tolerance, or after ``max_iterations``;
 then an independent forward run from the reference cell's initial state confirms the
-final layout. A target outside what the bounds allow stops with ``TargetUnreachable``
+final layout (a miss of more than ``CONFIRMATION_FACTOR`` tolerances turns "converged"
+into "not confirmed"). A target outside what the bounds allow stops with ``TargetUnreachable``
 carrying the measured reachable range and the history.
 """
 
@@ -43,6 +44,11 @@ from .cell import LayoutCell
 from .gradient import GradientEstimator
 from .settings import PARAMETERS, Settings
 from .steady import SteadyFlow, SteadyRunner
+
+
+CONFIRMATION_FACTOR = 3.0
+"""A converged layout whose independent confirmation run misses the target by more than
+this many tolerances is reported as not confirmed (exit status 5)."""
 
 
 class Iterate(NamedTuple):
@@ -348,8 +354,24 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     result.confirmation = dict(confirm.summary(), relative_error=(
         confirm.manning_n - settings.target_n) / settings.target_n)
     result.wall_seconds = wallclock.perf_counter() - started
-    log(f"confirmation: n = {confirm.manning_n:.5g} ({result.confirmation['relative_error']:+.2%}"
-        f" from the target), V = {confirm.bulk_velocity:.4g} m/s, steady = {confirm.steady}")
+    miss = result.confirmation["relative_error"]
+    log(f"confirmation: n = {confirm.manning_n:.5g} ({miss:+.2%} from the target), "
+        f"n_f = {confirm.friction_n:.5g}, V = {confirm.bulk_velocity:.4g} m/s, "
+        f"steady = {confirm.steady}")
+    return judge_confirmation(result)
+
+
+def judge_confirmation(result: Result) -> Result:
+    """A converged ``result`` whose confirmation misses the target by more than
+    ``CONFIRMATION_FACTOR`` tolerances becomes "not confirmed" (the iterates agreed with
+    the target, an independent run does not)."""
+    c, tolerance = result.confirmation, result.settings.tolerance
+    if result.converged and c and abs(c["relative_error"]) > CONFIRMATION_FACTOR * tolerance:
+        result.converged = False
+        result.status = (f"not confirmed: the independent run gives n = {c['manning_n']:.5g} "
+                         f"({c['relative_error']:+.1%} from the target; more than "
+                         f"{CONFIRMATION_FACTOR:g} x the tolerance)"
+                         f"{'' if c.get('steady', True) else ', still drifting'}")
     return result
 
 

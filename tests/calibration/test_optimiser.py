@@ -133,3 +133,16 @@ def test_a_settled_flow_beyond_the_target_is_unreachable():
     assert [p for _, p in evaluate.calls].count("settle") == 1
     assert out.status == "unreachable"
     assert out.reachable[0] == pytest.approx(law({"elevation": 0.0, "spacing": 0.04}))
+
+
+@pytest.mark.parametrize("miss, confirmed", [(0.02, True), (-0.085, True), (-0.235, False)])
+def test_a_confirmation_far_from_the_target_is_not_a_result(miss, confirmed):
+    from sphks.calibration.calibrator import Result, judge_confirmation
+
+    s = settings(tolerance=0.03)
+    result = Result(s, [], (0.0, 0.15), 0.012, True, "converged",
+                    confirmation=dict(manning_n=0.012 * (1 + miss), relative_error=miss,
+                                      steady=False))
+    judged = judge_confirmation(result)
+    assert judged.converged is confirmed
+    assert judged.status.startswith("converged" if confirmed else "not confirmed")
