@@ -50,15 +50,6 @@ def _peak_memory_mib(jax) -> tuple[float, str]:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "process peak RSS"
 
 
-def _best(fn, repeats=3) -> float:
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - started)
-    return min(times)
-
-
 def part(name: str, scale: str, steps: int | None) -> dict:
     import sphks  # noqa: F401  (first: XLA flags)
     import jax
@@ -68,6 +59,7 @@ def part(name: str, scale: str, steps: int | None) -> dict:
     from sphks.config import build_case, load
     from sphks.driver import advance_fn
     from sphks.sweep import BatchRunner, Member, member_params, member_state, stack
+    from bench_calibration import _best  # same directory: best of 3 wall times
 
     steps = steps or STEPS[name]
     built = time.perf_counter()
