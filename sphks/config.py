@@ -18,7 +18,7 @@ import numpy as np
 
 from .case import (DENSITY_DIFFUSIONS, DENSITY_SCHEMES, TURBULENCE_MODELS, VISCOSITY_MODELS,
                    WALL_MODELS, Model)
-from .calibration.settings import PARAMETERS, Settings
+from .calibration.settings import CLOSURES, GRADIENTS, OBJECTIVES, PARAMETERS, Settings
 from .physics.kernels import KERNELS
 
 
@@ -254,7 +254,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "whose flow still drifted, before the target is judged "
                               "unreachable (0: never)", **_range(0.0, 1e4), unit="s"),
         "gradient": Key(str, _CAL.gradient, "how dn/d(e, s) is obtained",
-                        **_choice(("finite_difference", "adjoint"))),
+                        **_choice(GRADIENTS)),
         "fd_step": Key(NUMBER, _CAL.fd_step, "finite-difference step, fraction of each bound range",
                        **_range(0.0, 0.5, lo_open=True)),
         "window_steps": Key(int, _CAL.window_steps, "adjoint: steps per reverse-mode window",
@@ -271,11 +271,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                 **_range(0.0, 1.0, lo_open=True)),
         "adjoint_closure": Key(str, _CAL.adjoint_closure, "adjoint: df/dlambda of the force-"
                                "balance rule, from the Manning law (2 f) or the windows",
-                               **_choice(("manning", "measured"))),
+                               **_choice(CLOSURES)),
         "objective": Key(str, _CAL.objective, "the n each iterate steers by: Manning with the "
                          "measured energy slope S_f (settles before V does) or with the bed "
                          "slope S (right only once steady)",
-                         **_choice(("friction_n", "manning_n"))),
+                         **_choice(OBJECTIVES)),
         "output": Key(str, "calibration.h5", "report file (STEM.h5, STEM.json, STEM.md, "
                       "STEM_convergence.png)", check=lambda v: len(v) > 0,
                       allowed="a non-empty path"),

@@ -36,7 +36,7 @@ import numpy as np
 from jax import lax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from .calibration.cell import LayoutCell
+from .calibration.cell import LayoutCell, moving_at
 from .case import Params, State
 from .driver import SimulationUnstable
 from .geometry.channel import tilted_gravity
@@ -143,7 +143,7 @@ def member_state(cell: LayoutCell, member: Member) -> State:
         state = cell.initial_state(RoughnessLayout(jnp.asarray(member.elevation, dtype),
                                                    jnp.asarray(member.spacing, dtype)))
     if math.isfinite(member.initial_velocity):
-        state = state.set(velocity=state.velocity.at[:, 0].set(member.initial_velocity))
+        state = moving_at(state, member.initial_velocity)
     return state
 
 

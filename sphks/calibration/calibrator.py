@@ -40,9 +40,9 @@ import optax
 
 from ..driver import Guards
 from ..geometry.roughness import RoughnessLayout
-from .cell import LayoutCell
+from .cell import LayoutCell, moving_at
 from .gradient import GradientEstimator
-from .settings import PARAMETERS, Settings
+from .settings import CLOSURES, GRADIENTS, OBJECTIVES, PARAMETERS, Settings
 from .steady import SteadyFlow, SteadyRunner
 
 
@@ -132,15 +132,15 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
     if unknown or not settings.optimise:
         raise ValueError(f"calibration.optimise = {list(settings.optimise)}: a non-empty list "
                          f"of {list(PARAMETERS)}")
-    if settings.objective not in ("friction_n", "manning_n"):
-        raise ValueError(f"calibration.objective = {settings.objective!r}: 'friction_n' or "
-                         "'manning_n'")
-    if settings.adjoint_closure not in ("manning", "measured"):
-        raise ValueError(f"calibration.adjoint_closure = {settings.adjoint_closure!r}: "
-                         "'manning' or 'measured'")
-    if settings.gradient not in ("finite_difference", "adjoint"):
-        raise ValueError(f"calibration.gradient = {settings.gradient!r}: 'finite_difference' "
-                         "or 'adjoint'")
+    if settings.objective not in OBJECTIVES:
+        raise ValueError(f"calibration.objective = {settings.objective!r}: one of "
+                         f"{list(OBJECTIVES)}")
+    if settings.adjoint_closure not in CLOSURES:
+        raise ValueError(f"calibration.adjoint_closure = {settings.adjoint_closure!r}: one of "
+                         f"{list(CLOSURES)}")
+    if settings.gradient not in GRADIENTS:
+        raise ValueError(f"calibration.gradient = {settings.gradient!r}: one of "
+                         f"{list(GRADIENTS)}")
 
 
 def _layout(values: dict, dtype) -> RoughnessLayout:
@@ -347,10 +347,9 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     # close to the uniform flow (as study runs start), run until steady.
     log(f"confirming with an independent forward run from the initial state at "
         f"V0 = {last.bulk_velocity:.3f} m/s ...")
-    fresh = cell.case.state
-    fresh = fresh.set(velocity=fresh.velocity.at[:, 0].set(last.bulk_velocity))
     confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing},
-                         fresh, cell.reference, None, settings.confirm_spin_up)
+                         moving_at(cell.case.state, last.bulk_velocity), cell.reference, None,
+                         settings.confirm_spin_up)
     result.confirmation = dict(confirm.summary(), relative_error=(
         confirm.manning_n - settings.target_n) / settings.target_n)
     result.wall_seconds = wallclock.perf_counter() - started

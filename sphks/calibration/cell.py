@@ -78,6 +78,12 @@ class LayoutCell:
         return self.restretch(self.case.state, self.reference, layout)
 
 
+def moving_at(state: State, velocity: float) -> State:
+    """``state`` with every fluid particle moving at ``velocity`` (m/s) along the flow
+    (the other components zero): a uniform start near an expected bulk velocity."""
+    return state.set(velocity=state.velocity.at[:, 0].set(velocity))
+
+
 def layout_cell(case: Case) -> LayoutCell:
     """The ``LayoutCell`` of a channel case with evenly spaced rows and a variable box."""
     info = dict(case.info)

@@ -43,6 +43,7 @@ from ..case import Params, State
 from ..geometry.roughness import RoughnessLayout
 from ..step import Simulation
 from .cell import LayoutCell
+from .settings import CLOSURES
 
 
 @dataclasses.dataclass
@@ -146,8 +147,8 @@ class GradientEstimator:
 
     def __init__(self, sim: Simulation, cell: LayoutCell, *, window_steps: int = 200,
                  checkpoint_steps: int = 20, closure: str = "manning"):
-        if closure not in ("manning", "measured"):
-            raise ValueError(f"closure = {closure!r}: 'manning' or 'measured'")
+        if closure not in CLOSURES:
+            raise ValueError(f"closure = {closure!r}: one of {list(CLOSURES)}")
         self.sim, self.cell, self.closure = sim, cell, closure
         self.window_steps, self.checkpoint_steps = window_steps, checkpoint_steps
         drag = bed_drag_fn(sim, cell, window_steps, checkpoint_steps)

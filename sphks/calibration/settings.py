@@ -6,6 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 PARAMETERS = ("elevation", "spacing")
+GRADIENTS = ("finite_difference", "adjoint")  # Settings.gradient
+OBJECTIVES = ("friction_n", "manning_n")     # Settings.objective
+CLOSURES = ("manning", "measured")            # Settings.adjoint_closure
 
 
 @dataclass(frozen=True)
