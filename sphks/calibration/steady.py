@@ -163,7 +163,12 @@ class SteadyRunner:
         positions = positions - np.eye(positions.shape[-1])[-1] * self.cell.bed_level
         depth = free_surface_level(positions, self.spacing, length)
         radius, wetted = channel_section(depth, self.breadth)
-        drag = float(-(j[-1, 0] - j[0, 0]) / (t[-1] - t[0]))   # N (N/m in 2D)
+
+        def mean_drag(part=slice(None)):
+            """The walls' mean drag over ``part`` of the window, N (N/m in 2D)."""
+            return float(-(j[part][-1, 0] - j[part][0, 0]) / (t[part][-1] - t[part][0]))
+
+        drag = mean_drag()
         shear = drag / (length * wetted)
         driving = float(jnp.sum(state.mass)) * float(params.gravity[0])
         energy_slope = self.slope * drag / driving
@@ -172,8 +177,7 @@ class SteadyRunner:
         blocks = [slice(lo, hi + 1) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
         vel = np.asarray(velocity[window])
         block_v = np.array([vel[b].mean() for b in blocks])
-        block_drag = np.array([-(j[b][-1, 0] - j[b][0, 0]) / (t[b][-1] - t[b][0])
-                               for b in blocks])
+        block_drag = np.array([mean_drag(b) for b in blocks])
         block_n = manning_n(radius, self.slope, block_v)
         block_nf = manning_n(radius, np.maximum(self.slope * block_drag / driving, 0.0), block_v)
 
