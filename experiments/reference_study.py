@@ -33,6 +33,7 @@ import sys
 
 import sphks  # noqa: F401  (first: XLA flags)
 
+from sphks.geometry.roughness import PRESETS
 from sphks.plots import plot_against_discharge, plot_ks_against_n
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -103,9 +104,8 @@ def run_sweep(names, end_time: float, window: float, overrides=(),
             raise RuntimeError(f"sweep failed ({proc.returncode}): {proc.stderr[-800:]}")
     import h5py
 
-    names = {(0.0, 0.0): "smooth", (0.01, 0.08): "R1", (0.01, 0.16): "R2", (0.02, 0.16): "R3",
-             (0.02, 0.08): "R4"}
-    keys = {0.005: "S0005", 0.01: "S001", 0.02: "S002"}
+    names = {(0.0, 0.0): "smooth", **{layout: name for name, layout in PRESETS.items()}}
+    keys = {slope: key for key, slope in SLOPES.items()}
     with h5py.File(out) as f:
         a = {k: f["analysis"][k][()] for k in f["analysis"]}
         end = float(f["snapshots/time"][-1])
