@@ -3,8 +3,8 @@
 Every ``sphks`` process compiles the same few programs (the neighbour-list allocation, the
 chunk of steps) for a given case; JAX can keep the compiled executables on disk and reuse
 them in the next process with the same shapes and options. On the engine benchmark's 2D
-case that saves about 3 s of each run (allocation 2.2 -> 0.6 s, first compile 1.2 -> 0.2 s
-on 2 CPU cores). Results are bit-identical: only compilation is skipped.
+case that saves about 4 s of each run (allocation 2.2 -> 0.5 s, first compile 1.3 -> 0.05 s,
+init 0.7 -> 0.1 s on 2 CPU cores). Results are bit-identical: only compilation is skipped.
 
 The command line turns it on (``cli.main``); the library leaves JAX's configuration to
 its caller. ``SPHKS_COMPILATION_CACHE`` selects the folder: unset, the user's cache folder
@@ -38,6 +38,8 @@ def enable() -> str | None:
     import jax
 
     jax.config.update("jax_compilation_cache_dir", path)
-    # cache the small programs too (neighbour-list allocation compiles many of them)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+    # cache every program, however small: jax-md's neighbour-list allocation runs ~60 tiny
+    # ones eagerly (~30 ms to compile each, all under JAX's default 1 s threshold and a
+    # 0.1 s one too); cached, the allocation takes 0.5 s instead of 2.2 s
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return path
