@@ -188,16 +188,18 @@ def make_simulation(case: Case) -> Simulation:
         sph = valid if no_slip else from_fluid
         pad = lambda table: jnp.pad(table, ((0, 0), (0, 1)))  # noqa: E731
 
-        # Stage 1: geometry and kinematics of every pair, rows [x, v, rho, V, m].
-        # Walls enter the continuity equation at rest with their nominal volume m/rho0.
+        # Stage 1: geometry and kinematics of every pair, rows [x, v, rho, m]; the volume
+        # m/rho is formed per pair (on XLA's CPU backend a gathered value costs ~1 ns, more
+        # than the division). Walls enter the continuity equation at rest with their
+        # nominal volume m/rho0.
         kinematics = gather(pad(jnp.concatenate([
-            soa(position, velocity, density, mass / density, mass),
+            soa(position, velocity, density, mass),
             soa(boundary.position, jnp.zeros_like(boundary.position),
-                jnp.full((n_boundary,), rho0, density.dtype), boundary.mass / rho0,
-                boundary.mass)], axis=1)), idx)
+                jnp.full((n_boundary,), rho0, density.dtype), boundary.mass)], axis=1)), idx)
         r_ij, r2, dist = pair_geometry(x_i, kinematics[:dim], valid, params)
         v_ij = v_i[:, :, None] - kinematics[dim:2 * dim]
-        rho_j, volume_j, m_j = kinematics[2 * dim], kinematics[2 * dim + 1], kinematics[2 * dim + 2]
+        rho_j, m_j = kinematics[2 * dim], kinematics[2 * dim + 1]
+        volume_j = m_j / jnp.where(valid, rho_j, rho0)  # the padding column holds zeros
         dw_over_r = kern.derivative_over_r(dist, h)
         grad_w = dw_over_r * r_ij
         r2_eta = r2 + 0.01 * h**2
@@ -253,8 +255,11 @@ def make_simulation(case: Case) -> Simulation:
             wall_velocity = jnp.zeros((dim, n_boundary), density.dtype)
             wall_density = jnp.full((n_boundary,), rho0, density.dtype)
 
-        fluid_rows = [new_density, pressure / new_density**2]
-        wall_rows = [wall_density, wall_pressure / wall_density**2]
+        # The neighbours' p/rho^2 follows from their gathered density by the Tait law
+        # (cheaper per pair than a second gathered row; for no-slip walls it is the wall
+        # pressure, since wall_density is its Tait inverse).
+        fluid_rows = [new_density]
+        wall_rows = [wall_density]
         if no_slip:
             fluid_rows.append(jnp.zeros_like(position))
             wall_rows.append(wall_velocity.T)
@@ -268,11 +273,12 @@ def make_simulation(case: Case) -> Simulation:
             fluid_rows.append(jnp.zeros_like(position))
             wall_rows.append(boundary.normal)
         dynamics = gather(pad(jnp.concatenate([soa(*fluid_rows), soa(*wall_rows)], axis=1)), idx)
-        column = 2 + (dim if no_slip else 0)  # next unread row of ``dynamics``
-        rho_j, p_over_rho2_j = dynamics[0], dynamics[1]
+        column = 1 + (dim if no_slip else 0)  # next unread row of ``dynamics``
+        rho_j = jnp.where(valid, dynamics[0], rho0)  # the padding column holds zeros
+        p_over_rho2_j = tait_pressure(rho_j, rho0, c0) / rho_j**2
         if no_slip:
             # No-slip: the viscous terms see the wall's extrapolated velocity 2 v_w - v~.
-            v_ij = v_ij - dynamics[2:2 + dim]
+            v_ij = v_ij - dynamics[1:1 + dim]
 
         pressure_term = -m_j * ((pressure / new_density**2)[:, None] + p_over_rho2_j)
         pair_acc = jnp.where(sph, pressure_term, 0.0) * grad_w

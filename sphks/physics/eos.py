@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-GAMMA = 7.0
+GAMMA = 7  # an integer power: a few multiplications, not exp(gamma log x)
 
 
 def tait_pressure(density, rest_density, sound_speed, gamma=GAMMA):
