@@ -3,6 +3,7 @@
     python experiments/reference_study.py [--end-time 150] [--window 30] [--separate --jobs 2]
                                           [--cases smooth_S001 R4_S001 ...] [--no-sensitivity]
                                           [--set SECTION.KEY=VALUE ...]
+                                          [--resume-from PREVIOUS/reference_study_sweep.h5]
 
 By default the 15 cases run as ONE batched ``sphks sweep`` (configs/study/R4_S001.toml's
 cell, 0.32 m long with 4 row slots; ``sweep.layout`` = smooth, R1-R4, ``sweep.slope`` =
@@ -77,9 +78,10 @@ def analyse(path: str, name: str, window: float) -> dict:
 
 
 def run_sweep(names, end_time: float, window: float, overrides=(),
-              initial_velocity=None) -> list[dict]:
+              initial_velocity=None, resume=None) -> list[dict]:
     """The cases ``names`` as one batched sweep (every layout among them at every slope
-    among them); rows in the table's layout. ``initial_velocity``: {case: m/s}."""
+    among them); rows in the table's layout. ``initial_velocity``: {case: m/s}; ``resume``:
+    a previous sweep file whose members' final states the cases continue from."""
     layouts = [lay for lay in LAYOUTS if any(n.startswith(lay + "_") for n in names)]
     slopes = [key for key in SLOPES if any(n.endswith("_" + key) for n in names)]
     out = os.path.join(RESULTS, "reference_study_sweep.h5")
@@ -96,6 +98,8 @@ def run_sweep(names, end_time: float, window: float, overrides=(),
         order = [f"{lay}_{key}" for key in slopes for lay in layouts]
         cmd += ["--set", "sweep.initial_velocity=" + json.dumps(
             [round(initial_velocity[c], 4) for c in order])]
+    if resume:
+        cmd += ["--resume", resume]
     for item in overrides:
         cmd += ["--set", item]
     if not os.path.exists(out):
@@ -160,6 +164,9 @@ def main() -> None:
     parser.add_argument("--initial-velocity-from", metavar="CSV", default=None,
                         help="start each case at the bulk velocity of a previous table "
                              "(reference_study.csv), closer to its uniform flow")
+    parser.add_argument("--resume-from", metavar="SWEEP.h5", default=None,
+                        help="continue the cases from their final states in a previous "
+                             "reference_study_sweep.h5 for --end-time more seconds")
     parser.add_argument("--results", default=RESULTS, help="output folder")
     args = parser.parse_args()
     RESULTS = args.results
@@ -193,8 +200,8 @@ def main() -> None:
         if args.initial_velocity_from:
             with open(args.initial_velocity_from) as f:
                 start = {r["case"]: float(r["bulk_velocity"]) for r in csv.DictReader(f)}
-        rows = [r for r in run_sweep(names, args.end_time, args.window, common, start)
-                if r["case"] in names]
+        rows = [r for r in run_sweep(names, args.end_time, args.window, common, start,
+                                     args.resume_from) if r["case"] in names]
     stem = os.path.join(RESULTS, "reference_study")
     print(write_table(rows, stem))
     plot_ks_against_n(rows, stem + "_fig9.png")

@@ -112,6 +112,10 @@ def _parser() -> argparse.ArgumentParser:
     swp.add_argument("--output", "-o", default=None,
                      help="sweep file STEM.h5 (default: sweep.output)")
     swp.add_argument("--quiet", action="store_true", help="no progress line (default: shown)")
+    swp.add_argument("--resume", metavar="SWEEP.h5", default=None,
+                     help="continue each member from its final state in a previous sweep file "
+                     "for sweep.end_time more seconds (the members are the config's; each must "
+                     "be in that file)")
 
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
@@ -329,8 +333,8 @@ def _sweep(args) -> int:
     from .calibration import layout_cell
     from .config import build_case, load
     from .driver import SimulationUnstable
-    from .sweep import (SWEEP_KEYS, BatchRunner, fits_cell, members_of, sweep_table,
-                        with_initial_velocities, write_sweep)
+    from .sweep import (SWEEP_KEYS, BatchRunner, ResumeError, fits_cell, members_of,
+                        resume_states, sweep_table, with_initial_velocities, write_sweep)
 
     cfg, text = load(args.config, args.overrides)
     sw, geo = cfg["sweep"], cfg["geometry"]
@@ -360,10 +364,20 @@ def _sweep(args) -> int:
                               f"cell length {cell.reference_length:g} m into at most "
                               f"{cell.n_rows} rows, or within [s0/2, 2 s0] = [{0.5 * s0:g}, "
                               f"{2 * s0:g}] m (the cell stretches from s0)")
+    start = None
+    if args.resume is not None:
+        if not os.path.isfile(args.resume):
+            raise ConfigError("--resume", args.resume, "no such sweep file")
+        try:
+            start = resume_states(args.resume, cell, members)
+        except ResumeError as err:
+            raise ConfigError(err.key, args.resume, str(err)) from None
     end_time = sw["end_time"] or cfg["run"]["end_time"]
     runner = BatchRunner(cell, steps_per_chunk=cfg["run"]["steps_per_chunk"])
+    resumed = "" if start is None else f" more from t = {float(start.time[0]):g} s"
     print(f"sphks sweep: {len(members)} members x {cell.case.n_fluid + cell.case.n_boundary} "
-          f"particles on {len(runner.devices)} device(s), {end_time:g} s each", file=sys.stderr)
+          f"particles on {len(runner.devices)} device(s), {end_time:g} s each{resumed}",
+          file=sys.stderr)
 
     def progress(chunk, n_chunks):
         if not args.quiet:
@@ -372,7 +386,8 @@ def _sweep(args) -> int:
 
     try:
         result = runner.run(members, end_time, ramp_time=sw["ramp_time"],
-                            snapshot_every=cfg["run"]["snapshot_every"], on_chunk=progress)
+                            snapshot_every=cfg["run"]["snapshot_every"], on_chunk=progress,
+                            start=start)
     except SimulationUnstable as err:
         print(f"sphks: sweep stopped: {err}", file=sys.stderr)
         return EXIT_UNSTABLE

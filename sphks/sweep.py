@@ -243,8 +243,13 @@ class BatchRunner:
 
     def run(self, members: list[Member], end_time: float, *, ramp_time: float = 0.0,
             snapshot_every: int = 1, growth: float = 1.5, max_reallocations: int = 4,
-            on_chunk: Callable | None = None) -> SweepResult:
-        """Advance every member for ``end_time`` s (whole chunks)."""
+            on_chunk: Callable | None = None, start: State | None = None) -> SweepResult:
+        """Advance every member for ``end_time`` s (whole chunks).
+
+        ``start``: the members' stacked states to continue from (``resume_states``), all at
+        one time t0; the run then covers t0 .. t0 + end_time and the rows' ramp, if any,
+        goes on from t0. Without it every member starts from its initial state at t = 0.
+        """
         cell = self.cell
         count = len(members)
         n_dev = len(self.devices)
@@ -257,14 +262,22 @@ class BatchRunner:
             fraction = 1.0 if ramp_time <= 0 else min(1.0, t / ramp_time)
             return self._shard(stack([member_params(cell, m, fraction) for m in padded]))
 
-        states = stack([member_state(cell, m) for m in padded])
-        params = params_at(0.0)
+        if start is None:
+            t0 = 0.0
+            states = stack([member_state(cell, m) for m in padded])
+        else:
+            t0 = float(start.time[0])
+            states = jax.tree_util.tree_map(
+                lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], batch - count, axis=0)]), start)
+        params = params_at(t0)
         nbrs = self._shard(self.allocate(states, params, batch))
-        states = self._shard(self.init(self._shard(states), nbrs, params))
+        if start is None:  # a continued state carries its own derivatives
+            states = self.init(self._shard(states), nbrs, params)
+        states = self._shard(states)
         times, bulk, impulse, snap_t, snap_x, snap_v = [], [], [], [], [], []
         reallocations = 0
         chunk, retries = 0, 0
-        t = 0.0
+        t = t0
         while chunk < n_chunks:
             params = params_at(t)
             new_states, new_nbrs = self.advance(states, nbrs, params)
@@ -291,7 +304,7 @@ class BatchRunner:
                                          f"c0 in chunk {chunk + 1}", states)
             states, nbrs = new_states, new_nbrs
             chunk += 1
-            t = chunk * self.steps_per_chunk * dt
+            t = t0 + chunk * self.steps_per_chunk * dt
             m = np.asarray(states.mass)
             times.append(t)
             bulk.append((np.asarray(states.velocity[..., 0]) * m).sum(1) / m.sum(1))
@@ -346,13 +359,17 @@ def write_sweep(path: str, cell: LayoutCell, result: SweepResult, rows: list[dic
 
     STEM.h5: attrs config, members (JSON); /members/<key> (B,); /series/time (T,),
     /series/bulk_velocity (T, B), /series/wall_impulse (T, B, d); /snapshots/time (T_s,),
-    /snapshots/position and /velocity (T_s, B, N, d); /mass (B, N); /analysis/<column> (B,).
+    /snapshots/position and /velocity (T_s, B, N, d); /mass (B, N); /analysis/<column> (B,);
+    /final/<State field> (B, ...): every member's full final state, which ``resume_states``
+    continues from.
     """
     import csv
     import json
     import os
 
     import h5py
+
+    from .io import save_pytree
 
     stem = path[:-3] if path.endswith(".h5") else path
     h5_path, csv_path = stem + ".h5", stem + ".csv"
@@ -376,6 +393,7 @@ def write_sweep(path: str, cell: LayoutCell, result: SweepResult, rows: list[dic
                     f["snapshots/position"] = result.positions
                     f["snapshots/velocity"] = result.velocities
                     f["mass"] = result.masses
+                    save_pytree(f.create_group("final"), result.final)
                     for key in columns:
                         values = [r[key] for r in rows]
                         f[f"analysis/{key}"] = np.asarray(
@@ -390,3 +408,77 @@ def write_sweep(path: str, cell: LayoutCell, result: SweepResult, rows: list[dic
             if os.path.exists(partial):
                 os.remove(partial)
     return [h5_path, csv_path]
+
+
+class ResumeError(ValueError):
+    """A sweep file cannot continue the members asked for (``key``: what is wrong)."""
+
+    def __init__(self, key: str, message: str):
+        super().__init__(message)
+        self.key = key
+
+
+def resume_states(path: str, cell: LayoutCell, members: list[Member]) -> State:
+    """The stacked states to continue ``members`` from, read from the sweep file ``path``.
+
+    Each member is matched to the file's member with the same slope, elevation, spacing, D
+    and r0 (its initial velocity does not matter). Files with /final (this version on) give
+    the exact final states. Older files kept only the last snapshot's positions and
+    velocities: the densities are then rebuilt hydrostatically below each member's top fluid
+    layer (z_top: 97th percentile of z), rho = rho0 (1 + rho0 g_n (z_top - z) / B)^(1/7) (a small pressure
+    transient follows, of order rho0 g times the surface's roughness over B), the
+    derivatives are recomputed, and the wall impulse and time carried over.
+    """
+    import h5py
+
+    from .io import load_pytree
+    from .physics.eos import GAMMA
+
+    fields = ("slope", "elevation", "spacing", "wall_strength", "wall_range")
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("format") != "sphks-sweep":
+            raise ResumeError("--resume", f"{path} is not a sweep file")
+        stored = np.stack([f[f"members/{k}"][()] for k in fields], axis=1)
+        n_particles = f["mass"].shape[1]
+        if n_particles != cell.case.n_fluid:
+            raise ResumeError("--resume", f"{path} holds {n_particles} fluid particles per "
+                              f"member, this config's cell {cell.case.n_fluid}")
+        index = []
+        for m in members:
+            hit = np.flatnonzero(np.all(np.isclose(stored, [getattr(m, k) for k in fields],
+                                                   rtol=1e-6, atol=1e-12), axis=1))
+            if hit.size == 0:
+                raise ResumeError("--resume", f"{path} has no member with slope {m.slope:g}, "
+                                  f"elevation {m.elevation:g} m, spacing {m.spacing:g} m, D "
+                                  f"{m.wall_strength:g}, r0 {m.wall_range:g} (it has "
+                                  f"{stored.tolist()})")
+            index.append(int(hit[0]))
+        template = stack([cell.case.state] * len(stored))
+        if "final" in f:
+            states = load_pytree(f["final"], template)
+            return jax.tree_util.tree_map(lambda x: x[np.asarray(index)], states)
+        position = f["snapshots/position"][-1]
+        velocity = f["snapshots/velocity"][-1]
+        time = float(f["snapshots/time"][-1])
+        series_time = f["series/time"][()]
+        impulse = f["series/wall_impulse"][int(np.argmin(abs(series_time - time)))]
+        mass = f["mass"][()]
+    params = cell.case.params
+    rho0, c0 = float(params.rest_density), float(params.sound_speed)
+    dtype = cell.case.dtype
+    sim = make_simulation(cell.case)
+    init = jax.jit(sim.init)
+    states = []
+    for m, k in zip(members, index):
+        p = member_params(cell, m)
+        z = position[k][:, -1]
+        gravity_n = -float(np.asarray(p.gravity)[-1])
+        head = np.maximum(np.percentile(z, 97) - z, 0.0)  # a splash does not set the level
+        density = rho0 * (1.0 + rho0 * gravity_n * head * GAMMA / (c0**2 * rho0)) ** (1.0 / GAMMA)
+        state = cell.case.state.set(
+            position=jnp.asarray(position[k], dtype), velocity=jnp.asarray(velocity[k], dtype),
+            density=jnp.asarray(density, dtype), mass=jnp.asarray(mass[k], dtype),
+            wall_impulse=jnp.asarray(impulse[k], dtype), time=jnp.asarray(time, dtype),
+            step=jnp.asarray(round(time / float(params.dt)), jnp.int32))
+        states.append(init(state, sim.allocate(state, p), p))
+    return stack(states)

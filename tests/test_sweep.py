@@ -228,3 +228,81 @@ def test_vmapped_gradient_equals_members_one_by_one():
             assert float(getattr(batched[1], name)[k]) == pytest.approx(
                 float(getattr(g, name)), rel=1e-8, abs=1e-10)
     assert abs(float(batched[0][0]) - float(batched[0][1])) > 1e-6   # members differ
+
+
+@pytest.fixture(scope="module")
+def resumed(batch, tmp_path_factory):
+    """The batch's members run one chunk, written, and continued from the file for one more."""
+    from sphks.sweep import resume_states, write_sweep
+
+    cell, members, _ = batch
+    runner = BatchRunner(cell, steps_per_chunk=CHUNK, devices=jax.devices()[:1])
+    one_chunk = CHUNK * float(cell.case.params.dt) * 0.999
+    first = runner.run(members, one_chunk)
+    path = str(tmp_path_factory.mktemp("resume") / "first.h5")
+    write_sweep(path, cell, first, [dict(member=k) for k in range(len(members))])
+    second = runner.run(members, one_chunk, start=resume_states(path, cell, members))
+    return path, first, second
+
+
+def test_a_resumed_sweep_continues_the_uninterrupted_run(batch, resumed):
+    _, _, whole = batch
+    _, first, second = resumed
+    np.testing.assert_allclose(second.final.position, whole.final.position, atol=1e-10)
+    np.testing.assert_allclose(second.final.velocity, whole.final.velocity, atol=1e-8)
+    np.testing.assert_allclose(second.final.density, whole.final.density, rtol=1e-10)
+    np.testing.assert_allclose(second.wall_impulse[-1], whole.wall_impulse[-1], rtol=1e-9)
+    np.testing.assert_allclose(second.time, whole.time[1:], rtol=1e-12)   # time goes on
+    assert int(second.final.step[0]) == 2 * CHUNK
+
+
+def test_resume_from_a_file_without_final_states_rebuilds_hydrostatic_densities(batch, resumed,
+                                                                                tmp_path):
+    # Files written before /final kept only the last snapshot's positions and velocities.
+    import shutil
+
+    import h5py
+
+    from sphks.sweep import resume_states
+
+    cell, members, _ = batch
+    path, first, _ = resumed
+    old = str(tmp_path / "old.h5")
+    shutil.copy(path, old)
+    with h5py.File(old, "a") as f:
+        del f["final"]
+    rebuilt = resume_states(old, cell, members[::-1])   # matched by member, not by order
+    exact = jax.tree_util.tree_map(lambda x: x[::-1], first.final)
+    np.testing.assert_array_equal(rebuilt.position, exact.position)
+    np.testing.assert_array_equal(rebuilt.velocity, exact.velocity)
+    np.testing.assert_allclose(rebuilt.wall_impulse, exact.wall_impulse, rtol=1e-12)
+    # the rebuilt pressure is hydrostatic: the piezometric head p / (rho0 g_n) + z is one
+    # level, the top fluid layer's, for every particle below it
+    from sphks.physics.eos import tait_pressure
+
+    params = cell.case.params
+    rho0 = float(params.rest_density)
+    for k, member in enumerate(members[::-1]):
+        g_n = -float(member_params(cell, member).gravity[-1])
+        z = np.asarray(rebuilt.position[k, :, -1])
+        p = np.asarray(tait_pressure(rebuilt.density[k], rho0, float(params.sound_speed)))
+        below = p > 0
+        head = p[below] / (rho0 * g_n) + z[below]
+        assert below.sum() > 0.8 * z.size
+        assert head.std() < 1e-4 * np.ptp(z)          # exact Tait inverse, to first order in p/B
+        assert abs(head.mean() - z.max()) < float(dict(cell.case.info)["spacing"])
+    assert np.asarray(rebuilt.acceleration).any()   # derivatives recomputed
+
+
+def test_resume_of_a_member_the_file_does_not_hold_is_a_config_error(resumed, tmp_path, capsys):
+    from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
+
+    path, _, _ = resumed
+    out = tmp_path / "next.h5"
+    code = main(["sweep", QUICK_CONFIG, "-o", str(out), "--resume", str(tmp_path / "none.h5")])
+    assert code == EXIT_CONFIG
+    assert "--resume" in capsys.readouterr().err and not out.exists()
+    code = main(["sweep", QUICK_CONFIG, "-o", str(out), "--resume", path])
+    assert code == EXIT_CONFIG
+    assert capsys.readouterr().err.startswith("sphks: config error: --resume")
+    assert list(tmp_path.iterdir()) == []
