@@ -78,13 +78,14 @@ def analyse(path: str, name: str, window: float) -> dict:
 
 
 def run_sweep(names, end_time: float, window: float, overrides=(),
-              initial_velocity=None, resume=None) -> list[dict]:
+              initial_velocity=None, resume=None, tag: str = "") -> list[dict]:
     """The cases ``names`` as one batched sweep (every layout among them at every slope
     among them); rows in the table's layout. ``initial_velocity``: {case: m/s}; ``resume``:
-    a previous sweep file whose members' final states the cases continue from."""
+    a previous sweep file whose members' final states the cases continue from; the sweep
+    file is RESULTS/reference_study_sweep{tag}.h5 (kept: rerun by deleting it)."""
     layouts = [lay for lay in LAYOUTS if any(n.startswith(lay + "_") for n in names)]
     slopes = [key for key in SLOPES if any(n.endswith("_" + key) for n in names)]
-    out = os.path.join(RESULTS, "reference_study_sweep.h5")
+    out = os.path.join(RESULTS, f"reference_study_sweep{tag}.h5")
     cmd = [sys.executable, "-m", "sphks.cli", "sweep", os.path.join(STUDY, "R4_S001.toml"),
            "--quiet", "-o", out, "--set", "geometry.roughness=\"custom\"",
            "--set", "geometry.roughness_elevation=0.02", "--set", "geometry.roughness_spacing=0.08",
@@ -124,6 +125,34 @@ def run_sweep(names, end_time: float, window: float, overrides=(),
     order = {f"{lay}_{s}": i for i, (lay, s) in enumerate(
         (lay, s) for lay in LAYOUTS for s in SLOPES)}
     return sorted(rows, key=lambda r: order[r["case"]])
+
+
+def steady_sensitivity(resume: str, end_time: float, window: float, overrides, variants):
+    """The sensitivity check from a developed flow: R4_S001's final state in ``resume``
+    continued ``end_time`` s unchanged (the base) and with each variant's physics, each a
+    one-member sweep; n over the last ``window`` s. Writes
+    RESULTS/reference_study_sensitivity_steady.json."""
+    keys = ("manning_n", "friction_n", "bulk_velocity", "energy_slope", "velocity_drift",
+            "steady")
+    out = {}
+    for case, extra, tag in [("R4_S001", (), "_base")] + list(variants):
+        row = run_sweep([case], end_time, window, tuple(overrides) + tuple(extra),
+                        resume=resume, tag=f"_sensitivity{tag}")[0]
+        # the friction n (R^(2/3) S_f^(1/2) / V, the energy slope from the walls' drag)
+        row["friction_n"] = (row["hydraulic_radius"] ** (2 / 3) * max(row["energy_slope"], 0.0)
+                             ** 0.5 / row["bulk_velocity"])
+        out[tag.strip("_")] = {k: row.get(k) for k in keys}
+        out[tag.strip("_")]["overrides"] = list(extra)
+        print(tag, json.dumps(out[tag.strip("_")]), flush=True)
+    base = out["base"]
+    for tag, row in out.items():
+        row["n_change_vs_base"] = row["manning_n"] / base["manning_n"] - 1.0
+    out["halving_alpha"] = out["alpha0.001"]["manning_n"] / out["alpha0.002"]["manning_n"] - 1.0
+    out["start"] = dict(file=os.path.relpath(resume, HERE), continued_s=end_time,
+                        window_s=window)
+    with open(os.path.join(RESULTS, "reference_study_sensitivity_steady.json"), "w") as f:
+        json.dump(out, f, indent=2)
+    print(json.dumps(out, indent=2))
 
 
 def write_table(rows, stem):
@@ -167,6 +196,10 @@ def main() -> None:
     parser.add_argument("--resume-from", metavar="SWEEP.h5", default=None,
                         help="continue the cases from their final states in a previous "
                              "reference_study_sweep.h5 for --end-time more seconds")
+    parser.add_argument("--sensitivity-from", metavar="SWEEP.h5", default=None,
+                        help="run the sensitivity check from R4_S001's final state in this "
+                             "sweep file (each variant continued --end-time s) instead of "
+                             "from rest")
     parser.add_argument("--results", default=RESULTS, help="output folder")
     args = parser.parse_args()
     RESULTS = args.results
@@ -179,6 +212,10 @@ def main() -> None:
                    ("R4_S001", ("physics.alpha=0.001", "model.viscosity=\"artificial+laminar\""),
                     "_alpha0.001"),
                    ("R4_S001", ("physics.sound_speed=60.0",), "_c0x1.5")]
+    if args.sensitivity_from:
+        steady_sensitivity(args.sensitivity_from, args.end_time, args.window, common,
+                           sensitivity)
+        return
     if not args.no_sensitivity:
         jobs += [(n, common + o, t) for n, o, t in sensitivity]
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
