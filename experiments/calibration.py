@@ -5,7 +5,8 @@
                                       [--name calibration]
 
 Each target runs ``sphks calibrate CONFIG --target-n N --slope 0.01`` in its own process
-(reports in experiments/results/calibration_nXXXX.*) and the table (target, status,
+(reports in experiments/results/calibration_nXXXX.*, its progress lines in
+calibration_nXXXX.log while it runs) and the table (target, status,
 achieved and confirmed n, layout, iterations, wall time, reachable range) goes to
 experiments/results/calibration.md and .json.
 """
@@ -38,11 +39,12 @@ def main() -> None:
     for target in args.targets:
         stem = os.path.join(RESULTS, f"{args.name}_n{round(target * 1e4):04d}")
         cmd = [sys.executable, "-m", "sphks.cli", "calibrate", args.config, "--target-n",
-               str(target), "--slope", str(args.slope), "-o", stem + ".h5", "--quiet"]
+               str(target), "--slope", str(args.slope), "-o", stem + ".h5"]
         for item in args.overrides:
             cmd += ["--set", item]
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        with open(stem + ".log", "w") as progress:   # the iterates' lines, as they come
+            proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=progress, text=True)
         seconds = time.perf_counter() - t0
         with open(stem + ".json") as f:
             report = json.load(f)
