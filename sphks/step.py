@@ -199,7 +199,7 @@ def make_simulation(case: Case) -> Simulation:
         r_ij, r2, dist = pair_geometry(x_i, kinematics[:dim], valid, params)
         v_ij = v_i[:, :, None] - kinematics[dim:2 * dim]
         rho_j, m_j = kinematics[2 * dim], kinematics[2 * dim + 1]
-        volume_j = m_j / jnp.where(valid, rho_j, rho0)  # the padding column holds zeros
+        volume_j = m_j * (1.0 / jnp.where(valid, rho_j, rho0))  # padding columns hold zeros
         dw_over_r = kern.derivative_over_r(dist, h)
         grad_w = dw_over_r * r_ij
         r2_eta = r2 + 0.01 * h**2

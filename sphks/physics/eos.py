@@ -14,7 +14,7 @@ GAMMA = 7  # an integer power: a few multiplications, not exp(gamma log x)
 def tait_pressure(density, rest_density, sound_speed, gamma=GAMMA):
     """Pressure (Pa) from density (kg/m^3)."""
     stiffness = sound_speed**2 * rest_density / gamma
-    return stiffness * ((density / rest_density) ** gamma - 1.0)
+    return stiffness * ((density * (1.0 / rest_density)) ** gamma - 1.0)
 
 
 def tait_density(pressure, rest_density, sound_speed, gamma=GAMMA):

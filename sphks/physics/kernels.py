@@ -36,15 +36,15 @@ def _wendland_c2(dimension: int) -> Kernel:
     norm = {2: 7.0 / (4.0 * math.pi), 3: 21.0 / (16.0 * math.pi)}[dimension]
 
     def value(r, h):
-        q = jnp.clip(r / h, 0.0, 2.0)
+        q = jnp.clip(r * (1.0 / h), 0.0, 2.0)  # one division per call, not per pair
         return norm / h**dimension * (1.0 - 0.5 * q) ** 4 * (2.0 * q + 1.0)
 
     def derivative(r, h):
-        q = jnp.clip(r / h, 0.0, 2.0)
+        q = jnp.clip(r * (1.0 / h), 0.0, 2.0)  # one division per call, not per pair
         return norm / h ** (dimension + 1) * (-5.0 * q) * (1.0 - 0.5 * q) ** 3
 
     def derivative_over_r(r, h):
-        q = jnp.clip(r / h, 0.0, 2.0)
+        q = jnp.clip(r * (1.0 / h), 0.0, 2.0)  # one division per call, not per pair
         return norm / h ** (dimension + 2) * (-5.0) * (1.0 - 0.5 * q) ** 3
 
     return Kernel("wendland_c2", dimension, 2.0, value, derivative, derivative_over_r)
@@ -55,19 +55,19 @@ def _cubic_spline(dimension: int) -> Kernel:
     norm = {2: 10.0 / (7.0 * math.pi), 3: 1.0 / math.pi}[dimension]
 
     def value(r, h):
-        q = jnp.clip(r / h, 0.0, 2.0)
+        q = jnp.clip(r * (1.0 / h), 0.0, 2.0)  # one division per call, not per pair
         inner = 1.0 - 1.5 * q**2 + 0.75 * q**3
         outer = 0.25 * (2.0 - q) ** 3
         return norm / h**dimension * jnp.where(q < 1.0, inner, outer)
 
     def derivative(r, h):
-        q = jnp.clip(r / h, 0.0, 2.0)
+        q = jnp.clip(r * (1.0 / h), 0.0, 2.0)  # one division per call, not per pair
         inner = -3.0 * q + 2.25 * q**2
         outer = -0.75 * (2.0 - q) ** 2
         return norm / h ** (dimension + 1) * jnp.where(q < 1.0, inner, outer)
 
     def derivative_over_r(r, h):
-        q = jnp.clip(r / h, 0.0, 2.0)
+        q = jnp.clip(r * (1.0 / h), 0.0, 2.0)  # one division per call, not per pair
         inner = -3.0 + 2.25 * q
         outer = -0.75 * (2.0 - q) ** 2 / jnp.maximum(q, 1.0)
         return norm / h ** (dimension + 2) * jnp.where(q < 1.0, inner, outer)
