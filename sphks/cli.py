@@ -332,7 +332,7 @@ def _run(args) -> int:
 def _sweep(args) -> int:
     from .calibration import layout_cell
     from .config import build_case, load
-    from .driver import SimulationUnstable
+    from .driver import Guards, SimulationUnstable
     from .sweep import (SWEEP_KEYS, BatchRunner, ResumeError, fits_cell, members_of,
                         resume_states, sweep_table, with_initial_velocities, write_sweep)
 
@@ -384,12 +384,18 @@ def _sweep(args) -> int:
             print(f"\rchunk {chunk}/{n_chunks}", end="\n" if chunk == n_chunks else "",
                   file=sys.stderr, flush=True)
 
+    guards = Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"],
+                    cfg["run"]["max_courant"])
     try:
         result = runner.run(members, end_time, ramp_time=sw["ramp_time"],
                             snapshot_every=cfg["run"]["snapshot_every"], on_chunk=progress,
-                            start=start)
+                            start=start, guards=guards)
     except SimulationUnstable as err:
-        print(f"sphks: sweep stopped: {err}", file=sys.stderr)
+        # the series so far and every member's last good state, resumable with --resume
+        kept = write_sweep(os.path.splitext(output)[0] + ".unstable.h5", cell, err.partial,
+                           [m._asdict() for m in members], config_text=text)[0]
+        print(f"sphks: sweep stopped: {err}; the last good states are kept in {kept}",
+              file=sys.stderr)
         return EXIT_UNSTABLE
     try:
         rows = sweep_table(cell, result, window=sw["window"])

@@ -38,7 +38,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .calibration.cell import LayoutCell, moving_at
 from .case import Params, State
-from .driver import SimulationUnstable
+from .driver import Guards, SimulationUnstable, escaped_count
 from .geometry.channel import tilted_gravity
 from .geometry.roughness import RoughnessLayout
 from .physics.vectors import norm2
@@ -243,12 +243,18 @@ class BatchRunner:
 
     def run(self, members: list[Member], end_time: float, *, ramp_time: float = 0.0,
             snapshot_every: int = 1, growth: float = 1.5, max_reallocations: int = 4,
-            on_chunk: Callable | None = None, start: State | None = None) -> SweepResult:
+            on_chunk: Callable | None = None, start: State | None = None,
+            guards: Guards = Guards()) -> SweepResult:
         """Advance every member for ``end_time`` s (whole chunks).
 
         ``start``: the members' stacked states to continue from (``resume_states``), all at
         one time t0; the run then covers t0 .. t0 + end_time and the rows' ramp, if any,
         goes on from t0. Without it every member starts from its initial state at t = 0.
+        ``guards``: after every chunk, a member with a non-finite value, a particle faster
+        than ``max_speed`` (default c0) or more than ``max_escaped`` fluid particles beyond
+        the cell's walls stops the batch with ``SimulationUnstable`` naming it; the
+        exception's ``partial`` is the ``SweepResult`` up to the last good chunk (its
+        ``final``: the states to resume from).
         """
         cell = self.cell
         count = len(members)
@@ -278,30 +284,64 @@ class BatchRunner:
         reallocations = 0
         chunk, retries = 0, 0
         t = t0
+        keep = slice(0, count)
+        n, d = cell.case.n_fluid, cell.case.model.dimension
+
+        def result() -> SweepResult:
+            def series(values, shape):
+                return np.asarray(values)[:, keep] if values else np.zeros((0, count) + shape)
+
+            return SweepResult(
+                members=list(members), time=np.asarray(times),
+                bulk_velocity=series(bulk, ()), wall_impulse=series(impulse, (d,)),
+                snapshot_time=np.asarray(snap_t), positions=series(snap_x, (n, d)),
+                velocities=series(snap_v, (n, d)), masses=np.asarray(states.mass)[keep],
+                final=jax.tree_util.tree_map(lambda x: x[:count], states),
+                reallocations=reallocations)
+
+        def stop(message: str):
+            err = SimulationUnstable(message, states)
+            err.partial = result()
+            return err
+
+        max_speed = (float(cell.case.params.sound_speed) if guards.max_speed is None
+                     else guards.max_speed)
+        # escapes are judged against the reference cell's walls (a member's parked row
+        # slots lie below its bed and would hide a particle that crossed it)
+        count_escaped = jax.jit(jax.vmap(
+            lambda state: escaped_count(state, cell.case.params, cell.case.domain.periodic)))
         while chunk < n_chunks:
             params = params_at(t)
             new_states, new_nbrs = self.advance(states, nbrs, params)
+            where = f"chunk {chunk + 1} (t = {t:.4g}-{t + self.steps_per_chunk * dt:.4g} s)"
             finite = np.asarray(jnp.all(jnp.isfinite(new_states.position), axis=(1, 2))
                                 & jnp.all(jnp.isfinite(new_states.velocity), axis=(1, 2)))
-            if not finite.all():
-                k = int(np.argmin(finite))
-                raise SimulationUnstable(
-                    f"member {k} ({members[min(k, count - 1)]}) went non-finite in chunk "
-                    f"{chunk + 1} (t = {t:.4g} s)", unstack(states, batch)[k])
+            if not finite[:count].all():
+                k = int(np.argmin(finite[:count]))
+                raise stop(f"member {k} ({members[k]}) went non-finite in {where}")
             if bool(jnp.any(new_nbrs.did_buffer_overflow)):
                 retries += 1
                 if retries > max_reallocations:
-                    raise SimulationUnstable(f"neighbour lists still overflow after "
-                                             f"{max_reallocations} reallocations", states)
+                    raise stop(f"neighbour lists still overflow after {max_reallocations} "
+                               f"reallocations in {where}")
                 extra = max(int((growth - 1.0) * nbrs.max_occupancy), 1)
                 nbrs = self._shard(self.allocate(states, params, batch, extra))
                 reallocations += 1
                 continue
             retries = 0
-            speed = float(jnp.sqrt(jnp.max(norm2(jnp.moveaxis(new_states.velocity, -1, 0)))))
-            if speed > float(cell.case.params.sound_speed):
-                raise SimulationUnstable(f"a member's particle speed {speed:.4g} m/s exceeds "
-                                         f"c0 in chunk {chunk + 1}", states)
+            speeds = np.sqrt(np.asarray(jnp.max(norm2(jnp.moveaxis(new_states.velocity, -1, 0)),
+                                                axis=-1)))[:count]
+            if speeds.max() > max_speed:
+                k = int(np.argmax(speeds))
+                raise stop(f"member {k} ({members[k]}): particle speed {speeds[k]:.4g} m/s "
+                           f"exceeds the limit {max_speed:.4g} m/s in {where}")
+            escaped = np.asarray(count_escaped(new_states))[:count]
+            if escaped.max() > guards.max_escaped:
+                k = int(np.argmax(escaped))
+                raise stop(f"member {k} ({members[k]}): {int(escaped[k])} fluid particles "
+                           f"crossed a wall in {where} (allowed: {guards.max_escaped}); "
+                           "likely cause: walls too weak for the flow (raise "
+                           "physics.wall_strength) or boundary particles too far apart")
             states, nbrs = new_states, new_nbrs
             chunk += 1
             t = t0 + chunk * self.steps_per_chunk * dt
@@ -315,14 +355,7 @@ class BatchRunner:
                 snap_v.append(np.asarray(states.velocity))
             if on_chunk is not None:
                 on_chunk(chunk, n_chunks)
-        keep = slice(0, count)
-        return SweepResult(
-            members=list(members), time=np.asarray(times), bulk_velocity=np.asarray(bulk)[:, keep],
-            wall_impulse=np.asarray(impulse)[:, keep], snapshot_time=np.asarray(snap_t),
-            positions=np.asarray(snap_x)[:, keep], velocities=np.asarray(snap_v)[:, keep],
-            masses=np.asarray(states.mass)[keep],
-            final=jax.tree_util.tree_map(lambda x: x[:count], states),
-            reallocations=reallocations)
+        return result()
 
 
 def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None = None,

@@ -93,21 +93,32 @@ def test_sharded_sweep_on_4_cpu_devices_equals_one_device():
     assert out["dx"] < 1e-12 and out["dv"] < 1e-10
 
 
-def test_sweep_command_writes_a_member_table_and_the_figures(tmp_path, capsys):
+QUICK_SWEEP = ["--set", "sweep.slope=[0.01, 0.02]", "--set", "sweep.elevation=[0.008]",
+               "--set", "sweep.ramp_time=0.05", "--set", "run.steps_per_chunk=100"]
+
+
+@pytest.fixture(scope="module")
+def quick_sweep(tmp_path_factory):
+    """``sphks sweep`` of configs/quick.toml, two members, 0.1 s: (exit code, output file)."""
+    from sphks.cli import QUICK_CONFIG, main
+
+    out = tmp_path_factory.mktemp("quick") / "sweeps" / "sw.h5"   # folder made by the command
+    code = main(["sweep", QUICK_CONFIG, "-o", str(out), "--quiet",
+                 "--set", "sweep.end_time=0.1", "--set", "sweep.window=0.05",
+                 "--set", "sweep.initial_velocity=[0.3, 0.9]"] + QUICK_SWEEP)
+    return code, out
+
+
+def test_sweep_command_writes_a_member_table_and_the_figures(quick_sweep):
     from pathlib import Path
 
     import h5py
 
-    from sphks.cli import QUICK_CONFIG, main
+    from sphks.cli import main
 
-    tmp_path = tmp_path / "sweeps"   # created by the command
-    out = tmp_path / "sw.h5"
-    code = main(["sweep", QUICK_CONFIG, "-o", str(out), "--quiet",
-                 "--set", "sweep.end_time=0.1", "--set", "sweep.window=0.05",
-                 "--set", "sweep.slope=[0.01, 0.02]", "--set", "sweep.elevation=[0.008]",
-                 "--set", "sweep.ramp_time=0.05", "--set", "run.steps_per_chunk=100",
-                 "--set", "sweep.initial_velocity=[0.3, 0.9]"])
-    assert code == 0, capsys.readouterr().err
+    code, out = quick_sweep
+    assert code == 0
+    tmp_path = out.parent
     rows = (tmp_path / "sw.csv").read_text().strip().splitlines()
     assert len(rows) == 3 and "manning_n" in rows[0]
     with h5py.File(out) as f:
@@ -242,12 +253,12 @@ def resumed(batch, tmp_path_factory):
     path = str(tmp_path_factory.mktemp("resume") / "first.h5")
     write_sweep(path, cell, first, [dict(member=k) for k in range(len(members))])
     second = runner.run(members, one_chunk, start=resume_states(path, cell, members))
-    return path, first, second
+    return path, first, second, runner
 
 
 def test_a_resumed_sweep_continues_the_uninterrupted_run(batch, resumed):
     _, _, whole = batch
-    _, first, second = resumed
+    _, first, second, _ = resumed
     np.testing.assert_allclose(second.final.position, whole.final.position, atol=1e-10)
     np.testing.assert_allclose(second.final.velocity, whole.final.velocity, atol=1e-8)
     np.testing.assert_allclose(second.final.density, whole.final.density, rtol=1e-10)
@@ -266,7 +277,7 @@ def test_resume_from_a_file_without_final_states_rebuilds_hydrostatic_densities(
     from sphks.sweep import resume_states
 
     cell, members, _ = batch
-    path, first, _ = resumed
+    path, first, _, _ = resumed
     old = str(tmp_path / "old.h5")
     shutil.copy(path, old)
     with h5py.File(old, "a") as f:
@@ -297,7 +308,7 @@ def test_resume_from_a_file_without_final_states_rebuilds_hydrostatic_densities(
 def test_resume_of_a_member_the_file_does_not_hold_is_a_config_error(resumed, tmp_path, capsys):
     from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
 
-    path, _, _ = resumed
+    path, _, _, _ = resumed
     out = tmp_path / "next.h5"
     code = main(["sweep", QUICK_CONFIG, "-o", str(out), "--resume", str(tmp_path / "none.h5")])
     assert code == EXIT_CONFIG
@@ -306,3 +317,46 @@ def test_resume_of_a_member_the_file_does_not_hold_is_a_config_error(resumed, tm
     assert code == EXIT_CONFIG
     assert capsys.readouterr().err.startswith("sphks: config error: --resume")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_member_whose_particles_cross_the_bed_stops_the_sweep(batch, resumed):
+    from sphks.driver import SimulationUnstable
+
+    cell, members, _ = batch
+    _, first, _, runner = resumed
+    bed = float(cell.case.params.boundary.position[:, -1].min())
+    leaky = first.final.set(position=first.final.position.at[3, 7, -1].set(bed - 0.04))
+    with pytest.raises(SimulationUnstable, match="member 3 .*1 fluid particles crossed a wall"
+                       ) as err:
+        runner.run(members, CHUNK * float(cell.case.params.dt) * 0.999, start=leaky)
+    partial = err.value.partial    # nothing accepted: the last good states are the start
+    assert partial.time.shape == (0,) and partial.positions.shape[:2] == (0, len(members))
+    np.testing.assert_array_equal(partial.final.position, leaky.position)
+
+
+def test_an_unstable_sweep_keeps_its_last_good_states(quick_sweep, tmp_path, capsys):
+    import shutil
+
+    import h5py
+
+    from sphks.calibration import layout_cell
+    from sphks.cli import EXIT_UNSTABLE, QUICK_CONFIG, main
+    from sphks.config import build_case, load
+
+    _, previous = quick_sweep
+    cell = layout_cell(build_case(load(QUICK_CONFIG)[0], variable_box=True))
+    bed = float(cell.case.params.boundary.position[:, -1].min())
+    leaky = str(tmp_path / "leaky.h5")
+    shutil.copy(previous, leaky)
+    with h5py.File(leaky, "a") as f:
+        f["final/position"][1, 0, -1] = bed - 0.04   # member 1: a particle out of reach below the bed
+        expected = f["final/position"][()]
+    out = tmp_path / "next.h5"
+    code = main(["sweep", QUICK_CONFIG, "-o", str(out), "--quiet", "--resume", leaky,
+                 "--set", "sweep.end_time=0.05"] + QUICK_SWEEP)
+    assert code == EXIT_UNSTABLE
+    err = capsys.readouterr().err
+    assert "member 1" in err and "crossed a wall" in err and "next.unstable.h5" in err
+    assert not out.exists()
+    with h5py.File(tmp_path / "next.unstable.h5") as f:
+        np.testing.assert_array_equal(f["final/position"][()], expected)
