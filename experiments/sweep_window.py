@@ -1,0 +1,67 @@
+"""Re-analyse a sweep file over a window that ends before its last snapshot.
+
+    python experiments/sweep_window.py SWEEP.h5 --end 140 [--end 120 ...] [--window 30]
+
+Prints, per member and per window end, the channel table's H, V, n, S_f, drift and fit
+qualities over [end - window, end] s, and the first time a fluid particle is below the
+bed (more than 5 mm under the lowest boundary layer). Used to read a run up to the
+moment it stopped being valid (e.g. particles crossing the bed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+
+import h5py
+import numpy as np
+
+import sphks  # noqa: F401  (first: XLA flags)
+from sphks.calibration import layout_cell
+from sphks.config import build_case, load
+from sphks.sweep import Member, SweepResult, sweep_table
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sweep")
+    parser.add_argument("--end", type=float, action="append", required=True,
+                        help="window end, s (repeatable)")
+    parser.add_argument("--window", type=float, default=30.0, help="window length, s")
+    args = parser.parse_args()
+    with h5py.File(args.sweep) as f:
+        config = f.attrs["config"]
+        members = [Member(**m) for m in json.loads(f.attrs["members"])]
+        series_t, bulk = f["series/time"][()], f["series/bulk_velocity"][()]
+        impulse = f["series/wall_impulse"][()]
+        t, x, v = f["snapshots/time"][()], f["snapshots/position"][()], f["snapshots/velocity"][()]
+        mass = f["mass"][()]
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as tmp:
+        tmp.write(config)
+    try:
+        cell = layout_cell(build_case(load(tmp.name)[0], variable_box=True))
+    finally:
+        os.remove(tmp.name)
+    lowest = float(np.asarray(cell.case.params.boundary.position)[:, -1].min())
+    under = (x[..., -1] < lowest - 0.005).any(axis=2)          # (T_s, B)
+    for k, m in enumerate(members):
+        first = t[np.argmax(under[:, k])] if under[:, k].any() else None
+        print(f"member {k} (S = {m.slope:g}, e = {m.elevation:g} m, s = {m.spacing:g} m): "
+              f"first particle below the bed at t = {first if first is None else round(first, 1)} s")
+    print("| member | S | e (m) | s (m) | window (s) | H (m) | V (m/s) | n | S_f | V drift | "
+          "R² log / parabola |\n|---|---|---|---|---|---|---|---|---|---|---|")
+    for end in args.end:
+        keep, keep_series = t <= end + 1e-9, series_t <= end + 1e-9
+        result = SweepResult(members, series_t[keep_series], bulk[keep_series],
+                             impulse[keep_series], t[keep], x[keep], v[keep], mass, None, 0)
+        for k, (m, r) in enumerate(zip(members, sweep_table(cell, result, window=args.window))):
+            print(f"| {k} | {m.slope:g} | {m.elevation:g} | {m.spacing:g} | {end - args.window:g}"
+                  f"-{end:g} | {r['depth']:.3f} | {r['bulk_velocity']:.3f} | "
+                  f"{r['manning_n']:.4f} | {r['energy_slope']:.4f} | {r['velocity_drift']:.1%} | "
+                  f"{r['loglaw_r_squared']:.2f} / {r['parabola_r_squared']:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
