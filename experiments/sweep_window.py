@@ -47,9 +47,9 @@ def main() -> None:
     lowest = float(np.asarray(cell.case.params.boundary.position)[:, -1].min())
     under = (x[..., -1] < lowest - 0.005).any(axis=2)          # (T_s, B)
     for k, m in enumerate(members):
-        first = t[np.argmax(under[:, k])] if under[:, k].any() else None
+        first = f"{t[np.argmax(under[:, k])]:.1f} s" if under[:, k].any() else "never"
         print(f"member {k} (S = {m.slope:g}, e = {m.elevation:g} m, s = {m.spacing:g} m): "
-              f"first particle below the bed at t = {first if first is None else round(first, 1)} s")
+              f"first particle below the bed at t = {first}")
     print("| member | S | e (m) | s (m) | window (s) | H (m) | V (m/s) | n | S_f | V drift | "
           "R² log / parabola |\n|---|---|---|---|---|---|---|---|---|---|---|")
     for end in args.end:

@@ -391,8 +391,12 @@ def _sweep(args) -> int:
                             snapshot_every=cfg["run"]["snapshot_every"], on_chunk=progress,
                             start=start, guards=guards)
     except SimulationUnstable as err:
+        partial = getattr(err, "partial", None)
+        if partial is None:
+            print(f"sphks: sweep stopped: {err}", file=sys.stderr)
+            return EXIT_UNSTABLE
         # the series so far and every member's last good state, resumable with --resume
-        kept = write_sweep(os.path.splitext(output)[0] + ".unstable.h5", cell, err.partial,
+        kept = write_sweep(os.path.splitext(output)[0] + ".unstable.h5", cell, partial,
                            [m._asdict() for m in members], config_text=text)[0]
         print(f"sphks: sweep stopped: {err}; the last good states are kept in {kept}",
               file=sys.stderr)

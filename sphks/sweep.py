@@ -164,11 +164,6 @@ def stack(trees):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
 
 
-def unstack(tree, count: int):
-    """The ``count`` members of a stacked pytree."""
-    return [jax.tree_util.tree_map(lambda x, k=k: x[k], tree) for k in range(count)]
-
-
 def batched_advance(sim, n_steps: int):
     """(states, nbrs, params) -> (states, nbrs): ``n_steps`` steps of a stacked batch.
 
@@ -458,9 +453,9 @@ def resume_states(path: str, cell: LayoutCell, members: list[Member]) -> State:
     and r0 (its initial velocity does not matter). Files with /final (this version on) give
     the exact final states. Older files kept only the last snapshot's positions and
     velocities: the densities are then rebuilt hydrostatically below each member's top fluid
-    layer (z_top: 97th percentile of z), rho = rho0 (1 + rho0 g_n (z_top - z) / B)^(1/7) (a small pressure
-    transient follows, of order rho0 g times the surface's roughness over B), the
-    derivatives are recomputed, and the wall impulse and time carried over.
+    layer (z_top: 97th percentile of z), rho = rho0 (1 + rho0 g_n (z_top - z) / B)^(1/7)
+    (a small pressure transient follows, of order rho0 g times the surface's roughness
+    over B), the derivatives are recomputed, and the wall impulse and time carried over.
     """
     import h5py
 

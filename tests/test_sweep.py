@@ -349,7 +349,8 @@ def test_an_unstable_sweep_keeps_its_last_good_states(quick_sweep, tmp_path, cap
     leaky = str(tmp_path / "leaky.h5")
     shutil.copy(previous, leaky)
     with h5py.File(leaky, "a") as f:
-        f["final/position"][1, 0, -1] = bed - 0.04   # member 1: a particle out of reach below the bed
+        # member 1: one particle out of every neighbour's reach under the bed
+        f["final/position"][1, 0, -1] = bed - 0.04
         expected = f["final/position"][()]
     out = tmp_path / "next.h5"
     code = main(["sweep", QUICK_CONFIG, "-o", str(out), "--quiet", "--resume", leaky,
