@@ -34,6 +34,7 @@ import sys
 
 import sphks  # noqa: F401  (first: XLA flags)
 
+from sphks.analysis.hydraulics import manning_n
 from sphks.geometry.roughness import PRESETS
 from sphks.plots import plot_against_discharge, plot_ks_against_n
 
@@ -138,9 +139,9 @@ def steady_sensitivity(resume: str, end_time: float, window: float, overrides, v
     for case, extra, tag in [("R4_S001", (), "_base")] + list(variants):
         row = run_sweep([case], end_time, window, tuple(overrides) + tuple(extra),
                         resume=resume, tag=f"_sensitivity{tag}")[0]
-        # the friction n (R^(2/3) S_f^(1/2) / V, the energy slope from the walls' drag)
-        row["friction_n"] = (row["hydraulic_radius"] ** (2 / 3) * max(row["energy_slope"], 0.0)
-                             ** 0.5 / row["bulk_velocity"])
+        # the friction n: Manning's law with the energy slope (from the walls' drag)
+        row["friction_n"] = float(manning_n(row["hydraulic_radius"],
+                                            max(row["energy_slope"], 0.0), row["bulk_velocity"]))
         out[tag.strip("_")] = {k: row.get(k) for k in keys}
         out[tag.strip("_")]["overrides"] = list(extra)
         print(tag, json.dumps(out[tag.strip("_")]), flush=True)

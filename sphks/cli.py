@@ -295,11 +295,19 @@ def _validate(args) -> int:
     return 0
 
 
+def _guards(cfg: dict):
+    """The driver's run guards from a config's [run] section."""
+    from .driver import Guards
+
+    run = cfg["run"]
+    return Guards(run["max_speed"], run["max_escaped"], run["max_courant"])
+
+
 def _run(args) -> int:
     import os
 
     from .config import build_case, load
-    from .driver import Guards, SimulationUnstable, simulate
+    from .driver import SimulationUnstable, simulate
     from .io import CheckpointMismatch
 
     cfg, text = load(args.config, args.overrides)
@@ -314,8 +322,7 @@ def _run(args) -> int:
         simulate(case, cfg["run"]["end_time"], steps_per_chunk=cfg["run"]["steps_per_chunk"],
                  output=output, snapshot_every=cfg["run"]["snapshot_every"], config_text=text,
                  overrides=tuple(args.overrides),
-                 guards=Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"],
-                    cfg["run"]["max_courant"]),
+                 guards=_guards(cfg),
                  checkpoint_every=cfg["run"]["checkpoint_every"], resume=bool(args.resume),
                  progress=None if args.quiet else sys.stderr)
     except CheckpointMismatch as err:
@@ -332,7 +339,7 @@ def _run(args) -> int:
 def _sweep(args) -> int:
     from .calibration import layout_cell
     from .config import build_case, load
-    from .driver import Guards, SimulationUnstable
+    from .driver import SimulationUnstable
     from .sweep import (SWEEP_KEYS, BatchRunner, ResumeError, fits_cell, members_of,
                         resume_states, sweep_table, with_initial_velocities, write_sweep)
 
@@ -384,8 +391,7 @@ def _sweep(args) -> int:
             print(f"\rchunk {chunk}/{n_chunks}", end="\n" if chunk == n_chunks else "",
                   file=sys.stderr, flush=True)
 
-    guards = Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"],
-                    cfg["run"]["max_courant"])
+    guards = _guards(cfg)
     try:
         result = runner.run(members, end_time, ramp_time=sw["ramp_time"],
                             snapshot_every=cfg["run"]["snapshot_every"], on_chunk=progress,
@@ -421,7 +427,7 @@ def _calibrate(args) -> int:
     from .calibration import TargetUnreachable, calibrate, layout_cell
     from .calibration.report import write_report
     from .config import build_case, calibration_settings, load
-    from .driver import Guards, SimulationUnstable
+    from .driver import SimulationUnstable
     from .io import versions as package_versions
 
     path = args.config or QUICK_CONFIG
@@ -447,8 +453,7 @@ def _calibrate(args) -> int:
         f" particles, dt = {float(case.params.dt):.3e} s; e in {list(settings.elevation_bounds)} "
         f"m, s in {list(settings.spacing_bounds)} m")
     versions = package_versions()
-    guards = Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"],
-                    cfg["run"]["max_courant"])
+    guards = _guards(cfg)
     try:
         result = calibrate(cell, settings, slope=cfg["geometry"]["slope"], log=log,
                            guards=guards)

@@ -219,6 +219,10 @@ class BatchRunner:
         self.mesh = Mesh(np.asarray(self.devices), ("members",))
         self.advance = jax.jit(batched_advance(self.sim, steps_per_chunk))
         self.init = jax.jit(jax.vmap(self.sim.init))
+        # escapes are judged against the reference cell's walls (a member's parked row
+        # slots lie below its bed and would hide a particle that crossed it)
+        self.count_escaped = jax.jit(jax.vmap(
+            lambda state: escaped_count(state, cell.case.params, cell.case.domain.periodic)))
 
     def _shard(self, tree):
         if len(self.devices) == 1:
@@ -301,10 +305,6 @@ class BatchRunner:
 
         max_speed = (float(cell.case.params.sound_speed) if guards.max_speed is None
                      else guards.max_speed)
-        # escapes are judged against the reference cell's walls (a member's parked row
-        # slots lie below its bed and would hide a particle that crossed it)
-        count_escaped = jax.jit(jax.vmap(
-            lambda state: escaped_count(state, cell.case.params, cell.case.domain.periodic)))
         while chunk < n_chunks:
             params = params_at(t)
             new_states, new_nbrs = self.advance(states, nbrs, params)
@@ -330,7 +330,7 @@ class BatchRunner:
                 k = int(np.argmax(speeds))
                 raise stop(f"member {k} ({members[k]}): particle speed {speeds[k]:.4g} m/s "
                            f"exceeds the limit {max_speed:.4g} m/s in {where}")
-            escaped = np.asarray(count_escaped(new_states))[:count]
+            escaped = np.asarray(self.count_escaped(new_states))[:count]
             if escaped.max() > guards.max_escaped:
                 k = int(np.argmax(escaped))
                 raise stop(f"member {k} ({members[k]}): {int(escaped[k])} fluid particles "
@@ -460,7 +460,7 @@ def resume_states(path: str, cell: LayoutCell, members: list[Member]) -> State:
     import h5py
 
     from .io import load_pytree
-    from .physics.eos import GAMMA
+    from .physics.eos import tait_density
 
     fields = ("slope", "elevation", "spacing", "wall_strength", "wall_range")
     with h5py.File(path, "r") as f:
@@ -502,7 +502,7 @@ def resume_states(path: str, cell: LayoutCell, members: list[Member]) -> State:
         z = position[k][:, -1]
         gravity_n = -float(np.asarray(p.gravity)[-1])
         head = np.maximum(np.percentile(z, 97) - z, 0.0)  # a splash does not set the level
-        density = rho0 * (1.0 + rho0 * gravity_n * head * GAMMA / (c0**2 * rho0)) ** (1.0 / GAMMA)
+        density = tait_density(rho0 * gravity_n * head, rho0, c0)   # hydrostatic pressure
         state = cell.case.state.set(
             position=jnp.asarray(position[k], dtype), velocity=jnp.asarray(velocity[k], dtype),
             density=jnp.asarray(density, dtype), mass=jnp.asarray(mass[k], dtype),
