@@ -251,8 +251,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "confirm_spin_up": Key(NUMBER, _CAL.confirm_spin_up, "spin-up of the independent "
                                "confirmation run from the initial state", **_positive("s")),
         "settle_spin_up": Key(NUMBER, _CAL.settle_spin_up, "spin-up of an iterate on the bounds "
-                              "whose flow still drifted, before the target is judged "
-                              "unreachable (0: never)", **_range(0.0, 1e4), unit="s"),
+                              "whose flow still drifted, or still speeding up below the target, "
+                              "measured again before the target is judged unreachable or the "
+                              "layout runaway (0: never)", **_range(0.0, 1e4), unit="s"),
         "gradient": Key(str, _CAL.gradient, "how dn/d(e, s) is obtained",
                         **_choice(GRADIENTS)),
         "fd_step": Key(NUMBER, _CAL.fd_step, "finite-difference step, fraction of each bound range",

@@ -23,7 +23,9 @@ The loop stops when |n - n_target| / n_target < tolerance, or after ``max_iterat
 then an independent forward run from the reference cell's initial state confirms the
 final layout (a miss of more than ``CONFIRMATION_FACTOR`` tolerances turns "converged"
 into "not confirmed"). A target outside what the bounds allow stops with ``TargetUnreachable``
-carrying the measured reachable range and the history.
+carrying the measured reachable range and the history; so does a target below the lowest n
+at which the cell still holds a uniform flow (layouts smoother than that keep speeding up:
+the loop bisects towards the edge between the two and reports it, see ``optimise``).
 """
 
 from __future__ import annotations
@@ -46,13 +48,22 @@ from .settings import CLOSURES, GRADIENTS, OBJECTIVES, PARAMETERS, Settings
 from .steady import SteadyFlow, SteadyRunner
 
 
+RUNAWAY_IMBALANCE = 0.25
+"""An unsteady iterate counts as speeding up when the walls' drag falls short of the driving
+weight by more than this fraction (S_f < 0.75 S, so dV/dt > 0.25 g S by the momentum
+balance). A flow creeping towards its uniform state is within a few per cent of the balance;
+the study cell's smooth bed, running away, holds S_f ~ 0.2-0.3 S."""
+
 CONFIRMATION_FACTOR = 3.0
 """A converged layout whose independent confirmation run misses the target by more than
 this many tolerances is reported as not confirmed (exit status 5)."""
 
 
 class Iterate(NamedTuple):
-    """One iterate of the history (SI units; gradients in 1/m, NaN when not computed)."""
+    """One iterate of the history (SI units; gradients in 1/m, NaN when not computed).
+
+    runaway: the layout held no uniform flow (still speeding up below the target after a
+    settling spin-up)."""
 
     iteration: int
     elevation: float
@@ -65,6 +76,7 @@ class Iterate(NamedTuple):
     depth: float
     energy_slope: float
     steady: bool
+    runaway: bool
     dn_de: float
     dn_ds: float
     gradient_source: str
@@ -102,6 +114,12 @@ class TargetUnreachable(RuntimeError):
     def __init__(self, message: str, result: Result):
         super().__init__(message)
         self.result = result
+
+
+def speeding_up(flow: SteadyFlow, slope: float) -> bool:
+    """Whether ``flow`` is unsteady and far from its uniform state, still speeding up: the
+    walls' drag short of the driving weight by more than ``RUNAWAY_IMBALANCE``."""
+    return not flow.steady and flow.energy_slope < (1.0 - RUNAWAY_IMBALANCE) * slope
 
 
 def check_settings(settings: Settings, cell: LayoutCell) -> None:
@@ -152,7 +170,9 @@ class Measured(NamedTuple):
     """What an ``evaluate`` callback returns for a layout (SI units).
 
     manning_n: the n the optimiser steers by (``Settings.objective``); uniform_n: the
-    bed-slope n R^(2/3) S^(1/2) / V of the same window, for the report."""
+    bed-slope n R^(2/3) S^(1/2) / V of the same window, for the report. accelerating: the
+    flow was not steady and far from uniform flow, still speeding up (the walls held less
+    than ``1 - RUNAWAY_IMBALANCE`` of the driving weight over the window)."""
 
     manning_n: float
     bulk_velocity: float = math.nan
@@ -162,6 +182,7 @@ class Measured(NamedTuple):
     simulated: float = 0.0
     uniform_n: float = math.nan
     n_error: float = math.nan
+    accelerating: bool = False
 
 
 class Outcome(NamedTuple):
@@ -181,16 +202,27 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
 
     ``evaluate(values, purpose)`` measures the steady n of a layout; purpose is "iterate"
     (the new iterate: the caller warm-starts later calls from it), "settle" (the same
-    layout again after a long spin-up: an iterate on the bounds whose flow still drifted),
-    "difference" (a finite-difference side) or "corner" (a bound corner, for the reachable
-    range); "iterate" and "settle" calls move the warm start. ``adjoint(values, n)``
-    returns dn/dp when ``settings.gradient == "adjoint"``. See the module docstring for the
-    method.
+    layout again after a long spin-up: an iterate on the bounds whose flow still drifted,
+    or one still speeding up below the target), "bisect" (an iterate half way back to the
+    last layout that held a uniform flow, after one that did not: the caller warm-starts it
+    from its last flow that was not speeding up), "difference" (a finite-difference side)
+    or "corner" (a bound corner, for the reachable range); "iterate", "settle" and
+    "bisect" calls move the warm start. ``adjoint(values, n)`` returns dn/dp when
+    ``settings.gradient == "adjoint"``. See the module docstring for the method.
+
+    Runaway layouts: an iterate whose flow is still speeding up below the target is settled
+    once; if it still speeds up, the layout has no uniform flow within reach (a bed too
+    smooth to hold the flow; n only falls the longer it runs). The loop then never steps
+    onto or past it again: it bisects between it and the last layout above the target that
+    was not running away (and limits any later step towards it to half the way), and stops
+    with "unreachable: no uniform flow below n = ..." once the two are closer than half a
+    finite-difference step.
     """
     names = settings.optimise
     lo = {p: settings.bounds(p)[0] for p in PARAMETERS}
     span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in PARAMETERS}
     target = settings.target_n
+    resolution = 0.5 * settings.fd_step   # layouts closer than this (in u) are not told apart
     # optax: Gauss-Newton-scaled gradient descent, per-component clipping, box projection.
     optimiser = optax.chain(optax.inject_hyperparams(optax.sgd)(learning_rate=1.0),
                             optax.clip(settings.max_step))
@@ -200,18 +232,46 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     history: list[Iterate] = []
     gradient = None      # dn/dp of the optimised parameters (1/m)
     previous = None      # (values, n) of the previous iterate, for the secant update
-    settle = False       # the next iterate re-measures the same layout after a long spin-up
+    purpose = "iterate"  # of the next evaluation
+    anchor = None        # (values, n, u) of the last iterate above the target not running away
+    runaway_at = None    # (values, u) of the last layout without a uniform flow
+
+    def move_to(new_u):
+        nonlocal u
+        u = {p: jnp.asarray(new_u[p]) for p in names}
+        values.update({p: lo[p] + span[p] * float(u[p]) for p in names})
+
+    def edge(runaway_values) -> Outcome:
+        """Stop at the edge of uniform flow: the anchor's n is the lowest reachable."""
+        a_values, a_n, _ = anchor
+        corner = _opposite_corner(a_values, names, gradient, 1.0, lo, span)
+        log(f"  no uniform flow below n = {a_n:.5g}; measuring the roughest corner "
+            f"e = {corner['elevation'] * 1e3:.3f} mm, s = {corner['spacing'] * 1e3:.3f} mm")
+        other = evaluate(corner, "corner").manning_n
+        status = (f"unreachable: no uniform flow below n = {a_n:.4g}: at e = "
+                  f"{a_values['elevation'] * 1e3:.3g} mm, s = {a_values['spacing'] * 1e3:.4g} mm "
+                  f"the flow holds n = {a_n:.4g}, at e = "
+                  f"{runaway_values['elevation'] * 1e3:.3g} mm, s = "
+                  f"{runaway_values['spacing'] * 1e3:.4g} mm it still speeds up after "
+                  f"settling (n keeps falling)")
+        return Outcome(history, dict(a_values), False, status, (a_n, max(a_n, other)))
+
     for iteration in range(settings.max_iterations):
         t0 = wallclock.perf_counter()
-        measured = evaluate(dict(values), "settle" if settle else "iterate")
+        measured = evaluate(dict(values), purpose)
+        settled = purpose == "settle"
         n = measured.manning_n
         error = (n - target) / target
         converged = abs(error) < settings.tolerance
+        speeding = not converged and measured.accelerating and n < target
+        runaway = speeding and (settled or not settings.settle_spin_up > 0)
+        action = ("done" if converged else "settle" if speeding and not runaway
+                  else "bisect" if runaway and anchor is not None else "step")
         source = "none"
-        if settle and not converged:
-            source = "kept"   # same layout: the gradient stays
-        elif not converged:
-            if settings.gradient == "adjoint":
+        if action == "step":
+            if settled and gradient is not None:
+                source = "kept"   # same layout: the gradient stays
+            elif settings.gradient == "adjoint":
                 gradient, source = adjoint(dict(values), n), "adjoint"
             else:
                 gradient, source = _difference_gradient(
@@ -222,6 +282,7 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
             uniform_n=measured.uniform_n,
             bulk_velocity=measured.bulk_velocity,
             depth=measured.depth, energy_slope=measured.energy_slope, steady=measured.steady,
+            runaway=runaway,
             dn_de=gradient.get("elevation", math.nan) if gradient else math.nan,
             dn_ds=gradient.get("spacing", math.nan) if gradient else math.nan,
             gradient_source=source, wall_seconds=wallclock.perf_counter() - t0,
@@ -230,7 +291,25 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
         if converged:
             return Outcome(history, values, True, f"converged: |n - target| / target = "
                            f"{abs(error):.2%} < {settings.tolerance:.0%}", None)
-        settled, settle = settle, False
+        purpose = "iterate"
+        if action == "settle":
+            log(f"  still speeding up below the target: settling this layout "
+                f"({settings.settle_spin_up:g} s) to see whether it holds a uniform flow")
+            purpose = "settle"
+            continue
+        if runaway:
+            runaway_at = (dict(values), {p: float(u[p]) for p in names})
+            log(f"  no uniform flow at this layout (V = {measured.bulk_velocity:.3f} m/s and "
+                "rising after settling)")
+        if action == "bisect":
+            if _distance(anchor[2], runaway_at[1]) < resolution:
+                return edge(runaway_at[0])
+            move_to({p: 0.5 * (anchor[2][p] + runaway_at[1][p]) for p in names})
+            log("  bisecting towards the last layout with a uniform flow")
+            purpose = "bisect"
+            continue
+        if not speeding and n > target:
+            anchor = (dict(values), n, {p: float(u[p]) for p in names})
         previous = (dict(values), n)
         # Gauss-Newton through optax: loss 1/2 r^2, r = ln(n / target), u in [0, 1].
         r = math.log(n / target)
@@ -249,7 +328,7 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
                 # of seconds): its n is not final. Settle it before judging the target.
                 log(f"  on the bounds while the flow still drifts: settling this layout "
                     f"({settings.settle_spin_up:g} s) before judging the target")
-                settle = True
+                purpose = "settle"
                 continue
             # Stuck on the bounds with the target beyond them: measure the other extreme.
             corner = _opposite_corner(values, names, gradient, r, lo, span)
@@ -258,11 +337,32 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
             other = evaluate(corner, "corner").manning_n
             reachable = (min(n, other), max(n, other))
             return Outcome(history, values, False, "unreachable", reachable)
-        u = new_u
-        values.update({p: lo[p] + span[p] * float(u[p]) for p in names})
+        if runaway_at is not None and not runaway and _reaches(u, new_u, runaway_at[1]):
+            # The step would go more than half way to a layout without uniform flow (or past
+            # it): bisect instead (safeguarded Newton).
+            if anchor is not None and _distance(u, runaway_at[1]) < resolution:
+                return edge(runaway_at[0])
+            new_u = {p: 0.5 * (float(u[p]) + runaway_at[1][p]) for p in names}
+            log("  the step would reach a layout without uniform flow: going half way")
+        move_to(new_u)
     last = history[-1]
     return Outcome(history, values, False, f"not converged after {settings.max_iterations} "
                    f"iterations: n = {last.manning_n:.5g} ({last.relative_error:+.2%})", None)
+
+
+def _distance(a: dict, b: dict) -> float:
+    """Largest parameter difference between two scaled layouts (fractions of the bounds)."""
+    return max(abs(float(a[p]) - float(b[p])) for p in a)
+
+
+def _reaches(u: dict, new_u: dict, point: dict) -> bool:
+    """Whether the step u -> new_u goes more than half way to ``point`` in its direction."""
+    d = {p: float(point[p]) - float(u[p]) for p in point}
+    size2 = sum(v * v for v in d.values())
+    if size2 == 0:
+        return True
+    along = sum((float(new_u[p]) - float(u[p])) * d[p] for p in d) / size2
+    return along > 0.5
 
 
 def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
@@ -301,22 +401,28 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
                               average=settings.average)
         return flow, layout
 
-    current = {"flow": None, "layout": cell.reference}
+    # the warm start (the last iterate's flow and layout) and the last iterate's flow that
+    # was not speeding up (a bisection away from a runaway layout starts from it)
+    current = {"flow": None, "layout": cell.reference, "calm": None}
 
     def evaluate(values: dict, purpose: str) -> Measured:
-        flow = current["flow"]
+        start = current["calm"] if purpose == "bisect" and current["calm"] else current
+        flow = start["flow"]
         if flow is None:
             new, layout = measure(values, cell.case.state, cell.reference, None,
                                   settings.initial_spin_up)
         else:
             spin_up = settings.settle_spin_up if purpose == "settle" else settings.spin_up
-            new, layout = measure(values, flow.state, current["layout"], flow.nbrs, spin_up)
-        if purpose in ("iterate", "settle"):
+            new, layout = measure(values, flow.state, start["layout"], flow.nbrs, spin_up)
+        accelerating = speeding_up(new, slope)
+        if purpose in ("iterate", "settle", "bisect"):
             current.update(flow=new, layout=layout)
+            if not accelerating:
+                current["calm"] = dict(flow=new, layout=layout)
         friction = settings.objective == "friction_n"
         return Measured(new.friction_n if friction else new.manning_n, new.bulk_velocity,
                         new.depth, new.energy_slope, new.steady, new.simulated, new.manning_n,
-                        new.friction_error if friction else new.manning_error)
+                        new.friction_error if friction else new.manning_error, accelerating)
 
     adjoint = None
     if settings.gradient == "adjoint":
@@ -338,10 +444,12 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
                     flow=current["flow"])
     if outcome.reachable is not None:
         result.wall_seconds = wallclock.perf_counter() - started
+        low, high = outcome.reachable
+        why = ("measured at the bounds' corners" if outcome.status == "unreachable" else
+               outcome.status.removeprefix("unreachable: "))
         raise TargetUnreachable(
             f"target n = {settings.target_n:g} is not reachable within the bounds: the layouts "
-            f"allowed give n from {outcome.reachable[0]:.4g} to {outcome.reachable[1]:.4g} "
-            "(measured at the bounds' corners)", result)
+            f"allowed give n from {low:.4g} to {high:.4g} ({why})", result)
     # The confirmation: a fresh start from the cell's initial particles (nothing carried
     # over from the iterates), its fluid set moving at the last iterate's bulk velocity,
     # close to the uniform flow (as study runs start), run until steady.
@@ -417,5 +525,9 @@ def _iterate_line(it: Iterate, target: float) -> str:
     return (f"iter {it.iteration:2d}  e = {it.elevation * 1e3:7.3f} mm  s = {it.spacing * 1e3:7.3f}"
             f" mm  n = {it.manning_n:.5f} ± {it.n_error:.1%} (target {target:.5f}, "
             f"{it.relative_error:+.2%})  "
-            f"V = {it.bulk_velocity:.3f} m/s{'' if it.steady else ' (drifting)'}{grad}  "
+            f"V = {it.bulk_velocity:.3f} m/s{_flow_word(it)}{grad}  "
             f"[{it.wall_seconds:.0f} s]")
+
+
+def _flow_word(it: Iterate) -> str:
+    return " (runaway)" if it.runaway else "" if it.steady else " (drifting)"

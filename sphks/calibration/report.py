@@ -101,7 +101,8 @@ def markdown(result: Result) -> str:
             f"{it.manning_n:.5f} | {it.n_error:.1%} | {it.relative_error:+.2%} | "
             f"{it.uniform_n:.5f} | "
             f"{it.bulk_velocity:.4f} | "
-            f"{it.depth:.4f} | {it.energy_slope:.5f} | {it.steady} | {it.dn_de:.4g} | "
+            f"{it.depth:.4f} | {it.energy_slope:.5f} | {'runaway' if it.runaway else it.steady}"
+            f" | {it.dn_de:.4g} | "
             f"{it.dn_ds:.4g} | {it.gradient_source} | {it.wall_seconds:.0f} |")
     return "\n".join(lines) + "\n"
 
@@ -125,6 +126,10 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     if result.settings.objective != "manning_n":
         ax1.plot(it, [h.uniform_n for h in result.history], "x:", color="0.4",
                  label="iterate: n with the bed slope")
+    runaway = np.array([h.runaway for h in result.history], dtype=bool)
+    if runaway.any():
+        ax1.plot(it[runaway], n[runaway], "v", color="tab:orange", ms=9, ls="none",
+                 label="no uniform flow (still speeding up)")
     if result.confirmation:
         ax1.plot([it[-1]], [result.confirmation["manning_n"]], "s", color="tab:red",
                  label="independent confirmation run")

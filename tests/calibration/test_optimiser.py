@@ -146,3 +146,57 @@ def test_a_confirmation_far_from_the_target_is_not_a_result(miss, confirmed):
     judged = judge_confirmation(result)
     assert judged.converged is confirmed
     assert judged.status.startswith("converged" if confirmed else "not confirmed")
+
+
+E_EDGE = 0.0015
+
+
+class RunawayBelowEdge:
+    """A bed that holds a uniform flow (n = ``law``) only for e >= 1.5 mm; smoother layouts
+    keep speeding up, reading an n that falls the longer they run (the study cell's rows of
+    a few mm inside the bed's Lennard-Jones range)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, values, purpose):
+        self.calls.append((dict(values), purpose))
+        if values["elevation"] < E_EDGE:
+            runs = sum(v["elevation"] < E_EDGE for v, _ in self.calls)
+            return Measured(0.6 * law(values) / runs, steady=False, accelerating=True)
+        return Measured(law(values), steady=True)
+
+
+def test_a_target_below_the_edge_of_uniform_flow_is_unreachable_with_the_edge_reported():
+    # law(e = 1.5 mm) = 0.0264: 0.024 needs e ~ 0.5 mm, where the flow runs away.
+    evaluate = RunawayBelowEdge()
+    s = settings(target_n=0.024, max_iterations=20, optimise=("elevation",))
+    out = optimise(evaluate, s, {"elevation": 0.008, "spacing": 0.04})
+    assert out.status.startswith("unreachable: no uniform flow below"), out.status
+    assert not out.converged
+    # the reported layout holds a uniform flow, within half a difference step of the edge
+    e = out.values["elevation"]
+    assert E_EDGE <= e < E_EDGE + 0.5 * s.fd_step * 0.012
+    assert out.reachable[0] == pytest.approx(law(out.values))
+    assert out.reachable[1] == pytest.approx(law({"elevation": 0.012, "spacing": 0.04}))
+    purposes = [p for _, p in evaluate.calls]
+    assert "settle" in purposes and "bisect" in purposes
+    # every runaway iterate was settled once before it was called runaway
+    runaways = [it for it in out.history if it.runaway]
+    assert runaways and all(it.elevation < E_EDGE for it in runaways)
+    assert all(not it.runaway for it in out.history if it.elevation >= E_EDGE)
+    # no gradient was taken at a runaway layout once a uniform flow above the target is known
+    assert all(it.gradient_source == "none" for it in runaways)
+
+
+def test_a_target_just_above_the_edge_is_reached_past_an_overshoot_into_runaway():
+    # law = 0.0270 at e ~ 1.7 mm: the first Gauss-Newton step from 8 mm overshoots past
+    # the edge; the loop settles, bisects back and converges.
+    evaluate = RunawayBelowEdge()
+    out = optimise(evaluate, settings(target_n=0.0270, max_iterations=20,
+                                      optimise=("elevation",)),
+                   {"elevation": 0.008, "spacing": 0.04})
+    assert out.converged, out.status
+    assert out.values["elevation"] >= E_EDGE
+    assert abs(law(out.values) - 0.0270) / 0.0270 < 0.01
+    assert any(it.runaway for it in out.history)

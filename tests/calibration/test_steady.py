@@ -60,3 +60,17 @@ def test_block_standard_error():
     # mean 2.5, sample std sqrt(5/3), 4 blocks: (sqrt(5/3) / 2) / 2.5
     assert _standard_error([1.0, 2.0, 3.0, 4.0]) == pytest.approx(np.sqrt(5 / 3) / 2 / 2.5)
     assert np.isnan(_standard_error([1.0]))
+
+
+def test_speeding_up_reads_the_momentum_balance(flow):
+    from sphks.calibration.calibrator import speeding_up
+
+    _, f = flow
+    # the fast start decelerates (S_f > 2 S): not speeding up, steady or not
+    assert not speeding_up(f, SLOPE) and not speeding_up(f._replace(steady=False), SLOPE)
+    # walls holding a fifth of the weight: speeding up, unless the window was steady
+    runaway = f._replace(steady=False, energy_slope=0.2 * SLOPE)
+    assert speeding_up(runaway, SLOPE)
+    assert not speeding_up(runaway._replace(steady=True), SLOPE)
+    # creeping towards uniform flow (walls hold 90 % of the weight): not a runaway
+    assert not speeding_up(f._replace(steady=False, energy_slope=0.9 * SLOPE), SLOPE)
