@@ -256,6 +256,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "layout runaway (0: never)", **_range(0.0, 1e4), unit="s"),
         "gradient": Key(str, _CAL.gradient, "how dn/d(e, s) is obtained",
                         **_choice(GRADIENTS)),
+        "batch_differences": Key(bool, _CAL.batch_differences, "run the central differences' "
+                                 "sides as one vmapped batch (false: one after another)"),
         "fd_step": Key(NUMBER, _CAL.fd_step, "finite-difference step, fraction of each bound range",
                        **_range(0.0, 0.5, lo_open=True)),
         "window_steps": Key(int, _CAL.window_steps, "adjoint: steps per reverse-mode window",

@@ -243,12 +243,14 @@ class BatchRunner:
     def run(self, members: list[Member], end_time: float, *, ramp_time: float = 0.0,
             snapshot_every: int = 1, growth: float = 1.5, max_reallocations: int = 4,
             on_chunk: Callable | None = None, start: State | None = None,
-            guards: Guards = Guards()) -> SweepResult:
+            guards: Guards = Guards(), reinitialise: bool = False) -> SweepResult:
         """Advance every member for ``end_time`` s (whole chunks).
 
         ``start``: the members' stacked states to continue from (``resume_states``), all at
         one time t0; the run then covers t0 .. t0 + end_time and the rows' ramp, if any,
         goes on from t0. Without it every member starts from its initial state at t = 0.
+        ``reinitialise``: recompute ``start``'s derivatives at the members' parameters (a
+        state carried to another layout; a resumed one carries its own).
         ``guards``: after every chunk, a member with a non-finite value, a particle faster
         than ``max_speed`` (default c0) or more than ``max_escaped`` fluid particles beyond
         the cell's walls stops the batch with ``SimulationUnstable`` naming it; the
@@ -276,7 +278,7 @@ class BatchRunner:
                 lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], batch - count, axis=0)]), start)
         params = params_at(t0)
         nbrs = self._shard(self.allocate(states, params, batch))
-        if start is None:  # a continued state carries its own derivatives
+        if start is None or reinitialise:  # a continued state carries its own derivatives
             states = self.init(self._shard(states), nbrs, params)
         states = self._shard(states)
         times, bulk, impulse, snap_t, snap_x, snap_v = [], [], [], [], [], []

@@ -42,6 +42,7 @@ import optax
 
 from ..driver import Guards
 from ..geometry.roughness import RoughnessLayout
+from ..sweep import stack
 from .cell import LayoutCell, moving_at
 from .gradient import GradientEstimator
 from .settings import CLOSURES, GRADIENTS, OBJECTIVES, PARAMETERS, Settings
@@ -197,6 +198,7 @@ class Outcome(NamedTuple):
 
 def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, initial: dict, *,
              adjoint: Callable[[dict, float], dict] | None = None,
+             evaluate_many: Callable[[list, str], list] | None = None,
              log: Callable[[str], None] = lambda line: None) -> Outcome:
     """The optimisation loop over layouts ``{"elevation": e, "spacing": s}`` (m).
 
@@ -208,7 +210,9 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     from its last flow that was not speeding up), "difference" (a finite-difference side)
     or "corner" (a bound corner, for the reachable range); "iterate", "settle" and
     "bisect" calls move the warm start. ``adjoint(values, n)`` returns dn/dp when
-    ``settings.gradient == "adjoint"``. See the module docstring for the method.
+    ``settings.gradient == "adjoint"``. ``evaluate_many(list_of_values, "difference")``, if
+    given, measures all the sides of the central differences at once (a batched run) and
+    returns their ``Measured`` in order. See the module docstring for the method.
 
     Runaway layouts: an iterate whose flow is still speeding up below the target is settled
     once; if it still speeds up, the layout has no uniform flow within reach (a bed too
@@ -275,7 +279,8 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
                 gradient, source = adjoint(dict(values), n), "adjoint"
             else:
                 gradient, source = _difference_gradient(
-                    evaluate, settings, names, values, n, previous, gradient, lo, span, log)
+                    evaluate, settings, names, values, n, previous, gradient, lo, span, log,
+                    evaluate_many)
         history.append(Iterate(
             iteration=iteration, elevation=values["elevation"], spacing=values["spacing"],
             manning_n=n, relative_error=error, n_error=measured.n_error,
@@ -414,15 +419,31 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         else:
             spin_up = settings.settle_spin_up if purpose == "settle" else settings.spin_up
             new, layout = measure(values, flow.state, start["layout"], flow.nbrs, spin_up)
-        accelerating = speeding_up(new, slope)
         if purpose in ("iterate", "settle", "bisect"):
             current.update(flow=new, layout=layout)
-            if not accelerating:
+            if not speeding_up(new, slope):
                 current["calm"] = dict(flow=new, layout=layout)
+        return measured(new)
+
+    def measured(flow: SteadyFlow) -> Measured:
         friction = settings.objective == "friction_n"
-        return Measured(new.friction_n if friction else new.manning_n, new.bulk_velocity,
-                        new.depth, new.energy_slope, new.steady, new.simulated, new.manning_n,
-                        new.friction_error if friction else new.manning_error, accelerating)
+        return Measured(flow.friction_n if friction else flow.manning_n, flow.bulk_velocity,
+                        flow.depth, flow.energy_slope, flow.steady, flow.simulated,
+                        flow.manning_n, flow.friction_error if friction else flow.manning_error,
+                        speeding_up(flow, slope))
+
+    def evaluate_many(sides: list, purpose: str) -> list:
+        """The finite differences' sides as one vmapped batch, each warm-started from the
+        current flow (one by one where a side's rows would move by more than ``max_jump``)."""
+        flow, layout_from = current["flow"], current["layout"]
+        e_from = float(layout_from.elevation)
+        if flow is None or any(abs(v["elevation"] - e_from) > max_jump for v in sides):
+            return [evaluate(v, purpose) for v in sides]
+        layouts = [_layout(v, dtype) for v in sides]
+        states = stack([cell.restretch(flow.state, layout_from, lay) for lay in layouts])
+        flows = runner.measure_batch(states, layouts, base, spin_up=settings.spin_up,
+                                     average=settings.average)
+        return [measured(f) for f in flows]
 
     adjoint = None
     if settings.gradient == "adjoint":
@@ -437,7 +458,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
 
     initial = {"elevation": float(cell.reference.elevation),
                "spacing": float(cell.reference.spacing)}
-    outcome = optimise(evaluate, settings, initial, adjoint=adjoint, log=log)
+    outcome = optimise(evaluate, settings, initial, adjoint=adjoint, log=log,
+                       evaluate_many=evaluate_many if settings.batch_differences else None)
     last = outcome.history[-1]
     result = Result(settings, outcome.history, (last.elevation, last.spacing), last.manning_n,
                     outcome.converged, outcome.status, reachable=outcome.reachable,
@@ -483,7 +505,7 @@ def judge_confirmation(result: Result) -> Result:
 
 
 def _difference_gradient(evaluate, settings, names, values, n, previous, gradient, lo, span,
-                         log):
+                         log, evaluate_many=None):
     """dn/dp: Broyden's secant update of the last gradient, or central differences."""
     if gradient is not None and previous is not None:
         step = {p: values[p] - previous[0][p] for p in names}
@@ -493,16 +515,30 @@ def _difference_gradient(evaluate, settings, names, values, n, previous, gradien
             updated = {p: gradient[p] + mismatch * step[p] / size2 for p in names}
             if all(np.sign(updated[p]) == np.sign(gradient[p]) for p in names):
                 return updated, "secant"
-    g = {}
+    steps = {}
     for p in names:
         delta = settings.fd_step * span[p]
-        hi_value = min(values[p] + delta, lo[p] + span[p])
-        lo_value = max(values[p] - delta, lo[p])
-        sides = [evaluate(dict(values, **{p: v}), "difference").manning_n
-                 for v in (lo_value, hi_value)]
-        g[p] = (sides[1] - sides[0]) / (hi_value - lo_value)
-        log(f"  finite difference in {p}: n({lo_value:.4g}) = {sides[0]:.5g}, "
-            f"n({hi_value:.4g}) = {sides[1]:.5g} -> dn/d{p[0]} = {g[p]:.4g} per m")
+        steps[p] = (max(values[p] - delta, lo[p]), min(values[p] + delta, lo[p] + span[p]))
+    sides = [dict(values, **{p: v}) for p in names for v in steps[p]]
+    if evaluate_many is not None:
+        measured = evaluate_many(sides, "difference")
+    else:
+        measured = [evaluate(side, "difference") for side in sides]
+    g = {}
+    for k, p in enumerate(names):
+        (lo_value, hi_value), (m_lo, m_hi) = steps[p], measured[2 * k: 2 * k + 2]
+        n_lo, n_hi = m_lo.manning_n, m_hi.manning_n
+        note = ""
+        # a side whose flow still speeds up has no uniform-flow n yet: one-sided instead
+        if m_lo.accelerating != m_hi.accelerating:
+            if m_lo.accelerating:
+                lo_value, n_lo, note = values[p], n, f" (n({steps[p][0]:.4g}) speeds up: one-sided)"
+            else:
+                hi_value, n_hi, note = values[p], n, f" (n({steps[p][1]:.4g}) speeds up: one-sided)"
+        g[p] = (n_hi - n_lo) / (hi_value - lo_value)
+        log(f"  finite difference in {p}: n({steps[p][0]:.4g}) = {m_lo.manning_n:.5g}, "
+            f"n({steps[p][1]:.4g}) = {m_hi.manning_n:.5g} -> dn/d{p[0]} = {g[p]:.4g} per m"
+            f"{note}")
     return g, "finite_difference"
 
 

@@ -25,8 +25,10 @@ class Settings:
     settle_spin_up: spin-up of an iterate that reached the bounds while its flow still
     drifted, measured again before the target is judged unreachable, s (0: never).
     gradient: "finite_difference" or "adjoint". fd_step: central-difference step as a
-    fraction of each bound range. window_steps, checkpoint_steps, gradient_windows: the
-    adjoint's reverse-mode windows (steps, steps per checkpoint, windows averaged).
+    fraction of each bound range. batch_differences: measure the sides of the central
+    differences as one vmapped batch (``SteadyRunner.measure_batch``) instead of one by
+    one. window_steps, checkpoint_steps, gradient_windows: the adjoint's reverse-mode
+    windows (steps, steps per checkpoint, windows averaged).
     max_step: largest move per iteration as a fraction of each bound range.
     steady_tolerance: drift tolerance of the steady-state test. steps_per_chunk: steps
     between host samples. objective: the n the iterates steer by: "friction_n" (Manning
@@ -50,6 +52,7 @@ class Settings:
     settle_spin_up: float = 20.0
     gradient: str = "finite_difference"
     fd_step: float = 0.15
+    batch_differences: bool = True
     window_steps: int = 200
     checkpoint_steps: int = 20
     gradient_windows: int = 4

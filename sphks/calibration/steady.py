@@ -99,6 +99,7 @@ class SteadyRunner:
         info = dict(cell.case.info)
         self.spacing = float(info["spacing"])
         self.breadth = float(info.get("breadth", 0.0)) or None
+        self._batch = None
 
     def chunks(self, seconds: float) -> int:
         return max(1, math.ceil(seconds / (self.dt * self.steps_per_chunk)))
@@ -155,12 +156,67 @@ class SteadyRunner:
             if drift.steady or extensions >= self.max_extensions:
                 break
             extensions += 1
-        t = np.asarray(times[window])
-        v = float(np.mean(velocity[window]))
-        j = np.asarray(impulse[window])
-        length = float(params.box[0])
+        picks = np.linspace(0, len(times[window]) - 2, self.n_samples).round().astype(int)
+        samples = tuple(keep[window][i] for i in picks)
         positions = np.stack([np.asarray(s.position) for s, _ in keep[window]])
-        positions = positions - np.eye(positions.shape[-1])[-1] * self.cell.bed_level
+        return self._flow(times[window], velocity[window], impulse[window], positions,
+                          drift, params, float(jnp.sum(state.mass)),
+                          simulated=float(state.time) - started_at, state=state, nbrs=nbrs,
+                          samples=samples)
+
+    def measure_batch(self, states: State, layouts: list, base: Params, *, spin_up: float,
+                      average: float) -> list[SteadyFlow]:
+        """``measure`` for several layouts at once: one vmapped batch (``sweep.BatchRunner``).
+
+        states: the members' stacked starting states (one time), already carried to their
+        layouts; layouts: their ``RoughnessLayout``s; base: the parameters the layouts go
+        into. The window is extended (for every member) while any member drifts. The flows
+        carry their final state but no list and no samples (they are not warm starts).
+        """
+        from ..sweep import BatchRunner, Member
+
+        if self._batch is None:   # compiled on first use: the vmapped chunk
+            self._batch = BatchRunner(self.cell, self.steps_per_chunk)
+        member = [Member(self.slope, float(lay.elevation), float(lay.spacing),
+                         float(base.wall_strength), float(base.wall_range)) for lay in layouts]
+        chunk = self.dt * self.steps_per_chunk
+        started = float(np.asarray(states.time)[0])
+        if spin_up > 0:
+            states = self._batch.run(member, self.chunks(spin_up) * chunk, start=states,
+                                     guards=self.guards, reinitialise=True).final
+        pieces = [_Window.of(states)]   # the window starts at the spin-up's last state
+        n_avg = self.chunks(average)
+        for extension in range(self.max_extensions + 1):
+            run = self._batch.run(member, n_avg * chunk, start=states, guards=self.guards,
+                                  reinitialise=spin_up <= 0 and extension == 0)
+            states = run.final
+            pieces.append(_Window.of_run(run))
+            window = _Window.joined(pieces, n_avg + 1)
+            drifts = [steady_state(window.time, window.bulk_velocity[:, k],
+                                   window.kinetic_energy[:, k], self.tolerance)
+                      for k in range(len(member))]
+            if all(d.steady for d in drifts):
+                break
+        flows = []
+        for k, layout in enumerate(layouts):
+            params = self.cell.params(layout, base)
+            final = jax.tree_util.tree_map(lambda x, k=k: x[k], states)
+            flows.append(self._flow(
+                window.time, window.bulk_velocity[:, k], window.wall_impulse[:, k],
+                window.positions[:, k], drifts[k], params, float(np.sum(window.masses[k])),
+                simulated=float(final.time) - started, state=final, nbrs=None, samples=()))
+        return flows
+
+    def _flow(self, times, velocity, impulse, positions, drift, params: Params, mass: float,
+              **rest) -> SteadyFlow:
+        """The ``SteadyFlow`` of a window: times (T,) s, bulk velocities (T,) m/s, wall
+        impulses (T, d) N s and fluid positions (T, N, d) at the window's chunk ends."""
+        t = np.asarray(times)
+        vel = np.asarray(velocity)
+        v = float(np.mean(vel))
+        j = np.asarray(impulse)
+        length = float(params.box[0])
+        positions = np.asarray(positions) - np.eye(positions.shape[-1])[-1] * self.cell.bed_level
         depth = free_surface_level(positions, self.spacing, length)
         radius, wetted = channel_section(depth, self.breadth)
 
@@ -170,27 +226,56 @@ class SteadyRunner:
 
         drag = mean_drag()
         shear = drag / (length * wetted)
-        driving = float(jnp.sum(state.mass)) * float(params.gravity[0])
+        driving = mass * float(params.gravity[0])
         energy_slope = self.slope * drag / driving
         # 4 consecutive blocks of the window: their spread gives the standard errors
         edges = np.linspace(0, len(t) - 1, 5).round().astype(int)
         blocks = [slice(lo, hi + 1) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
-        vel = np.asarray(velocity[window])
         block_v = np.array([vel[b].mean() for b in blocks])
         block_drag = np.array([mean_drag(b) for b in blocks])
         block_n = manning_n(radius, self.slope, block_v)
         block_nf = manning_n(radius, np.maximum(self.slope * block_drag / driving, 0.0), block_v)
-
-        picks = np.linspace(0, len(t) - 2, self.n_samples).round().astype(int)
-        samples = tuple(keep[window][i] for i in picks)
         return SteadyFlow(
             manning_n=float(manning_n(radius, self.slope, v)), bulk_velocity=v, depth=depth,
             hydraulic_radius=radius, bed_shear=shear, energy_slope=energy_slope,
             friction_n=float(manning_n(radius, max(energy_slope, 0.0), v)),
             manning_error=_standard_error(block_n), friction_error=_standard_error(block_nf),
             velocity_drift=drift.velocity_drift, energy_drift=drift.energy_drift,
-            steady=drift.steady, window=float(t[-1] - t[0]),
-            simulated=float(state.time) - started_at, state=state, nbrs=nbrs, samples=samples)
+            steady=drift.steady, window=float(t[-1] - t[0]), **rest)
+
+
+class _Window(NamedTuple):
+    """Chunk-end series of a batch: time (T,) s, bulk_velocity and kinetic_energy (T, B),
+    wall_impulse (T, B, d), fluid positions (T, B, N, d), masses (B, N)."""
+
+    time: np.ndarray
+    bulk_velocity: np.ndarray
+    kinetic_energy: np.ndarray
+    wall_impulse: np.ndarray
+    positions: np.ndarray
+    masses: np.ndarray
+
+    @staticmethod
+    def of(states: State) -> "_Window":
+        """The one-entry window of stacked states."""
+        m, v = np.asarray(states.mass), np.asarray(states.velocity)
+        bulk = (v[..., 0] * m).sum(1) / m.sum(1)
+        return _Window(np.asarray(states.time, float)[:1], bulk[None],
+                       0.5 * np.einsum("bn,bnd->b", m, v**2)[None],
+                       np.asarray(states.wall_impulse)[None], np.asarray(states.position)[None], m)
+
+    @staticmethod
+    def of_run(run) -> "_Window":
+        """The window of a ``SweepResult`` with a snapshot every chunk."""
+        energy = 0.5 * np.einsum("bn,tbnd->tb", run.masses, run.velocities**2)
+        return _Window(run.time, run.bulk_velocity, energy, run.wall_impulse, run.positions,
+                       run.masses)
+
+    @staticmethod
+    def joined(pieces, length: int) -> "_Window":
+        """The last ``length`` entries of consecutive windows."""
+        return _Window(*(np.concatenate([getattr(p, f) for p in pieces])[-length:]
+                         for f in _Window._fields[:-1]), pieces[-1].masses)
 
 
 def _standard_error(values) -> float:

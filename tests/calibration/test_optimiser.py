@@ -58,6 +58,23 @@ def test_only_the_optimised_parameter_moves():
     assert sum(p == "difference" for _, p in evaluate.calls) == 2
 
 
+def test_batched_differences_give_the_same_gradient_in_one_call():
+    one_by_one, batched = Recorder(), Recorder()
+    batches = []
+
+    def evaluate_many(sides, purpose):
+        batches.append([dict(v) for v in sides])
+        return [batched(v, purpose) for v in sides]
+
+    s = settings(max_iterations=1, target_n=0.034)
+    start = {"elevation": 0.006, "spacing": 0.04}
+    a = optimise(one_by_one, s, start)
+    b = optimise(batched, s, start, evaluate_many=evaluate_many)
+    assert len(batches) == 1 and len(batches[0]) == 4
+    assert [v for v, _ in batched.calls] == [v for v, _ in one_by_one.calls]
+    assert (b.history[0].dn_de, b.history[0].dn_ds) == (a.history[0].dn_de, a.history[0].dn_ds)
+
+
 def test_finite_differences_are_central_and_recorded():
     evaluate = Recorder()
     out = optimise(evaluate, settings(max_iterations=1, target_n=0.034),
@@ -200,3 +217,14 @@ def test_a_target_just_above_the_edge_is_reached_past_an_overshoot_into_runaway(
     assert out.values["elevation"] >= E_EDGE
     assert abs(law(out.values) - 0.0270) / 0.0270 < 0.01
     assert any(it.runaway for it in out.history)
+
+
+def test_a_difference_side_without_uniform_flow_gives_a_one_sided_difference():
+    # at e = 2.5 mm the lower side (e = 0.7 mm) runs away: its n is no uniform-flow n, so
+    # the gradient is the one-sided difference between the centre and the upper side
+    evaluate = RunawayBelowEdge()
+    s = settings(max_iterations=1, target_n=0.020, optimise=("elevation",))
+    out = optimise(evaluate, s, {"elevation": 0.0025, "spacing": 0.04})
+    h = s.fd_step * 0.012
+    centre, upper = ({"elevation": e, "spacing": 0.04} for e in (0.0025, 0.0025 + h))
+    assert out.history[0].dn_de == pytest.approx((law(upper) - law(centre)) / h, rel=1e-12)

@@ -19,7 +19,7 @@ SLOPE = 0.01
 
 
 @pytest.fixture(scope="module")
-def flow():
+def runner():
     case = channel(dimension=2, length=0.08, depth=0.04, slope=SLOPE, spacing=0.01,
                    boundary_spacing=0.005, initial_velocity=0.6, expected_velocity=2.0,
                    roughness=RoughnessLayout(jnp.asarray(0.006), jnp.asarray(0.04)),
@@ -27,12 +27,15 @@ def flow():
                                turbulence="sps"),
                    options=PhysicsOptions(alpha=0.0, wall_range=0.01, sound_speed=20.0),
                    variable_box=True, dtype=jnp.float64)
-    cell = layout_cell(case)
-    runner = SteadyRunner(cell, slope=SLOPE, steps_per_chunk=20, n_samples=2,
-                          max_extensions=0)
+    return SteadyRunner(layout_cell(case), slope=SLOPE, steps_per_chunk=20, n_samples=2,
+                        max_extensions=0)
+
+
+@pytest.fixture(scope="module")
+def flow(runner):
+    case = runner.cell.case
     dt = float(case.params.dt)
-    result = runner.measure(case.state, case.params, spin_up=100 * dt, average=200 * dt)
-    return case, result
+    return case, runner.measure(case.state, case.params, spin_up=100 * dt, average=200 * dt)
 
 
 def test_energy_slope_is_the_momentum_balance(flow):
@@ -74,3 +77,28 @@ def test_speeding_up_reads_the_momentum_balance(flow):
     assert not speeding_up(runaway._replace(steady=True), SLOPE)
     # creeping towards uniform flow (walls hold 90 % of the weight): not a runaway
     assert not speeding_up(f._replace(steady=False, energy_slope=0.9 * SLOPE), SLOPE)
+
+
+def test_a_batch_of_layouts_measures_what_each_does_alone(flow, runner):
+    # the calibrator's finite-difference sides run as one vmapped batch: each member's
+    # SteadyFlow must equal the one-by-one measurement from the same warm start
+    from sphks import RoughnessLayout
+    from sphks.sweep import stack
+
+    case, f = flow
+    cell = runner.cell
+    dt = float(case.params.dt)
+    layouts = [RoughnessLayout(jnp.asarray(e, jnp.float64), jnp.asarray(s, jnp.float64))
+               for e, s in ((0.005, 0.04), (0.007, 0.044))]
+    starts = [cell.restretch(f.state, cell.reference, lay) for lay in layouts]
+    alone = [runner.measure(s, cell.params(lay, case.params), spin_up=40 * dt,
+                            average=60 * dt) for s, lay in zip(starts, layouts)]
+    batch = runner.measure_batch(stack(starts), layouts, case.params, spin_up=40 * dt,
+                                 average=60 * dt)
+    for a, b in zip(alone, batch):
+        for key in ("manning_n", "friction_n", "bulk_velocity", "depth", "energy_slope",
+                    "bed_shear", "window", "simulated"):
+            assert getattr(b, key) == pytest.approx(getattr(a, key), rel=1e-8), key
+        assert b.steady == a.steady
+    # the two layouts differ: the batch did not measure one member twice
+    assert batch[0].friction_n != pytest.approx(batch[1].friction_n, rel=1e-3)
