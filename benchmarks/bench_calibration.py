@@ -2,6 +2,7 @@
 
     python benchmarks/bench_calibration.py            # gradient windows, then the quick calibration
     python benchmarks/bench_calibration.py gradient   # only the gradient windows
+    python benchmarks/bench_calibration.py differences  # batched finite-difference sides
     python benchmarks/bench_calibration.py quick      # only `sphks calibrate configs/quick.toml`
 
 gradient: on the quick cell (configs/quick.toml, 188 particles, float32), for windows of
@@ -10,6 +11,9 @@ window's mean drag with respect to e, s, D, lambda) against one forward window o
 K in the same process (both compiled first, best of 3), and the compiled programs'
 temporary memory (XLA's memory analysis) of the checkpointed adjoint (a checkpoint every
 20 steps) against plain reverse mode through the same scan.
+
+differences: the calibrator's four central-difference sides one by one against one vmapped
+batch (``SteadyRunner.measure_batch``), same process.
 
 quick: the wall time of the README's main command, end to end, in a subprocess.
 """
@@ -79,6 +83,51 @@ def gradient(windows=(100, 200, 400, 800, 1600), checkpoint=20):
                 checkpoint_steps=checkpoint, rows=rows)
 
 
+def differences(spin_up=1.0, average=1.0):
+    """The four central-difference sides of the quick cell (e +- 1.8 mm, s +- 2.25 mm around
+    the reference layout, warm-started from a 2 s flow): one by one with the calibrator's
+    compiled single-member runner against one vmapped batch (``measure_batch``), first
+    call (compiling the batched chunk) and second call, same process."""
+    import sphks  # noqa: F401  (first: XLA flags)
+    import jax.numpy as jnp
+
+    from sphks.calibration import layout_cell
+    from sphks.calibration.steady import SteadyRunner
+    from sphks.config import build_case, load
+    from sphks.geometry.roughness import RoughnessLayout
+    from sphks.sweep import stack
+
+    cfg, _ = load(QUICK)
+    case = build_case(cfg, variable_box=True)
+    cell = layout_cell(case)
+    runner = SteadyRunner(cell, slope=cfg["geometry"]["slope"],
+                          steps_per_chunk=cfg["run"]["steps_per_chunk"])
+    base = case.params
+    flow = runner.measure(case.state, base, spin_up=2.0, average=0.5)   # compiles the chunk
+    e0, s0 = float(cell.reference.elevation), float(cell.reference.spacing)
+    sides = [(e0 - 0.0018, s0), (e0 + 0.0018, s0), (e0, s0 - 0.00225), (e0, s0 + 0.00225)]
+    layouts = [RoughnessLayout(jnp.asarray(e, case.dtype), jnp.asarray(sp, case.dtype))
+               for e, sp in sides]
+    starts = [cell.restretch(flow.state, cell.reference, lay) for lay in layouts]
+    t0 = time.perf_counter()
+    alone = [runner.measure(st, cell.params(lay, base), spin_up=spin_up, average=average)
+             for st, lay in zip(starts, layouts)]
+    t_alone = time.perf_counter() - t0
+    timings = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        batch = runner.measure_batch(stack(starts), layouts, base, spin_up=spin_up,
+                                     average=average)
+        timings.append(time.perf_counter() - t0)
+    simulated = sum(f.simulated for f in alone)
+    return dict(case="finite-difference sides, quick cell", particles=case.n_fluid
+                + case.n_boundary, sides=len(sides), seconds_of_flow_per_side=simulated / 4,
+                one_by_one_s=t_alone, batched_first_s=timings[0], batched_s=timings[1],
+                speedup=t_alone / timings[1],
+                max_n_difference=max(abs(a.friction_n - b.friction_n) / a.friction_n
+                                     for a, b in zip(alone, batch)))
+
+
 def quick():
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "sphks.cli", "calibrate", QUICK, "--quiet",
@@ -98,11 +147,11 @@ def quick():
 
 
 def main():
-    which = sys.argv[1:] or ["gradient", "quick"]
+    which = sys.argv[1:] or ["gradient", "differences", "quick"]
     out = dict(machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
                python=platform.python_version(), date=time.strftime("%Y-%m-%d"))
     for name in which:
-        out[name] = {"gradient": gradient, "quick": quick}[name]()
+        out[name] = {"gradient": gradient, "differences": differences, "quick": quick}[name]()
         print(json.dumps(out[name]), flush=True)
     print(json.dumps(out, indent=1))
 

@@ -18,7 +18,8 @@ import numpy as np
 
 from .case import (DENSITY_DIFFUSIONS, DENSITY_SCHEMES, TURBULENCE_MODELS, VISCOSITY_MODELS,
                    WALL_MODELS, Model)
-from .calibration.settings import CLOSURES, GRADIENTS, OBJECTIVES, PARAMETERS, Settings
+from .calibration.settings import (BATCHING, CLOSURES, GRADIENTS, OBJECTIVES, PARAMETERS,
+                                   Settings)
 from .physics.kernels import KERNELS
 
 
@@ -256,8 +257,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "layout runaway (0: never)", **_range(0.0, 1e4), unit="s"),
         "gradient": Key(str, _CAL.gradient, "how dn/d(e, s) is obtained",
                         **_choice(GRADIENTS)),
-        "batch_differences": Key(bool, _CAL.batch_differences, "run the central differences' "
-                                 "sides as one vmapped batch (false: one after another)"),
+        "batch_differences": Key(str, _CAL.batch_differences, "run the central differences' "
+                                 "sides as one vmapped batch: always, never, or auto (on an "
+                                 "accelerator; on a CPU the batch does the same arithmetic "
+                                 "and is no faster)", **_choice(BATCHING)),
         "fd_step": Key(NUMBER, _CAL.fd_step, "finite-difference step, fraction of each bound range",
                        **_range(0.0, 0.5, lo_open=True)),
         "window_steps": Key(int, _CAL.window_steps, "adjoint: steps per reverse-mode window",

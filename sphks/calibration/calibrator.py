@@ -36,6 +36,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -45,7 +46,7 @@ from ..geometry.roughness import RoughnessLayout
 from ..sweep import stack
 from .cell import LayoutCell, moving_at
 from .gradient import GradientEstimator
-from .settings import CLOSURES, GRADIENTS, OBJECTIVES, PARAMETERS, Settings
+from .settings import BATCHING, CLOSURES, GRADIENTS, OBJECTIVES, PARAMETERS, Settings
 from .steady import SteadyFlow, SteadyRunner
 
 
@@ -117,6 +118,13 @@ class TargetUnreachable(RuntimeError):
         self.result = result
 
 
+def _batched(settings: Settings) -> bool:
+    """Whether the finite differences' sides run as one batch (``Settings.batch_differences``)."""
+    if settings.batch_differences == "auto":
+        return jax.default_backend() != "cpu"
+    return settings.batch_differences == "always"
+
+
 def speeding_up(flow: SteadyFlow, slope: float) -> bool:
     """Whether ``flow`` is unsteady and far from its uniform state, still speeding up: the
     walls' drag short of the driving weight by more than ``RUNAWAY_IMBALANCE``."""
@@ -157,6 +165,9 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
     if settings.adjoint_closure not in CLOSURES:
         raise ValueError(f"calibration.adjoint_closure = {settings.adjoint_closure!r}: one of "
                          f"{list(CLOSURES)}")
+    if settings.batch_differences not in BATCHING:
+        raise ValueError(f"calibration.batch_differences = {settings.batch_differences!r}: one "
+                         f"of {list(BATCHING)}")
     if settings.gradient not in GRADIENTS:
         raise ValueError(f"calibration.gradient = {settings.gradient!r}: one of "
                          f"{list(GRADIENTS)}")
@@ -459,7 +470,7 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     initial = {"elevation": float(cell.reference.elevation),
                "spacing": float(cell.reference.spacing)}
     outcome = optimise(evaluate, settings, initial, adjoint=adjoint, log=log,
-                       evaluate_many=evaluate_many if settings.batch_differences else None)
+                       evaluate_many=evaluate_many if _batched(settings) else None)
     last = outcome.history[-1]
     result = Result(settings, outcome.history, (last.elevation, last.spacing), last.manning_n,
                     outcome.converged, outcome.status, reachable=outcome.reachable,

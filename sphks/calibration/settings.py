@@ -9,6 +9,7 @@ PARAMETERS = ("elevation", "spacing")
 GRADIENTS = ("finite_difference", "adjoint")  # Settings.gradient
 OBJECTIVES = ("friction_n", "manning_n")     # Settings.objective
 CLOSURES = ("manning", "measured")            # Settings.adjoint_closure
+BATCHING = ("auto", "always", "never")        # Settings.batch_differences
 
 
 @dataclass(frozen=True)
@@ -27,7 +28,9 @@ class Settings:
     gradient: "finite_difference" or "adjoint". fd_step: central-difference step as a
     fraction of each bound range. batch_differences: measure the sides of the central
     differences as one vmapped batch (``SteadyRunner.measure_batch``) instead of one by
-    one. window_steps, checkpoint_steps, gradient_windows: the adjoint's reverse-mode
+    one: "always", "never" or "auto" (batched on an accelerator; on a CPU a batch does the
+    same arithmetic as the members one by one, and rebuilds every member's list whenever
+    one needs it, so it is no faster: benchmarks/RESULTS.md). window_steps, checkpoint_steps, gradient_windows: the adjoint's reverse-mode
     windows (steps, steps per checkpoint, windows averaged).
     max_step: largest move per iteration as a fraction of each bound range.
     steady_tolerance: drift tolerance of the steady-state test. steps_per_chunk: steps
@@ -52,7 +55,7 @@ class Settings:
     settle_spin_up: float = 20.0
     gradient: str = "finite_difference"
     fd_step: float = 0.15
-    batch_differences: bool = True
+    batch_differences: str = "auto"
     window_steps: int = 200
     checkpoint_steps: int = 20
     gradient_windows: int = 4

@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 
 from sphks.cli import EXIT_CONFIG, EXIT_UNREACHABLE, QUICK_CONFIG, main
@@ -30,6 +31,7 @@ def test_quick_config_is_a_calibration(capsys):
     ("calibration.adjoint_closure=\"linear\"", "calibration.adjoint_closure"),
     ("calibration.optimise=[\"height\"]", "calibration.optimise"),
     ("calibration.checkpoint_steps=7", "calibration.checkpoint_steps"),
+    ("calibration.batch_differences=\"sometimes\"", "calibration.batch_differences"),
     ("geometry.roughness=\"none\"", "geometry.roughness"),
 ])
 def test_bad_calibration_settings_exit_2(tmp_path, monkeypatch, capsys, override, key):
@@ -55,8 +57,10 @@ def test_calibrate_without_a_target_is_a_config_error(tmp_path, capsys):
 def test_unreachable_target_exits_4_and_keeps_the_history(tmp_path, capsys):
     tmp_path = tmp_path / "reports"   # a folder that does not exist yet: it is created
     out = tmp_path / "cal.h5"
+    # the difference sides as one vmapped batch (the default only on an accelerator)
     code = main(["calibrate", QUICK_CONFIG, "--target-n", "0.5", "-o", str(out), "--quiet", "--pdf",
-                 "--set", "calibration.optimise=[\"elevation\"]", *SHORT])
+                 "--set", "calibration.optimise=[\"elevation\"]", "--set",
+                 "calibration.batch_differences=\"always\"", *SHORT])
     err = capsys.readouterr().err
     assert code == EXIT_UNREACHABLE, err
     assert "not reachable" in err and "n from" in err
@@ -66,6 +70,8 @@ def test_unreachable_target_exits_4_and_keeps_the_history(tmp_path, capsys):
     assert 0 < low < high < 0.5
     history = report["history"]
     assert len(history) >= 2
+    assert history[0]["gradient_source"] == "finite_difference"
+    assert np.isfinite(history[0]["dn_de"]) and history[0]["dn_de"] != 0
     # the optimiser stopped on a bound (with these short windows the measured slope of
     # n(e) is noise-dominated, so which bound is not asserted) and measured the other one
     assert min(abs(history[-1]["elevation"] - b) for b in (0.0, 0.012)) < 1e-9
