@@ -120,10 +120,14 @@ def differences(spin_up=1.0, average=1.0):
                                      average=average)
         timings.append(time.perf_counter() - t0)
     simulated = sum(f.simulated for f in alone)
+    batch_simulated = sum(f.simulated for f in batch)   # windows extend for the whole batch
     return dict(case="finite-difference sides, quick cell", particles=case.n_fluid
                 + case.n_boundary, sides=len(sides), seconds_of_flow_per_side=simulated / 4,
+                batched_seconds_of_flow_per_side=batch_simulated / 4,
                 one_by_one_s=t_alone, batched_first_s=timings[0], batched_s=timings[1],
                 speedup=t_alone / timings[1],
+                flow_seconds_per_wall_second=dict(one_by_one=simulated / t_alone,
+                                                  batched=batch_simulated / timings[1]),
                 max_n_difference=max(abs(a.friction_n - b.friction_n) / a.friction_n
                                      for a, b in zip(alone, batch)))
 
