@@ -2,7 +2,8 @@
 
     python experiments/sweep_window.py SWEEP.h5 --end 140 [--end 120 ...] [--window 30]
 
-Prints, per member and per window end, the channel table's H, V, n, S_f, drift and fit
+Prints, per member and per window end, the channel table's H, H / H_vol (the surface's
+dilation over the depth the mass fills), V, n (with H and with H_vol), S_f, drift and fit
 qualities over [end - window, end] s, and the first time a fluid particle is below the
 bed (more than 5 mm under the lowest boundary layer). Used to read a run up to the
 moment it stopped being valid (e.g. particles crossing the bed).
@@ -50,16 +51,17 @@ def main() -> None:
         first = f"{t[np.argmax(under[:, k])]:.1f} s" if under[:, k].any() else "never"
         print(f"member {k} (S = {m.slope:g}, e = {m.elevation:g} m, s = {m.spacing:g} m): "
               f"first particle below the bed at t = {first}")
-    print("| member | S | e (m) | s (m) | window (s) | H (m) | V (m/s) | n | S_f | V drift | "
-          "R² log / parabola |\n|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| member | S | e (m) | s (m) | window (s) | H (m) | H / H_vol | V (m/s) | n | n (H_vol) | "
+          "S_f | V drift | R² log / parabola |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for end in args.end:
         keep, keep_series = t <= end + 1e-9, series_t <= end + 1e-9
         result = SweepResult(members, series_t[keep_series], bulk[keep_series],
                              impulse[keep_series], t[keep], x[keep], v[keep], mass, None, 0)
         for k, (m, r) in enumerate(zip(members, sweep_table(cell, result, window=args.window))):
             print(f"| {k} | {m.slope:g} | {m.elevation:g} | {m.spacing:g} | {end - args.window:g}"
-                  f"-{end:g} | {r['depth']:.3f} | {r['bulk_velocity']:.3f} | "
-                  f"{r['manning_n']:.4f} | {r['energy_slope']:.4f} | {r['velocity_drift']:.1%} | "
+                  f"-{end:g} | {r['depth']:.3f} | {r['dilation']:.3f} | {r['bulk_velocity']:.3f} | "
+                  f"{r['manning_n']:.4f} | {r['manning_n_volume']:.4f} | {r['energy_slope']:.4f} | "
+                  f"{r['velocity_drift']:.1%} | "
                   f"{r['loglaw_r_squared']:.2f} / {r['parabola_r_squared']:.2f} |")
 
 

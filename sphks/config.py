@@ -18,8 +18,8 @@ import numpy as np
 
 from .case import (DENSITY_DIFFUSIONS, DENSITY_SCHEMES, TURBULENCE_MODELS, VISCOSITY_MODELS,
                    WALL_MODELS, Model)
-from .calibration.settings import (BATCHING, CLOSURES, GRADIENTS, OBJECTIVES, PARAMETERS,
-                                   Settings)
+from .calibration.settings import (BATCHING, CLOSURES, DEPTHS, GRADIENTS, OBJECTIVES,
+                                   PARAMETERS, Settings)
 from .physics.kernels import KERNELS
 
 
@@ -278,6 +278,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "adjoint_closure": Key(str, _CAL.adjoint_closure, "adjoint: df/dlambda of the force-"
                                "balance rule, from the Manning law (2 f) or the windows",
                                **_choice(CLOSURES)),
+        "depth": Key(str, _CAL.depth, "the depth in R and n: the depth the fluid's mass fills "
+                     "at rest density, or the free surface's mean height (higher where surface "
+                     "particles spread apart at high Froude numbers)", **_choice(DEPTHS)),
         "objective": Key(str, _CAL.objective, "the n each iterate steers by: Manning with the "
                          "measured energy slope S_f (settles before V does) or with the bed "
                          "slope S (right only once steady)",

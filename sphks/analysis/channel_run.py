@@ -131,8 +131,16 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     loglaw = fit_log_law(profile.z, profile.velocity, friction_velocity=u_star, band=band)
     parabola = fit_parabola(profile.z, profile.velocity, band=band)
     froude = float(froude_number(v, depth))
+    # the depth the fluid's mass fills at rest density: a free surface standing higher
+    # (particles spreading apart at high Froude numbers while their continuity density
+    # stays near rho0) shows as dilation > 1; manning_n_volume is n with that depth's R
+    # (V times the volume depth is the unit discharge exactly)
+    volume_depth = float(mass.sum() / (rest_density * length * width))
+    volume_radius, _ = channel_section(volume_depth, None if dim == 2 else breadth)
     return dict(
-        depth=depth, hydraulic_radius=hydraulic_radius, bulk_velocity=v,
+        depth=depth, volume_depth=volume_depth, dilation=depth / volume_depth,
+        manning_n_volume=float(manning_n(volume_radius, slope, v)),
+        hydraulic_radius=hydraulic_radius, bulk_velocity=v,
         unit_discharge=v * depth, discharge=v * depth * width, froude=froude,
         regime=flow_regime(froude), friction_velocity=u_star, bed_shear_stress=shear,
         energy_slope=energy_slope, bed_slope=slope, manning_n=n,

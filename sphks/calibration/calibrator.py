@@ -46,7 +46,8 @@ from ..geometry.roughness import RoughnessLayout
 from ..sweep import stack
 from .cell import LayoutCell, moving_at
 from .gradient import GradientEstimator
-from .settings import BATCHING, CLOSURES, GRADIENTS, OBJECTIVES, PARAMETERS, Settings
+from .settings import (BATCHING, CLOSURES, DEPTHS, GRADIENTS, OBJECTIVES, PARAMETERS,
+                       Settings)
 from .steady import SteadyFlow, SteadyRunner
 
 
@@ -168,6 +169,8 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
     if settings.batch_differences not in BATCHING:
         raise ValueError(f"calibration.batch_differences = {settings.batch_differences!r}: one "
                          f"of {list(BATCHING)}")
+    if settings.depth not in DEPTHS:
+        raise ValueError(f"calibration.depth = {settings.depth!r}: one of {list(DEPTHS)}")
     if settings.gradient not in GRADIENTS:
         raise ValueError(f"calibration.gradient = {settings.gradient!r}: one of "
                          f"{list(GRADIENTS)}")
@@ -394,7 +397,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     dtype = cell.case.dtype
     runner = SteadyRunner(cell, slope=slope, steps_per_chunk=settings.steps_per_chunk,
                           tolerance=settings.steady_tolerance,
-                          n_samples=settings.gradient_windows, guards=guards or Guards())
+                          n_samples=settings.gradient_windows, guards=guards or Guards(),
+                          depth=settings.depth)
     base = cell.case.params
     max_jump = 0.2 * float(base.wall_range)
 

@@ -82,6 +82,7 @@ def markdown(result: Result) -> str:
             f"| confirmation V, H, S_f | {c['bulk_velocity']:.4f} m/s, {c['depth']:.4f} m, "
             f"{c['energy_slope']:.5f} |",
             f"| confirmation steady | {c['steady']} (V drift {c['velocity_drift']:.2%}) |",
+            f"| confirmation free surface / volume depth | {c.get('dilation', float('nan')):.3f} |",
         ]
     if result.reachable is not None:
         lines.append(f"| reachable n within the bounds | {result.reachable[0]:.5f} .. "

@@ -10,6 +10,7 @@ GRADIENTS = ("finite_difference", "adjoint")  # Settings.gradient
 OBJECTIVES = ("friction_n", "manning_n")     # Settings.objective
 CLOSURES = ("manning", "measured")            # Settings.adjoint_closure
 BATCHING = ("auto", "always", "never")        # Settings.batch_differences
+DEPTHS = ("volume", "surface")                # Settings.depth
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,10 @@ class Settings:
     current velocity, settled long before V is) or "manning_n" (with the bed slope S:
     only right once each iterate is steady). The confirmation always reports both.
     adjoint_closure: df/dlambda of the adjoint's force-balance rule: "manning" (2 f, the
-    quadratic resistance law) or "measured" (from the windows).
+    quadratic resistance law) or "measured" (from the windows). depth: the depth in R and
+    n: "volume" (the depth the fluid's mass fills at rest density; V times it is the unit
+    discharge) or "surface" (the free surface's mean height, which stands higher as the
+    surface particles spread apart at high Froude numbers: ``SteadyFlow.dilation``).
     """
 
     target_n: float
@@ -64,6 +68,7 @@ class Settings:
     steps_per_chunk: int = 250
     objective: str = "friction_n"
     adjoint_closure: str = "manning"
+    depth: str = "volume"
 
     def bounds(self, name: str) -> tuple[float, float]:
         return self.elevation_bounds if name == "elevation" else self.spacing_bounds

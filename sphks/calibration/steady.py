@@ -23,6 +23,7 @@ from ..case import Params, State
 from ..driver import Guards, advance_fn, run
 from ..step import make_simulation
 from .cell import LayoutCell
+from .settings import DEPTHS
 
 
 class SteadyFlow(NamedTuple):
@@ -30,7 +31,11 @@ class SteadyFlow(NamedTuple):
 
     manning_n: n = R^(2/3) S^(1/2) / V with the bed slope S: the uniform-flow n, exact
     once the flow is steady. bulk_velocity: V, m/s, mean over the window.
-    depth: H, m, mean free-surface height above the bed. hydraulic_radius: R, m.
+    depth: H, m: the depth the fluid's mass fills at rest density (``SteadyRunner`` depth
+    "volume", the default) or the mean free-surface height above the bed ("surface").
+    dilation: the free surface's height over the volume depth (above 1 where particles
+    near the surface spread apart while their density stays near rho0, a WCSPH artefact
+    that grows with the Froude number and with time). hydraulic_radius: R, m.
     bed_shear: the walls' mean drag per unit wetted area, Pa (from the wall impulse).
     energy_slope: S_f = S F / (M g_x), the walls' mean drag F over the window against the
     driving weight component M g_x of the fluid (exactly S in uniform flow, by the momentum
@@ -51,6 +56,7 @@ class SteadyFlow(NamedTuple):
     manning_n: float
     bulk_velocity: float
     depth: float
+    dilation: float
     hydraulic_radius: float
     bed_shear: float
     energy_slope: float
@@ -80,14 +86,16 @@ def bulk_velocity(state: State) -> jax.Array:
 class SteadyRunner:
     """Runs ``cell`` to steady uniform flow for any layout, compiling once.
 
-    slope: bed slope S (for n). steps_per_chunk: steps between host samples.
+    slope: bed slope S (for n). steps_per_chunk: steps between host samples. depth: which
+    depth enters R and n: "volume" (the mass's depth at rest density: V times it is the
+    unit discharge) or "surface" (the free surface's mean height).
     tolerance: steady-state drift tolerance. n_samples: (state, nbrs) pairs kept.
     max_extensions: how many times the averaging window may be extended while drifting.
     """
 
     def __init__(self, cell: LayoutCell, *, slope: float, steps_per_chunk: int = 250,
                  tolerance: float = 0.02, n_samples: int = 4, max_extensions: int = 3,
-                 guards: Guards = Guards()):
+                 guards: Guards = Guards(), depth: str = "volume"):
         self.cell, self.slope = cell, slope
         self.sim = make_simulation(cell.case)
         self.steps_per_chunk = steps_per_chunk
@@ -100,6 +108,9 @@ class SteadyRunner:
         self.spacing = float(info["spacing"])
         self.breadth = float(info.get("breadth", 0.0)) or None
         self._batch = None
+        if depth not in DEPTHS:
+            raise ValueError(f"depth = {depth!r}: one of {list(DEPTHS)}")
+        self.depth = depth
 
     def chunks(self, seconds: float) -> int:
         return max(1, math.ceil(seconds / (self.dt * self.steps_per_chunk)))
@@ -217,7 +228,9 @@ class SteadyRunner:
         j = np.asarray(impulse)
         length = float(params.box[0])
         positions = np.asarray(positions) - np.eye(positions.shape[-1])[-1] * self.cell.bed_level
-        depth = free_surface_level(positions, self.spacing, length)
+        surface = free_surface_level(positions, self.spacing, length)
+        volume = mass / (float(params.rest_density) * length * (self.breadth or 1.0))
+        depth = volume if self.depth == "volume" else surface
         radius, wetted = channel_section(depth, self.breadth)
 
         def mean_drag(part=slice(None)):
@@ -237,7 +250,7 @@ class SteadyRunner:
         block_nf = manning_n(radius, np.maximum(self.slope * block_drag / driving, 0.0), block_v)
         return SteadyFlow(
             manning_n=float(manning_n(radius, self.slope, v)), bulk_velocity=v, depth=depth,
-            hydraulic_radius=radius, bed_shear=shear, energy_slope=energy_slope,
+            dilation=surface / volume, hydraulic_radius=radius, bed_shear=shear, energy_slope=energy_slope,
             friction_n=float(manning_n(radius, max(energy_slope, 0.0), v)),
             manning_error=_standard_error(block_n), friction_error=_standard_error(block_nf),
             velocity_drift=drift.velocity_drift, energy_drift=drift.energy_drift,

@@ -35,7 +35,12 @@ def test_recovers_the_imposed_flow():
     r = analyze_channel(time, position, velocity, mass, wall_force, slope=S, length=LENGTH,
                         spacing=DX, window=1.0)
     assert r["depth"] == pytest.approx(top, abs=1e-9)
+    # the lattice holds one particle per DX^2 of its rows, from z = D + 0.01 up
+    rows = position.shape[1] / round(LENGTH / DX)
+    assert r["volume_depth"] == pytest.approx(rows * DX, rel=1e-9)
+    assert r["dilation"] == pytest.approx(top / (rows * DX), rel=1e-9)
     v = float(np.mean(velocity[0, :, 0]))
+    assert r["manning_n_volume"] == pytest.approx(float(manning_n(rows * DX, S, v)))
     assert r["bulk_velocity"] == pytest.approx(v)
     assert r["manning_n"] == pytest.approx(float(manning_n(top, S, v)))
     assert r["friction_velocity"] == pytest.approx(np.sqrt(G * top * S))

@@ -102,3 +102,14 @@ def test_a_batch_of_layouts_measures_what_each_does_alone(flow, runner):
         assert b.steady == a.steady
     # the two layouts differ: the batch did not measure one member twice
     assert batch[0].friction_n != pytest.approx(batch[1].friction_n, rel=1e-3)
+
+
+def test_depth_is_the_volume_the_mass_fills(flow):
+    # default depth: the fluid's mass at rest density over the cell's bed (2D: per unit
+    # width); the free surface stands within a particle spacing of it in this short run
+    case, f = flow
+    volume = float(np.sum(case.state.mass)) / (float(case.params.rest_density)
+                                                * float(case.params.box[0]))
+    assert f.depth == pytest.approx(volume, rel=1e-9)
+    assert f.hydraulic_radius == pytest.approx(volume, rel=1e-9)   # 2D: R = H
+    assert abs(f.dilation * f.depth - f.depth) < 0.01
