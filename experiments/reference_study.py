@@ -43,10 +43,11 @@ STUDY = os.path.join(HERE, "..", "configs", "study")
 RESULTS = os.path.join(HERE, "results", "reference_study")
 LAYOUTS = ("smooth", "R1", "R2", "R3", "R4")
 SLOPES = {"S0005": 0.005, "S001": 0.01, "S002": 0.02}
-COLUMNS = ("case", "layout", "slope", "depth", "bulk_velocity", "unit_discharge", "froude",
-           "friction_velocity", "zero_plane_displacement", "ks_fit", "ks_loglaw_from_n",
-           "ks_strickler_from_n", "manning_n", "energy_slope", "loglaw_r_squared",
-           "parabola_r_squared", "profile_shape", "steady", "velocity_drift", "end_time")
+COLUMNS = ("case", "layout", "slope", "depth", "dilation", "bulk_velocity", "unit_discharge",
+           "froude", "friction_velocity", "zero_plane_displacement", "ks_fit", "ks_loglaw_from_n",
+           "ks_strickler_from_n", "manning_n", "manning_n_volume", "energy_slope",
+           "loglaw_r_squared", "parabola_r_squared", "profile_shape", "steady", "velocity_drift",
+           "end_time")
 
 
 def run_case(name: str, end_time: float, overrides=(), tag: str = "") -> str:
@@ -162,16 +163,19 @@ def write_table(rows, stem):
         writer.writeheader()
         for r in rows:
             writer.writerow({k: r.get(k) for k in COLUMNS})
-    head = ("| case | S | H (m) | V (m/s) | q (m²/s) | Fr | u* (m/s) | d (mm) | ks fit (mm) | "
-            "ks eq.7 (mm) | ks eq.8 (mm) | n | S_f | R² log / parabola | profile | steady | t (s) |")
-    lines = [head, "|" + "---|" * 17]
+    head = ("| case | S | H (m) | H / H_vol | V (m/s) | q (m²/s) | Fr | u* (m/s) | d (mm) | "
+            "ks fit (mm) | ks eq.7 (mm) | ks eq.8 (mm) | n | n (H_vol) | S_f | R² log / parabola | "
+            "profile | steady | t (s) |")
+    lines = [head, "|" + "---|" * 19]
+    nan = float("nan")
     for r in rows:
         lines.append(
-            f"| {r['case']} | {r['slope']:g} | {r['depth']:.3f} | {r['bulk_velocity']:.3f} | "
+            f"| {r['case']} | {r['slope']:g} | {r['depth']:.3f} | {r.get('dilation', nan):.3f} | "
+            f"{r['bulk_velocity']:.3f} | "
             f"{r['unit_discharge']:.3f} | {r['froude']:.2f} | {r['friction_velocity']:.3f} | "
             f"{r['zero_plane_displacement'] * 1e3:.1f} | {r['ks_fit'] * 1e3:.3g} | "
             f"{r['ks_loglaw_from_n'] * 1e3:.3g} | {r['ks_strickler_from_n'] * 1e3:.3g} | "
-            f"{r['manning_n']:.4f} | {r['energy_slope']:.4f} | {r['loglaw_r_squared']:.2f} / "
+            f"{r['manning_n']:.4f} | {r.get('manning_n_volume', nan):.4f} | {r['energy_slope']:.4f} | {r['loglaw_r_squared']:.2f} / "
             f"{r['parabola_r_squared']:.2f} | {r['profile_shape']} | {r['steady']} "
             f"({r['velocity_drift']:.1%}) | {r['end_time']:.0f} |")
     with open(stem + ".md", "w") as f:
