@@ -47,7 +47,7 @@ def test_bad_calibration_settings_exit_2(tmp_path, monkeypatch, capsys, override
 
 def test_calibrate_without_a_target_is_a_config_error(tmp_path, capsys):
     config = tmp_path / "c.toml"
-    text = Path(QUICK_CONFIG).read_text().replace("target_n = 0.030", "")
+    text = Path(QUICK_CONFIG).read_text().replace("target_n = 0.035", "")
     config.write_text(text)
     assert main(["calibrate", str(config), "-o", str(tmp_path / "cal.h5")]) == EXIT_CONFIG
     assert "calibration.target_n = None: required" in capsys.readouterr().err
