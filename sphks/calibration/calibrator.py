@@ -233,7 +233,7 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     smooth to hold the flow; n only falls the longer it runs). The loop then never steps
     onto or past it again: it bisects between it and the last layout above the target that
     was not running away (and limits any later step towards it to half the way), and stops
-    with "unreachable: no uniform flow below n = ..." once the two are closer than half a
+    with "unreachable: no uniform flow found below n = ..." once the two are closer than half a
     finite-difference step.
     """
     names = settings.optimise
@@ -263,15 +263,16 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
         """Stop at the edge of uniform flow: the anchor's n is the lowest reachable."""
         a_values, a_n, _ = anchor
         corner = _opposite_corner(a_values, names, gradient, 1.0, lo, span)
-        log(f"  no uniform flow below n = {a_n:.5g}; measuring the roughest corner "
+        log(f"  no uniform flow found below n = {a_n:.5g}; measuring the roughest corner "
             f"e = {corner['elevation'] * 1e3:.3f} mm, s = {corner['spacing'] * 1e3:.3f} mm")
         other = evaluate(corner, "corner").manning_n
-        status = (f"unreachable: no uniform flow below n = {a_n:.4g}: at e = "
+        status = (f"unreachable: no uniform flow found below n = {a_n:.4g}: at e = "
                   f"{a_values['elevation'] * 1e3:.3g} mm, s = {a_values['spacing'] * 1e3:.4g} mm "
                   f"the flow holds n = {a_n:.4g}, at e = "
                   f"{runaway_values['elevation'] * 1e3:.3g} mm, s = "
                   f"{runaway_values['spacing'] * 1e3:.4g} mm it still speeds up after "
-                  f"settling (n keeps falling)")
+                  f"settling (n keeps falling); the layouts between are closer than the "
+                  f"bisection's resolution (half a difference step)")
         return Outcome(history, dict(a_values), False, status, (a_n, max(a_n, other)))
 
     for iteration in range(settings.max_iterations):

@@ -189,7 +189,7 @@ def test_a_target_below_the_edge_of_uniform_flow_is_unreachable_with_the_edge_re
     evaluate = RunawayBelowEdge()
     s = settings(target_n=0.024, max_iterations=20, optimise=("elevation",))
     out = optimise(evaluate, s, {"elevation": 0.008, "spacing": 0.04})
-    assert out.status.startswith("unreachable: no uniform flow below"), out.status
+    assert out.status.startswith("unreachable: no uniform flow found below"), out.status
     assert not out.converged
     # the reported layout holds a uniform flow, within half a difference step of the edge
     e = out.values["elevation"]
