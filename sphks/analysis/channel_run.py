@@ -134,14 +134,14 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     # the depth the fluid's mass fills at rest density: a free surface standing higher
     # (particles spreading apart at high Froude numbers while their continuity density
     # stays near rho0) shows as dilation > 1; manning_n_volume is n with that depth's R
-    # (V times the volume depth is the unit discharge exactly)
+    # (V times the volume depth is the unit discharge exactly: sum(m u) / (rho0 L B))
     volume_depth = float(mass.sum() / (rest_density * length * width))
     volume_radius, _ = channel_section(volume_depth, None if dim == 2 else breadth)
     return dict(
         depth=depth, volume_depth=volume_depth, dilation=depth / volume_depth,
         manning_n_volume=float(manning_n(volume_radius, slope, v)),
         hydraulic_radius=hydraulic_radius, bulk_velocity=v,
-        unit_discharge=v * depth, discharge=v * depth * width, froude=froude,
+        unit_discharge=v * volume_depth, discharge=v * volume_depth * width, froude=froude,
         regime=flow_regime(froude), friction_velocity=u_star, bed_shear_stress=shear,
         energy_slope=energy_slope, bed_slope=slope, manning_n=n,
         ks_loglaw_from_n=float(ks_from_n_loglaw(n, hydraulic_radius)),

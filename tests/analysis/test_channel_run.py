@@ -41,6 +41,9 @@ def test_recovers_the_imposed_flow():
     assert r["dilation"] == pytest.approx(top / (rows * DX), rel=1e-9)
     v = float(np.mean(velocity[0, :, 0]))
     assert r["manning_n_volume"] == pytest.approx(float(manning_n(rows * DX, S, v)))
+    # the unit discharge is the volume flux: sum(m u) / (rho0 L), whatever the surface does
+    flux = float((mass * velocity[:, :, 0]).sum(axis=1).mean()) / (RHO * LENGTH)
+    assert r["unit_discharge"] == pytest.approx(flux, rel=1e-9)
     assert r["bulk_velocity"] == pytest.approx(v)
     assert r["manning_n"] == pytest.approx(float(manning_n(top, S, v)))
     assert r["friction_velocity"] == pytest.approx(np.sqrt(G * top * S))
