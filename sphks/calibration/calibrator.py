@@ -477,9 +477,13 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     outcome = optimise(evaluate, settings, initial, adjoint=adjoint, log=log,
                        evaluate_many=evaluate_many if _batched(settings) else None)
     last = outcome.history[-1]
-    result = Result(settings, outcome.history, (last.elevation, last.spacing), last.manning_n,
-                    outcome.converged, outcome.status, reachable=outcome.reachable,
-                    flow=current["flow"])
+    layout, achieved = (last.elevation, last.spacing), last.manning_n
+    if outcome.reachable is not None and outcome.status != "unreachable":
+        # the edge of uniform flow: report the layout at the edge, not the runaway one
+        layout = (outcome.values["elevation"], outcome.values["spacing"])
+        achieved = outcome.reachable[0]
+    result = Result(settings, outcome.history, layout, achieved, outcome.converged,
+                    outcome.status, reachable=outcome.reachable, flow=current["flow"])
     if outcome.reachable is not None:
         result.wall_seconds = wallclock.perf_counter() - started
         low, high = outcome.reachable
