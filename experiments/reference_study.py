@@ -175,7 +175,8 @@ def write_table(rows, stem):
             f"{r['unit_discharge']:.3f} | {r['froude']:.2f} | {r['friction_velocity']:.3f} | "
             f"{r['zero_plane_displacement'] * 1e3:.1f} | {r['ks_fit'] * 1e3:.3g} | "
             f"{r['ks_loglaw_from_n'] * 1e3:.3g} | {r['ks_strickler_from_n'] * 1e3:.3g} | "
-            f"{r['manning_n']:.4f} | {r.get('manning_n_volume', nan):.4f} | {r['energy_slope']:.4f} | {r['loglaw_r_squared']:.2f} / "
+            f"{r['manning_n']:.4f} | {r.get('manning_n_volume', nan):.4f} | "
+            f"{r['energy_slope']:.4f} | {r['loglaw_r_squared']:.2f} / "
             f"{r['parabola_r_squared']:.2f} | {r['profile_shape']} | {r['steady']} "
             f"({r['velocity_drift']:.1%}) | {r['end_time']:.0f} |")
     with open(stem + ".md", "w") as f:

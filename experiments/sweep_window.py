@@ -51,8 +51,8 @@ def main() -> None:
         first = f"{t[np.argmax(under[:, k])]:.1f} s" if under[:, k].any() else "never"
         print(f"member {k} (S = {m.slope:g}, e = {m.elevation:g} m, s = {m.spacing:g} m): "
               f"first particle below the bed at t = {first}")
-    print("| member | S | e (m) | s (m) | window (s) | H (m) | H / H_vol | V (m/s) | n | n (H_vol) | "
-          "S_f | V drift | R² log / parabola |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| member | S | e (m) | s (m) | window (s) | H (m) | H / H_vol | V (m/s) | n | "
+          "n (H_vol) | S_f | V drift | R² log / parabola |\n" + "|---" * 13 + "|")
     for end in args.end:
         keep, keep_series = t <= end + 1e-9, series_t <= end + 1e-9
         result = SweepResult(members, series_t[keep_series], bulk[keep_series],

@@ -78,6 +78,12 @@ def steady_state(time, bulk_velocity, kinetic_energy, tolerance=0.02) -> SteadyS
     return SteadyState(drift(bulk_velocity), drift(kinetic_energy), tolerance)
 
 
+def volume_depth(mass, length, breadth=None, rest_density=1000.0) -> float:
+    """The depth the fluid's mass fills at rest density, m: M / (rho0 L B) (2D: masses per
+    unit width, B = 1)."""
+    return float(np.sum(mass) / (rest_density * length * (breadth or 1.0)))
+
+
 def free_surface_level(position, spacing, length):
     """Mean over x-columns and snapshots of the highest particle's z plus dx/2 (m)."""
     n_columns = max(int(length / (2 * spacing)), 1)
@@ -135,13 +141,13 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     # (particles spreading apart at high Froude numbers while their continuity density
     # stays near rho0) shows as dilation > 1; manning_n_volume is n with that depth's R
     # (V times the volume depth is the unit discharge exactly: sum(m u) / (rho0 L B))
-    volume_depth = float(mass.sum() / (rest_density * length * width))
-    volume_radius, _ = channel_section(volume_depth, None if dim == 2 else breadth)
+    h_vol = volume_depth(mass, length, None if dim == 2 else breadth, rest_density)
+    volume_radius, _ = channel_section(h_vol, None if dim == 2 else breadth)
     return dict(
-        depth=depth, volume_depth=volume_depth, dilation=depth / volume_depth,
+        depth=depth, volume_depth=h_vol, dilation=depth / h_vol,
         manning_n_volume=float(manning_n(volume_radius, slope, v)),
         hydraulic_radius=hydraulic_radius, bulk_velocity=v,
-        unit_discharge=v * volume_depth, discharge=v * volume_depth * width, froude=froude,
+        unit_discharge=v * h_vol, discharge=v * h_vol * width, froude=froude,
         regime=flow_regime(froude), friction_velocity=u_star, bed_shear_stress=shear,
         energy_slope=energy_slope, bed_slope=slope, manning_n=n,
         ks_loglaw_from_n=float(ks_from_n_loglaw(n, hydraulic_radius)),

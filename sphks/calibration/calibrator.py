@@ -160,20 +160,12 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
     if unknown or not settings.optimise:
         raise ValueError(f"calibration.optimise = {list(settings.optimise)}: a non-empty list "
                          f"of {list(PARAMETERS)}")
-    if settings.objective not in OBJECTIVES:
-        raise ValueError(f"calibration.objective = {settings.objective!r}: one of "
-                         f"{list(OBJECTIVES)}")
-    if settings.adjoint_closure not in CLOSURES:
-        raise ValueError(f"calibration.adjoint_closure = {settings.adjoint_closure!r}: one of "
-                         f"{list(CLOSURES)}")
-    if settings.batch_differences not in BATCHING:
-        raise ValueError(f"calibration.batch_differences = {settings.batch_differences!r}: one "
-                         f"of {list(BATCHING)}")
-    if settings.depth not in DEPTHS:
-        raise ValueError(f"calibration.depth = {settings.depth!r}: one of {list(DEPTHS)}")
-    if settings.gradient not in GRADIENTS:
-        raise ValueError(f"calibration.gradient = {settings.gradient!r}: one of "
-                         f"{list(GRADIENTS)}")
+    for name, allowed in (("objective", OBJECTIVES), ("adjoint_closure", CLOSURES),
+                          ("batch_differences", BATCHING), ("depth", DEPTHS),
+                          ("gradient", GRADIENTS)):
+        value = getattr(settings, name)
+        if value not in allowed:
+            raise ValueError(f"calibration.{name} = {value!r}: one of {list(allowed)}")
 
 
 def _layout(values: dict, dtype) -> RoughnessLayout:
@@ -435,11 +427,12 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         else:
             spin_up = settings.settle_spin_up if purpose == "settle" else settings.spin_up
             new, layout = measure(values, flow.state, start["layout"], flow.nbrs, spin_up)
+        result = measured(new)
         if purpose in ("iterate", "settle", "bisect"):
             current.update(flow=new, layout=layout)
-            if not speeding_up(new, slope):
+            if not result.accelerating:
                 current["calm"] = dict(flow=new, layout=layout)
-        return measured(new)
+        return result
 
     def measured(flow: SteadyFlow) -> Measured:
         friction = settings.objective == "friction_n"
@@ -551,10 +544,12 @@ def _difference_gradient(evaluate, settings, names, values, n, previous, gradien
         note = ""
         # a side whose flow still speeds up has no uniform-flow n yet: one-sided instead
         if m_lo.accelerating != m_hi.accelerating:
+            side = steps[p][0] if m_lo.accelerating else steps[p][1]
+            note = f" (n({side:.4g}) speeds up: one-sided)"
             if m_lo.accelerating:
-                lo_value, n_lo, note = values[p], n, f" (n({steps[p][0]:.4g}) speeds up: one-sided)"
+                lo_value, n_lo = values[p], n
             else:
-                hi_value, n_hi, note = values[p], n, f" (n({steps[p][1]:.4g}) speeds up: one-sided)"
+                hi_value, n_hi = values[p], n
         g[p] = (n_hi - n_lo) / (hi_value - lo_value)
         log(f"  finite difference in {p}: n({steps[p][0]:.4g}) = {m_lo.manning_n:.5g}, "
             f"n({steps[p][1]:.4g}) = {m_hi.manning_n:.5g} -> dn/d{p[0]} = {g[p]:.4g} per m"

@@ -25,14 +25,16 @@ class Settings:
     of each iterate, s (extended up to 3 times while the flow drifts).
     confirm_spin_up: spin-up of the independent confirmation run from scratch, s.
     settle_spin_up: spin-up of an iterate that reached the bounds while its flow still
-    drifted, measured again before the target is judged unreachable, s (0: never).
+    drifted, or that is still speeding up below the target, measured again before the
+    target is judged unreachable or the layout runaway, s (0: never).
     gradient: "finite_difference" or "adjoint". fd_step: central-difference step as a
     fraction of each bound range. batch_differences: measure the sides of the central
     differences as one vmapped batch (``SteadyRunner.measure_batch``) instead of one by
     one: "always", "never" or "auto" (batched on an accelerator; on a CPU a batch does the
     same arithmetic as the members one by one, and rebuilds every member's list whenever
-    one needs it, so it is no faster: benchmarks/RESULTS.md). window_steps, checkpoint_steps, gradient_windows: the adjoint's reverse-mode
-    windows (steps, steps per checkpoint, windows averaged).
+    one needs it, so it is no faster: benchmarks/RESULTS.md). window_steps,
+    checkpoint_steps, gradient_windows: the adjoint's reverse-mode windows (steps, steps per
+    checkpoint, windows averaged).
     max_step: largest move per iteration as a fraction of each bound range.
     steady_tolerance: drift tolerance of the steady-state test. steps_per_chunk: steps
     between host samples. objective: the n the iterates steer by: "friction_n" (Manning

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..analysis.channel_run import free_surface_level, steady_state
+from ..analysis.channel_run import free_surface_level, steady_state, volume_depth
 from ..analysis.hydraulics import channel_section, manning_n
 from ..case import Params, State
 from ..driver import Guards, advance_fn, run
@@ -229,7 +229,7 @@ class SteadyRunner:
         length = float(params.box[0])
         positions = np.asarray(positions) - np.eye(positions.shape[-1])[-1] * self.cell.bed_level
         surface = free_surface_level(positions, self.spacing, length)
-        volume = mass / (float(params.rest_density) * length * (self.breadth or 1.0))
+        volume = volume_depth(mass, length, self.breadth, float(params.rest_density))
         depth = volume if self.depth == "volume" else surface
         radius, wetted = channel_section(depth, self.breadth)
 
@@ -250,7 +250,8 @@ class SteadyRunner:
         block_nf = manning_n(radius, np.maximum(self.slope * block_drag / driving, 0.0), block_v)
         return SteadyFlow(
             manning_n=float(manning_n(radius, self.slope, v)), bulk_velocity=v, depth=depth,
-            dilation=surface / volume, hydraulic_radius=radius, bed_shear=shear, energy_slope=energy_slope,
+            dilation=surface / volume, hydraulic_radius=radius, bed_shear=shear,
+            energy_slope=energy_slope,
             friction_n=float(manning_n(radius, max(energy_slope, 0.0), v)),
             manning_error=_standard_error(block_n), friction_error=_standard_error(block_nf),
             velocity_drift=drift.velocity_drift, energy_drift=drift.energy_drift,
