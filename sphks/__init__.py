@@ -20,13 +20,15 @@ from .geometry import (PhysicsOptions, RoughnessLayout, RowList, assemble_case, 
 from .step import make_simulation
 
 
-def analyze(run_file: str, *, window: float | None = None, band=None, tolerance: float = 0.02):
+def analyze(run_file: str, *, window: float | None = None, band=None, tolerance: float = 0.02,
+            depth: str = "surface"):
     """The channel table of a run file (see ``sphks analyze``): a dict of H, R, V, q, Fr, u*,
     tau_b, S_f, n, ks (fit, eq. 7, eq. 8), d, fit qualities, profile shape, steadiness,
-    plus the ``profile`` and the fits themselves."""
+    plus the ``profile`` and the fits themselves. ``depth``: "surface" or "volume", the
+    depth of R, n, u*, Fr and the ks-n relations."""
     from .cli import _analysis_of
 
-    return _analysis_of(run_file, window, band, tolerance)[2]
+    return _analysis_of(run_file, window, band, tolerance, depth)[2]
 
 __version__ = "0.1.0"
 

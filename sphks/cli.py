@@ -11,6 +11,7 @@ import os
 import sys
 
 from . import _compilation_cache
+from .analysis.channel_run import DEPTHS
 from .config import ConfigError
 
 EXIT_CONFIG = 2
@@ -53,6 +54,10 @@ def _parser() -> argparse.ArgumentParser:
     ana.add_argument("--tolerance", type=float, default=0.02,
                      help="steady when V and kinetic energy drift less than this over the window "
                      "(relative, default 0.02)")
+    ana.add_argument("--depth", choices=DEPTHS, default="surface",
+                     help="the depth of R, n, u*, Fr and the ks-n relations: the free surface's "
+                     "level (surface, as the study measured it; default) or the depth the "
+                     "fluid's mass fills at rest density (volume)")
 
     plo = sub.add_parser("plot", help="draw the profile with its log law and a particle snapshot",
                          description="Draw RUN_profile.png (velocity profile, fitted log law at the "
@@ -137,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_CONFIG
 
 
-def _analysis_of(path: str, window=None, band=None, tolerance=0.02):
+def _analysis_of(path: str, window=None, band=None, tolerance=0.02, depth="surface"):
     import json
     import os
 
@@ -165,14 +170,14 @@ def _analysis_of(path: str, window=None, band=None, tolerance=0.02):
             data["time"], data["position"] - offset, data["velocity"], mass, data["wall_force"],
             slope=info["slope"], length=info["length"], spacing=info["spacing"],
             breadth=info.get("breadth") or None, window=window, band=band, tolerance=tolerance,
-            wall_impulse=data.get("wall_impulse"))
+            wall_impulse=data.get("wall_impulse"), depth=depth)
     except ValueError as err:
         raise ConfigError("--window", window, str(err)) from None
     return data, info, result
 
 
-TABLE_KEYS = ("depth", "volume_depth", "dilation", "hydraulic_radius", "bulk_velocity",
-              "unit_discharge", "froude", "regime", "friction_velocity", "bed_shear_stress",
+TABLE_KEYS = ("depth", "volume_depth", "dilation", "reference_depth", "hydraulic_radius",
+              "bulk_velocity", "unit_discharge", "froude", "regime", "friction_velocity", "bed_shear_stress",
               "energy_slope", "bed_slope", "manning_n", "manning_n_volume",
               "ks_fit", "zero_plane_displacement", "ks_loglaw_from_n", "ks_strickler_from_n",
               "loglaw_r_squared", "parabola_r_squared", "profile_shape", "steady",
@@ -186,7 +191,7 @@ def _analyze(args) -> int:
 
     import h5py
 
-    _, _, result = _analysis_of(args.run, args.window, args.band, args.tolerance)
+    _, _, result = _analysis_of(args.run, args.window, args.band, args.tolerance, args.depth)
     for key in TABLE_KEYS:
         value = result[key]
         print(f"{key:>24s}  {value:.6g}" if isinstance(value, float) else f"{key:>24s}  {value}")
@@ -404,7 +409,8 @@ def _sweep(args) -> int:
             return EXIT_UNSTABLE
         # the series so far and every member's last good state, resumable with --resume
         kept = write_sweep(os.path.splitext(output)[0] + ".unstable.h5", cell, partial,
-                           [m._asdict() for m in members], config_text=text)[0]
+                           [m._asdict() for m in members], config_text=text,
+                           overrides=args.overrides)[0]
         print(f"sphks: sweep stopped: {err}; the last good states are kept in {kept}",
               file=sys.stderr)
         return EXIT_UNSTABLE
@@ -414,7 +420,7 @@ def _sweep(args) -> int:
         raise ConfigError("sweep.window", sw["window"], f"{err} (snapshots every "
                           f"{cfg['run']['snapshot_every']} chunk(s) of "
                           f"{cfg['run']['steps_per_chunk']} steps)") from None
-    paths = write_sweep(output, cell, result, rows, config_text=text)
+    paths = write_sweep(output, cell, result, rows, config_text=text, overrides=args.overrides)
     for r in rows:
         print(f"S = {r['slope']:<6g} e = {r['elevation'] * 1e3:6.2f} mm  s = "
               f"{r['spacing'] * 1e3:6.2f} mm  D = {r['wall_strength']:<5g} r0 = "

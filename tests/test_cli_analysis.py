@@ -35,6 +35,19 @@ def test_analyze_writes_table_csv_and_hdf5_group(channel_run, capsys):
     assert not Path(str(channel_run) + ".partial").exists()
 
 
+def test_analyze_with_the_volume_depth(channel_run, capsys):
+    assert main(["analyze", str(channel_run), "--depth", "volume"]) == 0
+    with h5py.File(channel_run, "r") as f:
+        table = dict(f["analysis"].attrs)
+    assert table["reference_depth"] == "volume"
+    assert table["hydraulic_radius"] == pytest.approx(table["volume_depth"], rel=1e-9)
+    assert table["manning_n"] == pytest.approx(table["manning_n_volume"], rel=1e-9)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as stop:
+        main(["analyze", str(channel_run), "--depth", "bed"])
+    assert stop.value.code == 2 and "--depth" in capsys.readouterr().err
+
+
 def test_plot_writes_png_and_pdf(channel_run):
     assert main(["plot", str(channel_run), "--pdf"]) == 0
     stem = str(channel_run).rsplit(".", 1)[0]

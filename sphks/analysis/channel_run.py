@@ -15,6 +15,10 @@ from .hydraulics import (GRAVITY, channel_section, flow_regime, froude_number, k
 from .loglaw import compare_profiles, fit_log_law, fit_parabola
 
 
+# the depths a table's hydraulic quantities can use (and the calibrator's, Settings.depth)
+DEPTHS = ("volume", "surface")
+
+
 class Profile(NamedTuple):
     """Time-averaged streamwise velocity in z bins of the control volume."""
 
@@ -97,7 +101,8 @@ def free_surface_level(position, spacing, length):
 
 def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length, spacing,
                     breadth=None, rest_density=1000.0, window=None, band=None,
-                    friction_velocity=None, tolerance=0.02, wall_impulse=None) -> dict:
+                    friction_velocity=None, tolerance=0.02, wall_impulse=None,
+                    depth="surface") -> dict:
     """The study's quantities from snapshots of a channel run (see module docstring).
 
     time (T,), position/velocity (T, N, d) physical frame, mass (N,), wall_force (T, d).
@@ -106,7 +111,14 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     instantaneous snapshot forces.
     ``window`` (s): average over the last ``window`` seconds (default: the last half).
     ``band`` = (z_min, z_max) of the log-law fit (default: the whole profile below 0.9 H).
+    ``depth``: the depth the hydraulic quantities use (R, S_f, n, u*, Fr and the ks-n
+    relations): "surface", the free surface's level as the study measured it, or
+    "volume", the depth the fluid's mass fills at rest density (DEPTHS). The table's
+    ``depth`` is the surface level and ``volume_depth`` the other in both cases; the
+    velocity profile and the fit band stay in the particles' own z.
     """
+    if depth not in DEPTHS:
+        raise ValueError(f"depth must be one of {', '.join(DEPTHS)}, not {depth!r}")
     time = np.asarray(time, float)
     window = 0.5 * (time[-1] - time[0]) if window is None else window
     late = time >= time[-1] - window - 1e-12
@@ -115,8 +127,15 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
                          "at least 2 are needed")
     t, x, u, f = time[late], position[late], velocity[late], wall_force[late]
     dim = x.shape[-1]
-    depth = free_surface_level(x, spacing, length)
-    hydraulic_radius, wetted = channel_section(depth, None if dim == 2 else breadth)
+    section_breadth = None if dim == 2 else breadth
+    surface = free_surface_level(x, spacing, length)
+    # the depth the fluid's mass fills at rest density: a free surface standing higher
+    # (particles spreading apart at high Froude numbers while their continuity density
+    # stays near rho0) shows as dilation > 1; manning_n_volume is n with that depth's R
+    # (V times the volume depth is the unit discharge exactly: sum(m u) / (rho0 L B))
+    h_vol = volume_depth(mass, length, section_breadth, rest_density)
+    reference = surface if depth == "surface" else h_vol
+    hydraulic_radius, wetted = channel_section(reference, section_breadth)
     bulk = (u[..., 0] * mass).sum(axis=1) / mass.sum()
     energy = 0.5 * (mass * (u**2).sum(axis=-1)).sum(axis=1)
     steady = steady_state(t, bulk, energy, tolerance)
@@ -132,19 +151,14 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     n = float(manning_n(hydraulic_radius, slope, v))
     u_star = friction_velocity or float(np.sqrt(GRAVITY * hydraulic_radius * slope))
     mask = control_volume_mask(x, length, breadth)
-    profile = velocity_profile(x, u, mask, spacing, depth)
-    band = band or (0.0, 0.9 * depth)
+    profile = velocity_profile(x, u, mask, spacing, surface)
+    band = band or (0.0, 0.9 * surface)
     loglaw = fit_log_law(profile.z, profile.velocity, friction_velocity=u_star, band=band)
     parabola = fit_parabola(profile.z, profile.velocity, band=band)
-    froude = float(froude_number(v, depth))
-    # the depth the fluid's mass fills at rest density: a free surface standing higher
-    # (particles spreading apart at high Froude numbers while their continuity density
-    # stays near rho0) shows as dilation > 1; manning_n_volume is n with that depth's R
-    # (V times the volume depth is the unit discharge exactly: sum(m u) / (rho0 L B))
-    h_vol = volume_depth(mass, length, None if dim == 2 else breadth, rest_density)
-    volume_radius, _ = channel_section(h_vol, None if dim == 2 else breadth)
+    froude = float(froude_number(v, reference))
+    volume_radius, _ = channel_section(h_vol, section_breadth)
     return dict(
-        depth=depth, volume_depth=h_vol, dilation=depth / h_vol,
+        depth=surface, volume_depth=h_vol, dilation=surface / h_vol, reference_depth=depth,
         manning_n_volume=float(manning_n(volume_radius, slope, v)),
         hydraulic_radius=hydraulic_radius, bulk_velocity=v,
         unit_discharge=v * h_vol, discharge=v * h_vol * width, froude=froude,

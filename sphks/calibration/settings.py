@@ -5,12 +5,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..analysis.channel_run import DEPTHS  # noqa: F401  (Settings.depth)
+
 PARAMETERS = ("elevation", "spacing")
 GRADIENTS = ("finite_difference", "adjoint")  # Settings.gradient
 OBJECTIVES = ("friction_n", "manning_n")     # Settings.objective
 CLOSURES = ("manning", "measured")            # Settings.adjoint_closure
 BATCHING = ("auto", "always", "never")        # Settings.batch_differences
-DEPTHS = ("volume", "surface")                # Settings.depth
 
 
 @dataclass(frozen=True)

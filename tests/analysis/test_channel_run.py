@@ -74,3 +74,26 @@ def test_bed_shear_comes_from_the_impulse_when_given():
                         spacing=DX, window=1.0, wall_impulse=impulse + 5.0)
     top = position[0, :, 1].max() + 0.5 * DX
     assert r["energy_slope"] == pytest.approx(S * mass.sum() / (RHO * top * LENGTH), rel=1e-9)
+
+
+def test_volume_depth_mode_uses_the_depth_the_mass_fills():
+    time, position, velocity, mass, wall_force, _ = synthetic_run()
+    surface = analyze_channel(time, position, velocity, mass, wall_force, slope=S,
+                              length=LENGTH, spacing=DX, window=1.0)
+    volume = analyze_channel(time, position, velocity, mass, wall_force, slope=S,
+                             length=LENGTH, spacing=DX, window=1.0, depth="volume")
+    h_vol = mass.sum() / (RHO * LENGTH)
+    v = surface["bulk_velocity"]
+    assert volume["reference_depth"] == "volume" and surface["reference_depth"] == "surface"
+    # the surface and volume depths are reported the same way in both modes
+    assert volume["depth"] == surface["depth"] and volume["volume_depth"] == pytest.approx(h_vol)
+    assert volume["hydraulic_radius"] == pytest.approx(h_vol, rel=1e-9)
+    assert volume["manning_n"] == pytest.approx(float(manning_n(h_vol, S, v)), rel=1e-9)
+    assert volume["manning_n"] == pytest.approx(surface["manning_n_volume"], rel=1e-12)
+    assert volume["friction_velocity"] == pytest.approx(np.sqrt(G * h_vol * S), rel=1e-9)
+    assert volume["froude"] == pytest.approx(v / np.sqrt(G * h_vol), rel=1e-9)
+    # the bed balances the whole weight: with R = H_vol the energy slope is S exactly
+    assert volume["energy_slope"] == pytest.approx(S, rel=1e-9)
+    with pytest.raises(ValueError, match="depth must be one of"):
+        analyze_channel(time, position, velocity, mass, wall_force, slope=S, length=LENGTH,
+                        spacing=DX, depth="bed")
