@@ -12,17 +12,11 @@ moment it stopped being valid (e.g. particles crossing the bed).
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import tempfile
 
-import h5py
 import numpy as np
 
 import sphks  # noqa: F401  (first: XLA flags)
-from sphks.calibration import layout_cell
-from sphks.config import build_case, load
-from sphks.sweep import Member, SweepResult, sweep_table
+from sphks.sweep import read_sweep, sweep_table
 
 
 def main() -> None:
@@ -32,32 +26,20 @@ def main() -> None:
                         help="window end, s (repeatable)")
     parser.add_argument("--window", type=float, default=30.0, help="window length, s")
     args = parser.parse_args()
-    with h5py.File(args.sweep) as f:
-        config = f.attrs["config"]
-        members = [Member(**m) for m in json.loads(f.attrs["members"])]
-        series_t, bulk = f["series/time"][()], f["series/bulk_velocity"][()]
-        impulse = f["series/wall_impulse"][()]
-        t, x, v = f["snapshots/time"][()], f["snapshots/position"][()], f["snapshots/velocity"][()]
-        mass = f["mass"][()]
-    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as tmp:
-        tmp.write(config)
-    try:
-        cell = layout_cell(build_case(load(tmp.name)[0], variable_box=True))
-    finally:
-        os.remove(tmp.name)
+    cell, whole = read_sweep(args.sweep)
     lowest = float(np.asarray(cell.case.params.boundary.position)[:, -1].min())
-    under = (x[..., -1] < lowest - 0.005).any(axis=2)          # (T_s, B)
-    for k, m in enumerate(members):
-        first = f"{t[np.argmax(under[:, k])]:.1f} s" if under[:, k].any() else "never"
+    under = (whole.positions[..., -1] < lowest - 0.005).any(axis=2)          # (T_s, B)
+    for k, m in enumerate(whole.members):
+        first = (f"{whole.snapshot_time[np.argmax(under[:, k])]:.1f} s" if under[:, k].any()
+                 else "never")
         print(f"member {k} (S = {m.slope:g}, e = {m.elevation:g} m, s = {m.spacing:g} m): "
               f"first particle below the bed at t = {first}")
     print("| member | S | e (m) | s (m) | window (s) | H (m) | H / H_vol | V (m/s) | n | "
           "n (H_vol) | S_f | V drift | R² log / parabola |\n" + "|---" * 13 + "|")
     for end in args.end:
-        keep, keep_series = t <= end + 1e-9, series_t <= end + 1e-9
-        result = SweepResult(members, series_t[keep_series], bulk[keep_series],
-                             impulse[keep_series], t[keep], x[keep], v[keep], mass, None, 0)
-        for k, (m, r) in enumerate(zip(members, sweep_table(cell, result, window=args.window))):
+        _, result = read_sweep(args.sweep, end=end)
+        for k, (m, r) in enumerate(zip(result.members,
+                                       sweep_table(cell, result, window=args.window))):
             print(f"| {k} | {m.slope:g} | {m.elevation:g} | {m.spacing:g} | {end - args.window:g}"
                   f"-{end:g} | {r['depth']:.3f} | {r['dilation']:.3f} | {r['bulk_velocity']:.3f} | "
                   f"{r['manning_n']:.4f} | {r['manning_n_volume']:.4f} | {r['energy_slope']:.4f} | "

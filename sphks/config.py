@@ -419,13 +419,19 @@ def load(path: str, overrides: list[str] = ()) -> tuple[dict, str]:
             text = f.read().decode()
     except OSError as err:
         raise ConfigError("<config file>", path, f"cannot be read ({err.strerror})") from None
+    return loads(text, overrides, source=path), text
+
+
+def loads(text: str, overrides: list[str] = (), source: str = "<config text>") -> dict:
+    """The validated config of a TOML text plus ``section.key=value`` overrides (``source``
+    names the text in errors)."""
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError("<config file>", path, f"is not valid TOML ({err})") from None
+        raise ConfigError("<config file>", source, f"is not valid TOML ({err})") from None
     for item in overrides:
         apply_override(raw, item)
-    return validate(raw), text
+    return validate(raw)
 
 
 def apply_override(raw: dict, item: str) -> None:

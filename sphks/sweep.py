@@ -356,9 +356,10 @@ class BatchRunner:
 
 
 def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None = None,
-                tolerance: float = 0.02) -> list[dict]:
+                tolerance: float = 0.02, depth: str = "surface") -> list[dict]:
     """The channel table (``analysis.analyze_channel``) of every member, over the last
-    ``window`` s of the snapshots (default: the last half)."""
+    ``window`` s of the snapshots (default: the last half); ``depth``: the depth its
+    hydraulic quantities use ("surface" or "volume")."""
     from .analysis.channel_run import analyze_channel
 
     info = dict(cell.case.info)
@@ -375,7 +376,7 @@ def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None =
             result.snapshot_time, result.positions[:, k] - offset, result.velocities[:, k],
             result.masses[k], np.zeros((len(index), offset.shape[0])), slope=member.slope,
             length=length, spacing=spacing, breadth=breadth, window=window,
-            tolerance=tolerance, wall_impulse=result.wall_impulse[index, k])
+            tolerance=tolerance, wall_impulse=result.wall_impulse[index, k], depth=depth)
         row = dict(member._asdict())
         row.update({key: value for key, value in table.items()
                     if key not in ("profile", "loglaw", "parabola")})
@@ -384,10 +385,11 @@ def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None =
 
 
 def write_sweep(path: str, cell: LayoutCell, result: SweepResult, rows: list[dict],
-                config_text: str = "") -> list[str]:
+                config_text: str = "", overrides: tuple[str, ...] = ()) -> list[str]:
     """STEM.h5 (member axis first after time) and STEM.csv, written atomically.
 
-    STEM.h5: attrs config, members (JSON); /members/<key> (B,); /series/time (T,),
+    STEM.h5: attrs config (the TOML text), overrides (its --set strings), info (the cell
+    case's info, JSON), members (JSON); /members/<key> (B,); /series/time (T,),
     /series/bulk_velocity (T, B), /series/wall_impulse (T, B, d); /snapshots/time (T_s,),
     /snapshots/position and /velocity (T_s, B, N, d); /mass (B, N); /analysis/<column> (B,);
     /final/<State field> (B, ...): every member's full final state, which ``resume_states``
@@ -412,6 +414,7 @@ def write_sweep(path: str, cell: LayoutCell, result: SweepResult, rows: list[dic
                 with h5py.File(partial, "w") as f:
                     f.attrs["format"] = "sphks-sweep"
                     f.attrs["config"] = config_text
+                    f.attrs["overrides"] = json.dumps(list(overrides))
                     f.attrs["info"] = json.dumps(dict(cell.case.info), default=list)
                     f.attrs["members"] = json.dumps([m._asdict() for m in result.members])
                     for key in Member._fields:
@@ -438,6 +441,33 @@ def write_sweep(path: str, cell: LayoutCell, result: SweepResult, rows: list[dic
             if os.path.exists(partial):
                 os.remove(partial)
     return [h5_path, csv_path]
+
+
+def read_sweep(path: str, end: float | None = None) -> tuple[LayoutCell, SweepResult]:
+    """A sweep file's cell (rebuilt from its config and overrides) and its series and
+    snapshots up to ``end`` s (default: all); ``final`` is None (``resume_states`` reads
+    the final states)."""
+    import json
+
+    import h5py
+
+    from .calibration import layout_cell
+    from .config import build_case, loads
+
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("format") != "sphks-sweep":
+            raise ValueError(f"{path} is not an sphks sweep file")
+        cfg = loads(f.attrs["config"], json.loads(f.attrs.get("overrides", "[]")), source=path)
+        members = [Member(**m) for m in json.loads(f.attrs["members"])]
+        series_time, snapshot_time = f["series/time"][()], f["snapshots/time"][()]
+        end = float(series_time[-1]) if end is None else end
+        keep, keep_snapshots = series_time <= end + 1e-9, snapshot_time <= end + 1e-9
+        result = SweepResult(
+            members, series_time[keep], f["series/bulk_velocity"][()][keep],
+            f["series/wall_impulse"][()][keep], snapshot_time[keep_snapshots],
+            f["snapshots/position"][()][keep_snapshots],
+            f["snapshots/velocity"][()][keep_snapshots], f["mass"][()], None, 0)
+    return layout_cell(build_case(cfg, variable_box=True)), result
 
 
 class ResumeError(ValueError):

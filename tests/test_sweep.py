@@ -134,6 +134,47 @@ def test_sweep_command_writes_a_member_table_and_the_figures(quick_sweep):
     assert Path(str(tmp_path / "sw_fig10.png")).stat().st_size > 1000
 
 
+def test_a_sweep_file_reads_back_with_its_overrides_and_window(quick_sweep):
+    import h5py
+
+    from sphks.sweep import read_sweep, sweep_table
+
+    _, out = quick_sweep
+    cell, result = read_sweep(str(out))
+    with h5py.File(out) as f:
+        np.testing.assert_array_equal(result.positions, f["snapshots/position"][()])
+        np.testing.assert_array_equal(result.wall_impulse, f["series/wall_impulse"][()])
+        stored = {k: f["analysis"][k][()] for k in ("manning_n", "bulk_velocity", "depth")}
+    assert [m.initial_velocity for m in result.members] == [0.3, 0.9]
+    # the cell is rebuilt with the command's --set overrides: the same table comes back
+    for key, values in stored.items():
+        np.testing.assert_allclose([r[key] for r in sweep_table(cell, result, window=0.05)],
+                                   values, rtol=1e-12)
+    with h5py.File(out) as f:
+        assert json.loads(f.attrs["overrides"])[-2:] == QUICK_SWEEP[-3::2]
+    early_end = float(result.time[len(result.time) // 2])
+    _, early = read_sweep(str(out), end=early_end)
+    assert early.time[-1] == early_end and early.snapshot_time[-1] <= early_end
+    assert early.positions.shape[0] == len(early.snapshot_time) < len(result.snapshot_time)
+
+
+def test_read_sweep_rebuilds_the_cell_with_the_stored_overrides(quick_sweep, tmp_path):
+    import shutil
+
+    import h5py
+
+    from sphks.sweep import read_sweep
+
+    _, out = quick_sweep
+    copy = tmp_path / "copy.h5"
+    shutil.copyfile(out, copy)
+    with h5py.File(copy, "a") as f:
+        f.attrs["overrides"] = json.dumps(["physics.rest_density=1010.0"])
+    cell, _ = read_sweep(str(copy))
+    assert float(cell.case.params.rest_density) == pytest.approx(1010.0)
+    assert float(read_sweep(str(out))[0].case.params.rest_density) != pytest.approx(1010.0)
+
+
 def test_sweep_spacing_outside_the_stretch_range_is_a_config_error(tmp_path, capsys):
     from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
 
