@@ -43,11 +43,11 @@ STUDY = os.path.join(HERE, "..", "configs", "study")
 RESULTS = os.path.join(HERE, "results", "reference_study")
 LAYOUTS = ("smooth", "R1", "R2", "R3", "R4")
 SLOPES = {"S0005": 0.005, "S001": 0.01, "S002": 0.02}
-COLUMNS = ("case", "layout", "slope", "depth", "dilation", "bulk_velocity", "unit_discharge",
-           "froude", "friction_velocity", "zero_plane_displacement", "ks_fit", "ks_loglaw_from_n",
-           "ks_strickler_from_n", "manning_n", "manning_n_volume", "energy_slope",
-           "loglaw_r_squared", "parabola_r_squared", "profile_shape", "steady", "velocity_drift",
-           "end_time")
+COLUMNS = ("case", "layout", "slope", "depth", "hydraulic_radius", "dilation", "bulk_velocity",
+           "unit_discharge", "froude", "friction_velocity", "zero_plane_displacement", "ks_fit",
+           "ks_loglaw_from_n", "ks_strickler_from_n", "manning_n", "manning_n_volume",
+           "energy_slope", "loglaw_r_squared", "parabola_r_squared", "profile_shape", "steady",
+           "velocity_drift", "end_time")
 
 
 def run_case(name: str, end_time: float, overrides=(), tag: str = "") -> str:

@@ -71,16 +71,23 @@ def _groups(rows):
     return groups
 
 
+def _depth_note(rows) -> str:
+    """' (volume depth)' when the rows' n use the depth the mass fills, else ''."""
+    return " (volume depth)" if rows and rows[0].get("reference_depth") == "volume" else ""
+
+
 def plot_ks_against_n(rows, path: str, pdf: bool = False) -> list[str]:
     """The study's figure 9: fitted ks against n for every run, with eq. 7 (the log law at the
-    runs' mean depth) and eq. 8 (Manning-Strickler). ``rows``: dicts with layout, slope,
-    manning_n, ks_fit, depth."""
+    runs' mean hydraulic radius) and eq. 8 (Manning-Strickler). ``rows``: dicts with
+    layout, slope, manning_n, ks_fit, hydraulic_radius (and reference_depth, if the table
+    used the volume depth)."""
     from .analysis.hydraulics import ks_from_n_loglaw, ks_from_n_strickler
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    depth = float(np.mean([r["depth"] for r in rows]))
+    radius = float(np.mean([r["hydraulic_radius"] for r in rows]))
     n_line = np.linspace(0.005, max(0.06, 1.1 * max(r["manning_n"] for r in rows)), 200)
-    ax.plot(n_line, ks_from_n_loglaw(n_line, depth), "k-", label=f"log law, eq. 7 (H = {depth:.3f} m)")
+    ax.plot(n_line, ks_from_n_loglaw(n_line, radius), "k-",
+            label=f"log law, eq. 7 (R = {radius:.3f} m)")
     ax.plot(n_line, ks_from_n_strickler(n_line), "k--", label="Manning–Strickler, eq. 8")
     markers = "os^vD<>p"
     slopes = sorted({r["slope"] for r in rows})
@@ -88,11 +95,12 @@ def plot_ks_against_n(rows, path: str, pdf: bool = False) -> list[str]:
         for r in group:
             if r["ks_fit"] is not None and np.isfinite(r["ks_fit"]):
                 ax.plot(r["manning_n"], r["ks_fit"], markers[slopes.index(r["slope"]) % 8],
-                        color=colour, ms=7, label=f"{layout}, S = {r['slope']:g}")
+                        color=colour, ms=7, label=f"{layout}, S = {r['slope']:g}",
+                        mfc=colour if r.get("steady", True) else "none")
     ax.set_yscale("log")
-    ax.set_xlabel("Manning n (s/m$^{1/3}$)")
+    ax.set_xlabel(f"Manning n{_depth_note(rows)} (s/m$^{{1/3}}$)")
     ax.set_ylabel("equivalent sand roughness ks, log-law fit (m)")
-    ax.set_title("ks against n (the study's figure 9)")
+    ax.set_title("ks against n (the study's figure 9; hollow: not steady)")
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
     return _save(fig, path, pdf)
@@ -104,14 +112,18 @@ def plot_against_discharge(rows, path: str, pdf: bool = False) -> list[str]:
     for (layout, group), colour in zip(_groups(rows).items(), plt.cm.tab10.colors):
         group = sorted(group, key=lambda r: r["unit_discharge"])
         q = [r["unit_discharge"] for r in group]
-        ax1.plot(q, [r["ks_fit"] for r in group], "o-", color=colour, label=layout)
-        ax2.plot(q, [r["manning_n"] for r in group], "o-", color=colour, label=layout)
+        ax1.plot(q, [r["ks_fit"] for r in group], "-", color=colour, label=layout)
+        ax2.plot(q, [r["manning_n"] for r in group], "-", color=colour, label=layout)
+        for r in group:
+            face = colour if r.get("steady", True) else "none"
+            ax1.plot(r["unit_discharge"], r["ks_fit"], "o", color=colour, mfc=face)
+            ax2.plot(r["unit_discharge"], r["manning_n"], "o", color=colour, mfc=face)
     ax1.set_yscale("log")
     for ax, label, what in ((ax1, "ks, log-law fit (m)", "ks"),
-                            (ax2, "Manning n (s/m$^{1/3}$)", "n")):
+                            (ax2, f"Manning n{_depth_note(rows)} (s/m$^{{1/3}}$)", "n")):
         ax.set_xlabel("unit discharge q (m$^2$/s)")
         ax.set_ylabel(label)
-        ax.set_title(f"{what} against q (figure 10)")
+        ax.set_title(f"{what} against q (figure 10; hollow: not steady)")
         ax.legend(fontsize=8)
     fig.tight_layout()
     return _save(fig, path, pdf)
