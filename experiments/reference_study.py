@@ -50,6 +50,14 @@ COLUMNS = ("case", "layout", "slope", "depth", "hydraulic_radius", "dilation", "
            "velocity_drift", "end_time")
 
 
+def case_name(row) -> str:
+    """The study case of a sweep member's row ((elevation, spacing) -> layout, slope -> key)."""
+    layouts = {(0.0, 0.0): "smooth", **{layout: name for name, layout in PRESETS.items()}}
+    slopes = {slope: key for key, slope in SLOPES.items()}
+    layout = layouts[(round(row["elevation"], 6), round(row["spacing"], 6))]
+    return f"{layout}_{slopes[round(row['slope'], 6)]}"
+
+
 def run_case(name: str, end_time: float, overrides=(), tag: str = "") -> str:
     """Run one study config; returns the run file (kept if it exists: rerun by deleting it)."""
     out = os.path.join(RESULTS, f"{name}{tag}.h5")
@@ -111,8 +119,6 @@ def run_sweep(names, end_time: float, window: float, overrides=(),
             raise RuntimeError(f"sweep failed ({proc.returncode}): {proc.stderr[-800:]}")
     import h5py
 
-    names = {(0.0, 0.0): "smooth", **{layout: name for name, layout in PRESETS.items()}}
-    keys = {slope: key for key, slope in SLOPES.items()}
     with h5py.File(out) as f:
         a = {k: f["analysis"][k][()] for k in f["analysis"]}
         end = float(f["snapshots/time"][-1])
@@ -120,9 +126,8 @@ def run_sweep(names, end_time: float, window: float, overrides=(),
     for k in range(len(a["manning_n"])):
         row = {key: (v[k].decode() if isinstance(v[k], bytes) else v[k].item())
                for key, v in a.items()}
-        layout = names[(round(row["elevation"], 6), round(row["spacing"], 6))]
-        row.update(case=f"{layout}_{keys[round(row['slope'], 6)]}", layout=layout,
-                   end_time=end)
+        row["case"] = case_name(row)
+        row.update(layout=row["case"].split("_")[0], end_time=end)
         rows.append(row)
     order = {f"{lay}_{s}": i for i, (lay, s) in enumerate(
         (lay, s) for lay in LAYOUTS for s in SLOPES)}

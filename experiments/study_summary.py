@@ -19,9 +19,8 @@ import os
 
 import sphks  # noqa: F401  (first: XLA flags)
 
-from reference_study import LAYOUTS, SLOPES
+from reference_study import LAYOUTS, SLOPES, case_name
 from sphks.analysis.hydraulics import manning_n
-from sphks.geometry.roughness import PRESETS
 from sphks.plots import plot_against_discharge, plot_ks_against_n
 from sphks.sweep import read_sweep, sweep_table
 
@@ -45,13 +44,6 @@ COLUMNS = ("case", "layout", "slope", "window_start", "window_end", "volume_dept
            "friction_velocity", "zero_plane_displacement", "ks_fit", "ks_loglaw_from_n",
            "ks_strickler_from_n", "manning_n", "manning_n_surface", "energy_slope",
            "loglaw_r_squared", "parabola_r_squared", "profile_shape", "steady", "velocity_drift")
-
-
-def case_name(row) -> str:
-    layouts = {(0.0, 0.0): "smooth", **{layout: name for name, layout in PRESETS.items()}}
-    slopes = {slope: key for key, slope in SLOPES.items()}
-    layout = layouts[(round(row["elevation"], 6), round(row["spacing"], 6))]
-    return f"{layout}_{slopes[round(row['slope'], 6)]}"
 
 
 def rows_of(sources) -> list[dict]:
