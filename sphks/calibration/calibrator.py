@@ -193,13 +193,19 @@ class Measured(NamedTuple):
 
 
 class Outcome(NamedTuple):
-    """The optimiser's result: history, last layout, whether it converged and why."""
+    """The optimiser's result: history, last layout, whether it converged and why.
+
+    reachable: (low, high) n when the target is out of reach; edge: True when the low end
+    is the edge of uniform flow (``values`` is then the edge's layout), False when both
+    ends were measured at the bounds.
+    """
 
     history: list
     values: dict
     converged: bool
     status: str
     reachable: tuple | None
+    edge: bool = False
 
 
 def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, initial: dict, *,
@@ -265,7 +271,8 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
                   f"{runaway_values['spacing'] * 1e3:.4g} mm it still speeds up after "
                   f"settling (n keeps falling); the layouts between are closer than the "
                   f"bisection's resolution (half a difference step)")
-        return Outcome(history, dict(a_values), False, status, (a_n, max(a_n, other)))
+        return Outcome(history, dict(a_values), False, status, (a_n, max(a_n, other)),
+                       edge=True)
 
     for iteration in range(settings.max_iterations):
         t0 = wallclock.perf_counter()
@@ -471,7 +478,7 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
                        evaluate_many=evaluate_many if _batched(settings) else None)
     last = outcome.history[-1]
     layout, achieved = (last.elevation, last.spacing), last.manning_n
-    if outcome.reachable is not None and outcome.status != "unreachable":
+    if outcome.edge:
         # the edge of uniform flow: report the layout at the edge, not the runaway one
         layout = (outcome.values["elevation"], outcome.values["spacing"])
         achieved = outcome.reachable[0]
@@ -480,8 +487,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     if outcome.reachable is not None:
         result.wall_seconds = wallclock.perf_counter() - started
         low, high = outcome.reachable
-        why = ("measured at the bounds' corners" if outcome.status == "unreachable" else
-               outcome.status.removeprefix("unreachable: "))
+        why = (outcome.status.removeprefix("unreachable: ") if outcome.edge else
+               "measured at the bounds' corners")
         raise TargetUnreachable(
             f"target n = {settings.target_n:g} is not reachable within the bounds: the layouts "
             f"allowed give n from {low:.4g} to {high:.4g} ({why})", result)

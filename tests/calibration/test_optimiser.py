@@ -95,7 +95,7 @@ def test_unreachable_target_reports_the_reachable_range(target, corner_n):
     evaluate = Recorder()
     out = optimise(evaluate, settings(target_n=target, max_iterations=20),
                    {"elevation": 0.006, "spacing": 0.04})
-    assert not out.converged and out.status == "unreachable"
+    assert not out.converged and out.status == "unreachable" and not out.edge
     low = law({"elevation": 0.0, "spacing": 0.06})
     high = law({"elevation": 0.012, "spacing": 0.03})
     assert out.reachable == pytest.approx((low, high), rel=1e-9)
@@ -190,7 +190,7 @@ def test_a_target_below_the_edge_of_uniform_flow_is_unreachable_with_the_edge_re
     s = settings(target_n=0.024, max_iterations=20, optimise=("elevation",))
     out = optimise(evaluate, s, {"elevation": 0.008, "spacing": 0.04})
     assert out.status.startswith("unreachable: no uniform flow found below"), out.status
-    assert not out.converged
+    assert not out.converged and out.edge
     # the reported layout holds a uniform flow, within half a difference step of the edge
     e = out.values["elevation"]
     assert E_EDGE <= e < E_EDGE + 0.5 * s.fd_step * 0.012
