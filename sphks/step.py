@@ -305,9 +305,12 @@ def make_simulation(case: Case) -> Simulation:
                                  for a in range(dim)])
             pair_acc = pair_acc + jnp.where(sph, m_j * sps_acc, 0.0)
         if model.wall == "lennard_jones":
+            # fluid-fluid pairs enter at r = far (no force, zero gradient): two fluid
+            # particles can pass within microns of each other (the kernel has no hard core),
+            # where the wall law overflows float32 and its masked gradient would be NaN
             pair_acc = pair_acc + jnp.where(from_wall, walls.lennard_jones(
-                r_ij, dist, params.wall_strength, params.wall_range, params.wall_p1,
-                params.wall_p2), 0.0)
+                r_ij, jnp.where(from_wall, dist, far), params.wall_strength, params.wall_range,
+                params.wall_p1, params.wall_p2), 0.0)
         elif model.wall == "monaghan_kos":
             pair_acc = pair_acc + jnp.where(from_wall, walls.monaghan_kos(
                 r_ij, dynamics[column:column + dim], v_i[:, :, None], c0, h, params.wall_range,

@@ -64,3 +64,39 @@ def test_gradient_wrt_boundary_positions(setup):
         assert abs(float(analytic)) > 1e-4
         assert float(analytic) == pytest.approx(float(fd), rel=1e-6)
     assert float(jnp.abs(grads.boundary.position).max()) > 1e-3
+
+
+def coincident_pair_tank(dtype):
+    """The walls' vertical force on the fluid (N/m) as a function of Params, for a small LJ
+    tank whose fluid particle 1 sits 1e-9 m from particle 0 (0 in float32)."""
+    case = sphks.hydrostatic_tank(width=0.06, fluid_depth=0.05, spacing=0.01,
+                                  model=sphks.Model(wall="lennard_jones", viscosity="artificial"),
+                                  options=sphks.PhysicsOptions(alpha=0.05), dtype=dtype)
+    offset = jnp.asarray([1e-9, 0.0], dtype)
+    state = case.state.set(position=case.state.position.at[1].set(case.state.position[0] + offset))
+    params = case.params.set(wall_range=jnp.asarray(0.013, dtype))
+    sim = make_simulation(case)
+    nbrs = sim.allocate(state, params)
+
+    def bed_push(params):
+        d = sim.derivatives(state.position, state.velocity, state.density, state.mass, nbrs,
+                            params)
+        return jnp.sum(state.mass * d.wall_acceleration[:, -1])
+
+    return bed_push, params
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_coincident_fluid_particles_leave_the_wall_gradient_finite(dtype):
+    # Two fluid particles on top of each other (the kernel has no hard core, so they can
+    # get there): the wall law evaluated on that fluid-fluid pair overflows, and the
+    # masked inf used to turn its zero cotangent into NaN. The gradient w.r.t. D must be
+    # finite and equal the float64 central difference.
+    bed_push, params = coincident_pair_tank(dtype)
+    grad = float(jax.grad(bed_push)(params).wall_strength)
+    f64, p64 = coincident_pair_tank(jnp.float64)
+    eps = 1e-3
+    fd = (float(f64(p64.set(wall_strength=p64.wall_strength + eps)))
+          - float(f64(p64.set(wall_strength=p64.wall_strength - eps)))) / (2 * eps)
+    assert abs(fd) > 1e-3       # the wall pushes
+    assert grad == pytest.approx(fd, rel=1e-5 if dtype == jnp.float32 else 1e-9)

@@ -17,10 +17,15 @@ def lennard_jones(r_ij, dist, strength, wall_range, p1, p2):
     """Monaghan (1994), the reference study's eq. 1, per unit mass (m/s^2).
 
     f = D [(r0/r)^p1 - (r0/r)^p2] r_ij / r^2 for r < r0, else 0. D in m^2/s^2, r0 in m.
+    Pairs out of range are evaluated at r0 (zero force), so that their gradient is zero
+    too: at the r of a far or coincident pair the power overflows, and the masked
+    branch's inf would turn the reverse pass's zero cotangent into NaN.
     """
-    log_ratio = jnp.log(wall_range / dist)
-    magnitude = strength * (jnp.exp(p1 * log_ratio) - jnp.exp(p2 * log_ratio)) / dist**2
-    return jnp.where(dist < wall_range, magnitude, 0.0) * r_ij
+    in_range = dist < wall_range
+    safe = jnp.where(in_range, dist, wall_range)
+    log_ratio = jnp.log(wall_range / safe)
+    magnitude = strength * (jnp.exp(p1 * log_ratio) - jnp.exp(p2 * log_ratio)) / safe**2
+    return jnp.where(in_range, magnitude, 0.0) * r_ij
 
 
 def monaghan_kos(r_ij, normal_j, velocity_i, sound_speed, h, wall_range, boundary_spacing):
