@@ -431,7 +431,7 @@ def _sweep(args) -> int:
 
 
 def _calibrate(args) -> int:
-    from .calibration import TargetUnreachable, calibrate, layout_cell
+    from .calibration import TargetUnreachable, calibrate, check_settings, layout_cell
     from .calibration.report import write_report
     from .config import build_case, calibration_settings, load
     from .driver import SimulationUnstable
@@ -453,6 +453,11 @@ def _calibrate(args) -> int:
         raise ConfigError("--output", output, "is a directory; give a file path")
     case = build_case(cfg, variable_box=True)
     cell = layout_cell(case)
+    try:
+        check_settings(settings, cell)   # what needs the built case (its time step)
+    except ValueError as err:
+        print(f"sphks: config error: {err}", file=sys.stderr)
+        return EXIT_CONFIG
     log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr,
                                                                       flush=True))
     log(f"sphks calibrate: target n = {settings.target_n:g}, slope {cfg['geometry']['slope']:g}, "

@@ -268,7 +268,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "checkpoint_steps": Key(int, _CAL.checkpoint_steps, "adjoint: steps between stored "
                                 "states (must divide window_steps)",
                                 check=lambda v: v >= 1, allowed="an integer >= 1"),
-        "gradient_windows": Key(int, _CAL.gradient_windows, "adjoint: windows averaged",
+        "gradient_windows": Key(int, _CAL.gradient_windows,
+                                "adjoint: windows averaged (at most the chunk ends in one "
+                                "average; ~256 for +-1 per m on the quick cell)",
                                 check=lambda v: v >= 1, allowed="an integer >= 1"),
         "max_step": Key(NUMBER, _CAL.max_step, "largest move per iteration, fraction of each "
                         "bound range", **_range(0.0, 1.0, lo_open=True)),

@@ -166,6 +166,17 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
         value = getattr(settings, name)
         if value not in allowed:
             raise ValueError(f"calibration.{name} = {value!r}: one of {list(allowed)}")
+    if settings.gradient == "adjoint":
+        # the windows start at the chunk ends of one averaging window
+        dt = float(cell.case.params.dt)
+        available = int(settings.average / (settings.steps_per_chunk * dt))
+        if settings.gradient_windows > available:
+            raise ValueError(
+                f"calibration.gradient_windows = {settings.gradient_windows}: at most "
+                f"{available}, the chunk ends in one averaging window (calibration.average = "
+                f"{settings.average:g} s in chunks of run.steps_per_chunk = "
+                f"{settings.steps_per_chunk} steps of {dt:.3g} s); lengthen the average or "
+                "shorten the chunks")
 
 
 def _layout(values: dict, dtype) -> RoughnessLayout:

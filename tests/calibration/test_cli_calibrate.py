@@ -45,6 +45,18 @@ def test_bad_calibration_settings_exit_2(tmp_path, monkeypatch, capsys, override
     assert list(tmp_path.iterdir()) == []
 
 
+def test_more_adjoint_windows_than_chunk_ends_is_a_config_error(tmp_path, monkeypatch, capsys):
+    # quick.toml: average 3 s in chunks of 250 steps of ~1.4e-4 s: 88 chunk ends
+    monkeypatch.chdir(tmp_path)
+    code = main(["calibrate", QUICK_CONFIG, "--set", "calibration.gradient=\"adjoint\"",
+                 "--set", "calibration.gradient_windows=500", "-o", str(tmp_path / "cal.h5")])
+    err = capsys.readouterr().err
+    assert code == EXIT_CONFIG
+    assert err.startswith("sphks: config error: calibration.gradient_windows = 500: at most 8")
+    assert "calibration.average = 3 s" in err and len(err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_calibrate_without_a_target_is_a_config_error(tmp_path, capsys):
     config = tmp_path / "c.toml"
     text = Path(QUICK_CONFIG).read_text().replace("target_n = 0.035", "")
