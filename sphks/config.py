@@ -263,14 +263,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  "and is no faster)", **_choice(BATCHING)),
         "fd_step": Key(NUMBER, _CAL.fd_step, "finite-difference step, fraction of each bound range",
                        **_range(0.0, 0.5, lo_open=True)),
-        "window_steps": Key(int, _CAL.window_steps, "adjoint: steps per reverse-mode window",
+        "window_steps": Key(int, _CAL.window_steps, "adjoint: steps per reverse-mode window "
+                            "(about 2 h / (V dt): shorter windows miss the steady response)",
                             check=lambda v: v >= 1, allowed="an integer >= 1"),
         "checkpoint_steps": Key(int, _CAL.checkpoint_steps, "adjoint: steps between stored "
                                 "states (must divide window_steps)",
                                 check=lambda v: v >= 1, allowed="an integer >= 1"),
         "gradient_windows": Key(int, _CAL.gradient_windows,
                                 "adjoint: windows averaged (at most the chunk ends in one "
-                                "average; ~256 for +-1 per m on the quick cell)",
+                                "average; ~512 for +-1 per m on the quick cell)",
                                 check=lambda v: v >= 1, allowed="an integer >= 1"),
         "max_step": Key(NUMBER, _CAL.max_step, "largest move per iteration, fraction of each "
                         "bound range", **_range(0.0, 1.0, lo_open=True)),

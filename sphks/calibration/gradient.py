@@ -28,6 +28,12 @@ width in 2D), from the wall impulse, exact for the leapfrog. The window is a sca
 recomputes inside a chunk, so its memory grows with K / c + c for K steps in chunks of c,
 not with K. Several windows started from different steady states are averaged (ratio of
 the means) to beat the turbulence's noise.
+
+The window must be long enough for the near-bed flow to respond: on the quick cell a
+window sees the impulsive response of a frozen fluid (the opposite sign) for ~50 steps,
+overshoots at 100-200 steps and agrees with finite differences of the steady n from ~400
+steps (~2 h / V) on; beyond ~800 steps the chaotic growth makes some windows' sensitivities
+blow up (docs/gradients.md).
 """
 
 from __future__ import annotations
@@ -145,7 +151,7 @@ class SteadyGradient(NamedTuple):
 class GradientEstimator:
     """Compiles the windowed value-and-gradient once; ``__call__`` averages it over samples."""
 
-    def __init__(self, sim: Simulation, cell: LayoutCell, *, window_steps: int = 200,
+    def __init__(self, sim: Simulation, cell: LayoutCell, *, window_steps: int = 400,
                  checkpoint_steps: int = 20, closure: str = "manning"):
         if closure not in CLOSURES:
             raise ValueError(f"closure = {closure!r}: one of {list(CLOSURES)}")

@@ -36,9 +36,9 @@ class Settings:
     one needs it, so it is no faster: benchmarks/RESULTS.md). window_steps,
     checkpoint_steps, gradient_windows: the adjoint's reverse-mode windows (steps, steps per
     checkpoint, windows averaged; they start at the chunk ends of the averaging window, so
-    there are at most average / (steps_per_chunk dt) of them). Windows of 200-400 steps
-    agree with finite differences; 256 of them give dn/dtheta to about +-1 per m on the
-    quick cell (docs/gradients.md).
+    there are at most average / (steps_per_chunk dt) of them). On the quick cell windows
+    of 400 steps (~2 h / V) agree with finite differences and shorter ones do not; 512 of
+    them give dn/dtheta to about +-1 per m (docs/gradients.md).
     max_step: largest move per iteration as a fraction of each bound range.
     steady_tolerance: drift tolerance of the steady-state test. steps_per_chunk: steps
     between host samples. objective: the n the iterates steer by: "friction_n" (Manning
@@ -66,7 +66,7 @@ class Settings:
     gradient: str = "finite_difference"
     fd_step: float = 0.15
     batch_differences: str = "auto"
-    window_steps: int = 200
+    window_steps: int = 400
     checkpoint_steps: int = 20
     gradient_windows: int = 32
     max_step: float = 0.35
