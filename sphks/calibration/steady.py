@@ -83,6 +83,11 @@ def bulk_velocity(state: State) -> jax.Array:
     return jnp.sum(state.mass * state.velocity[:, 0]) / jnp.sum(state.mass)
 
 
+def kinetic_energy(state: State) -> jax.Array:
+    """The fluid's kinetic energy, J (per unit width in 2D)."""
+    return 0.5 * jnp.sum(state.mass[:, None] * state.velocity**2)
+
+
 class SteadyRunner:
     """Runs ``cell`` to steady uniform flow for any layout, compiling once.
 
@@ -149,7 +154,7 @@ class SteadyRunner:
             s = report.state
             times.append(float(s.time))
             velocity.append(float(bulk_velocity(s)))
-            energy.append(float(0.5 * jnp.sum(s.mass[:, None] * s.velocity**2)))
+            energy.append(float(kinetic_energy(s)))
             impulse.append(np.asarray(s.wall_impulse))
             keep.append((s, report.nbrs))
             if on_chunk is not None:
@@ -272,11 +277,11 @@ class _Window(NamedTuple):
     @staticmethod
     def of(states: State) -> "_Window":
         """The one-entry window of stacked states."""
-        m, v = np.asarray(states.mass), np.asarray(states.velocity)
-        bulk = (v[..., 0] * m).sum(1) / m.sum(1)
-        return _Window(np.asarray(states.time, float)[:1], bulk[None],
-                       0.5 * np.einsum("bn,bnd->b", m, v**2)[None],
-                       np.asarray(states.wall_impulse)[None], np.asarray(states.position)[None], m)
+        return _Window(np.asarray(states.time, float)[:1],
+                       np.asarray(jax.vmap(bulk_velocity)(states))[None],
+                       np.asarray(jax.vmap(kinetic_energy)(states))[None],
+                       np.asarray(states.wall_impulse)[None], np.asarray(states.position)[None],
+                       np.asarray(states.mass))
 
     @staticmethod
     def of_run(run) -> "_Window":
