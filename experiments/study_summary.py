@@ -20,7 +20,6 @@ import os
 import sphks  # noqa: F401  (first: XLA flags)
 
 from reference_study import LAYOUTS, SLOPES, case_name
-from sphks.analysis.hydraulics import manning_n
 from sphks.plots import plot_against_discharge, plot_ks_against_n
 from sphks.sweep import read_sweep, sweep_table
 
@@ -58,8 +57,7 @@ def rows_of(sources) -> list[dict]:
             row["case"] = case_name(row)
             if row["case"] in cases:
                 row.update(layout=row["case"].split("_")[0], window_start=end - window,
-                           window_end=end, manning_n_surface=float(manning_n(
-                               row["depth"], row["slope"], row["bulk_velocity"])))
+                           window_end=end)
                 rows.append(row)
     order = {f"{lay}_{key}": i for i, (lay, key) in enumerate(
         (lay, key) for lay in LAYOUTS for key in SLOPES)}

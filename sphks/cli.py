@@ -179,7 +179,8 @@ def _analysis_of(path: str, window=None, band=None, tolerance=0.02, depth="surfa
 TABLE_KEYS = ("depth", "volume_depth", "dilation", "reference_depth", "hydraulic_radius",
               "bulk_velocity", "unit_discharge", "froude", "regime", "friction_velocity",
               "bed_shear_stress", "energy_slope", "bed_slope", "manning_n", "manning_n_volume",
-              "ks_fit", "zero_plane_displacement", "ks_loglaw_from_n", "ks_strickler_from_n",
+              "manning_n_surface", "ks_fit", "zero_plane_displacement", "ks_loglaw_from_n",
+              "ks_strickler_from_n",
               "loglaw_r_squared", "parabola_r_squared", "profile_shape", "steady",
               "velocity_drift", "energy_drift", "window")
 

@@ -157,9 +157,11 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     parabola = fit_parabola(profile.z, profile.velocity, band=band)
     froude = float(froude_number(v, reference))
     volume_radius, _ = channel_section(h_vol, section_breadth)
+    surface_radius, _ = channel_section(surface, section_breadth)
     return dict(
         depth=surface, volume_depth=h_vol, dilation=surface / h_vol, reference_depth=depth,
         manning_n_volume=float(manning_n(volume_radius, slope, v)),
+        manning_n_surface=float(manning_n(surface_radius, slope, v)),
         hydraulic_radius=hydraulic_radius, bulk_velocity=v,
         unit_discharge=v * h_vol, discharge=v * h_vol * width, froude=froude,
         regime=flow_regime(froude), friction_velocity=u_star, bed_shear_stress=shear,

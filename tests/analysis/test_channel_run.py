@@ -90,6 +90,7 @@ def test_volume_depth_mode_uses_the_depth_the_mass_fills():
     assert volume["hydraulic_radius"] == pytest.approx(h_vol, rel=1e-9)
     assert volume["manning_n"] == pytest.approx(float(manning_n(h_vol, S, v)), rel=1e-9)
     assert volume["manning_n"] == pytest.approx(surface["manning_n_volume"], rel=1e-12)
+    assert volume["manning_n_surface"] == pytest.approx(surface["manning_n"], rel=1e-12)
     assert volume["friction_velocity"] == pytest.approx(np.sqrt(G * h_vol * S), rel=1e-9)
     assert volume["froude"] == pytest.approx(v / np.sqrt(G * h_vol), rel=1e-9)
     # the bed balances the whole weight: with R = H_vol the energy slope is S exactly
