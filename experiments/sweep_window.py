@@ -16,7 +16,7 @@ import argparse
 import numpy as np
 
 import sphks  # noqa: F401  (first: XLA flags)
-from sphks.sweep import read_sweep, sweep_table
+from sphks.sweep import read_sweep, sweep_table, until
 
 
 def main() -> None:
@@ -37,7 +37,7 @@ def main() -> None:
     print("| member | S | e (m) | s (m) | window (s) | H (m) | H / H_vol | V (m/s) | n | "
           "n (H_vol) | S_f | V drift | R² log / parabola |\n" + "|---" * 13 + "|")
     for end in args.end:
-        _, result = read_sweep(args.sweep, end=end)
+        result = until(whole, end)
         for k, (m, r) in enumerate(zip(result.members,
                                        sweep_table(cell, result, window=args.window))):
             print(f"| {k} | {m.slope:g} | {m.elevation:g} | {m.spacing:g} | {end - args.window:g}"

@@ -445,8 +445,8 @@ def write_sweep(path: str, cell: LayoutCell, result: SweepResult, rows: list[dic
 
 def read_sweep(path: str, end: float | None = None) -> tuple[LayoutCell, SweepResult]:
     """A sweep file's cell (rebuilt from its config and overrides) and its series and
-    snapshots up to ``end`` s (default: all); ``final`` is None (``resume_states`` reads
-    the final states)."""
+    snapshots up to ``end`` s (default: all, see ``until``); ``final`` is None
+    (``resume_states`` reads the final states)."""
     import json
 
     import h5py
@@ -459,15 +459,22 @@ def read_sweep(path: str, end: float | None = None) -> tuple[LayoutCell, SweepRe
             raise ValueError(f"{path} is not an sphks sweep file")
         cfg = loads(f.attrs["config"], json.loads(f.attrs.get("overrides", "[]")), source=path)
         members = [Member(**m) for m in json.loads(f.attrs["members"])]
-        series_time, snapshot_time = f["series/time"][()], f["snapshots/time"][()]
-        end = float(series_time[-1]) if end is None else end
-        keep, keep_snapshots = series_time <= end + 1e-9, snapshot_time <= end + 1e-9
         result = SweepResult(
-            members, series_time[keep], f["series/bulk_velocity"][()][keep],
-            f["series/wall_impulse"][()][keep], snapshot_time[keep_snapshots],
-            f["snapshots/position"][()][keep_snapshots],
-            f["snapshots/velocity"][()][keep_snapshots], f["mass"][()], None, 0)
-    return layout_cell(build_case(cfg, variable_box=True)), result
+            members, f["series/time"][()], f["series/bulk_velocity"][()],
+            f["series/wall_impulse"][()], f["snapshots/time"][()], f["snapshots/position"][()],
+            f["snapshots/velocity"][()], f["mass"][()], None, 0)
+    cell = layout_cell(build_case(cfg, variable_box=True))
+    return cell, (result if end is None else until(result, end))
+
+
+def until(result: SweepResult, end: float) -> SweepResult:
+    """``result``'s series and snapshots up to time ``end`` s (without its final states)."""
+    keep, keep_snapshots = result.time <= end + 1e-9, result.snapshot_time <= end + 1e-9
+    return result._replace(
+        time=result.time[keep], bulk_velocity=result.bulk_velocity[keep],
+        wall_impulse=result.wall_impulse[keep], snapshot_time=result.snapshot_time[keep_snapshots],
+        positions=result.positions[keep_snapshots],
+        velocities=result.velocities[keep_snapshots], final=None)
 
 
 class ResumeError(ValueError):
