@@ -19,6 +19,7 @@ DENSITY_SCHEMES = ("continuity", "summation")
 DENSITY_DIFFUSIONS = ("fourtakas", "molteni_colagrossi", "none")
 WALL_MODELS = ("lennard_jones", "monaghan_kos", "no_slip")
 TURBULENCE_MODELS = ("none", "sps", "mixing_length")
+MIXING_LENGTH_STRAINS = ("particle", "layer")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +41,9 @@ class Model:
         repulsion.
       turbulence: one of TURBULENCE_MODELS: "sps" (Smagorinsky sub-particle stress,
         Dalrymple & Rogers 2006) or "mixing_length" (nu_t = l_m^2 |S|, l_m from the bed).
+      mixing_length_strain: one of MIXING_LENGTH_STRAINS, the |S| of the mixing length:
+        each particle's own strain rate ("particle") or the shear |dU/dz| of the
+        layer-mean velocity ("layer", needs a non-periodic last axis).
     """
 
     dimension: int = 2
@@ -50,6 +54,7 @@ class Model:
     wall: str = "no_slip"
     wall_viscous: bool = False
     turbulence: str = "none"
+    mixing_length_strain: str = "particle"
 
     @property
     def artificial_viscosity(self) -> bool:

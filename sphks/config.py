@@ -16,8 +16,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .case import (DENSITY_DIFFUSIONS, DENSITY_SCHEMES, TURBULENCE_MODELS, VISCOSITY_MODELS,
-                   WALL_MODELS, Model)
+from .case import (DENSITY_DIFFUSIONS, DENSITY_SCHEMES, MIXING_LENGTH_STRAINS, TURBULENCE_MODELS,
+                   VISCOSITY_MODELS, WALL_MODELS, Model)
 from .calibration.settings import (BATCHING, CLOSURES, DEPTHS, GRADIENTS, OBJECTIVES,
                                    PARAMETERS, Settings)
 from .physics.kernels import KERNELS
@@ -150,6 +150,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wall_viscous": Key(bool, False, "repulsive walls also enter the laminar viscous sum"),
         "turbulence": Key(str, "none", "turbulence closure: SPS Smagorinsky or mixing length",
                           **_choice(TURBULENCE_MODELS)),
+        "mixing_length_strain": Key(str, "particle", "strain rate of the mixing length: each "
+                                    "particle's own, or the shear of the layer-mean velocity",
+                                    **_choice(MIXING_LENGTH_STRAINS)),
     },
     "physics": {
         "rest_density": Key(NUMBER, 1000.0, "rest density rho0", **_positive("kg/m^3")),
@@ -371,6 +374,11 @@ def _check_consistency(cfg: dict) -> None:
                               f"{room - 4 * dx:g} m): particles would lie outside the domain")
     if case["geometry"] == "channel":
         _check_channel(cfg)
+    model = cfg["model"]
+    if (case["geometry"] == "periodic_box" and model["turbulence"] == "mixing_length"
+            and model["mixing_length_strain"] == "layer"):
+        raise ConfigError("model.mixing_length_strain", "layer", "'particle' in a periodic box "
+                          "(the layer-mean shear needs a bed: a non-periodic last axis)")
     if os.path.isdir(cfg["calibration"]["output"]):
         raise ConfigError("calibration.output", cfg["calibration"]["output"],
                           "is a directory; give a file path")

@@ -19,6 +19,7 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax_md import partition
 
 from .case import Case, Params, State
@@ -132,6 +133,13 @@ def make_simulation(case: Case) -> Simulation:
     periodic_axes = jnp.asarray(domain.periodic)
     no_slip = model.wall == "no_slip"
     far = 4.0 * case.cutoff
+    # The layer-mean mixing length's layers: one particle spacing (the filter width) thick,
+    # a fixed grid over the box's last axis.
+    layer_strain = model.turbulence == "mixing_length" and model.mixing_length_strain == "layer"
+    if layer_strain and domain.periodic[-1]:
+        raise ValueError("the layer-mean mixing length needs a non-periodic last (vertical) axis")
+    n_layers = max(1, int(np.ceil(domain.box[-1] / float(np.max(case.params.filter_width)))))
+    layer_width = domain.box[-1] / n_layers
 
     neighbor_fn = partition.neighbor_list(
         displacement,
@@ -227,8 +235,12 @@ def make_simulation(case: Case) -> Simulation:
 
         # Turbulence: the eddy viscosity (and SPS stress) from this pass's velocity gradient.
         if model.turbulence != "none":
-            gradient = turbulence.velocity_gradient(volume_j, -v_ij, grad_w, sph)
-            strain, strain_magnitude = turbulence.strain_rate(gradient)
+            if layer_strain:
+                strain_magnitude = turbulence.layer_mean_shear(
+                    x_i[-1], v_i, mass, layer_width, n_layers)
+            else:
+                gradient = turbulence.velocity_gradient(volume_j, -v_ij, grad_w, sph)
+                strain, strain_magnitude = turbulence.strain_rate(gradient)
             if model.turbulence == "sps":
                 eddy = turbulence.smagorinsky_viscosity(
                     strain_magnitude, params.smagorinsky, params.filter_width)

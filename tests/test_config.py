@@ -267,3 +267,16 @@ def test_reference_markdown_mentions_every_key():
         assert header in blocks, header
         for name in keys:
             assert any(row.startswith(f"| `{name}` |") for row in blocks[header]), (geometry, name)
+
+
+def test_layer_mean_mixing_length_needs_a_bed():
+    raw = {"case": {"geometry": "periodic_box"},
+           "model": {"turbulence": "mixing_length", "mixing_length_strain": "layer"}}
+    assert_config_error(raw, "model.mixing_length_strain", "layer", mentions=("particle",))
+    raw["model"]["mixing_length_strain"] = "particle"
+    assert validate(raw)["model"]["mixing_length_strain"] == "particle"
+
+
+def test_unknown_mixing_length_strain():
+    assert_config_error(with_value("model", "mixing_length_strain", "mean"),
+                        "model.mixing_length_strain", "mean", mentions=("'layer'",))

@@ -13,12 +13,13 @@ from sphks.physics import turbulence
 GAMMA, DX = 2.0, 0.01
 
 
-def shear_case(turbulence_model):
+def shear_case(turbulence_model, strain="particle"):
     fluid = lattice([0.0, 0.0], [0.3, 0.3], DX)
     velocity = np.zeros_like(fluid)
     velocity[:, 0] = GAMMA * fluid[:, 1]
     return assemble_case(
-        model=sphks.Model(viscosity="laminar", turbulence=turbulence_model),
+        model=sphks.Model(viscosity="laminar", turbulence=turbulence_model,
+                          mixing_length_strain=strain),
         options=sphks.PhysicsOptions(kinematic_viscosity=1e-6, mixing_length_cap=0.02),
         fluid_position=fluid, boundary_position=np.zeros((0, 2)),
         boundary_normal=np.zeros((0, 2)), spacing=DX, boundary_spacing=DX,
@@ -71,11 +72,12 @@ def test_mixing_length_grows_from_the_bed_and_is_capped():
                                       0.02**2 * GAMMA], rtol=1e-12)
 
 
-@pytest.mark.parametrize("closure", ["sps", "mixing_length"])
-def test_uniform_shear_feels_no_net_force_in_the_bulk(closure):
+@pytest.mark.parametrize("closure, strain", [("sps", "particle"), ("mixing_length", "particle"),
+                                             ("mixing_length", "layer")])
+def test_uniform_shear_feels_no_net_force_in_the_bulk(closure, strain):
     """A linear shear has zero divergence of a uniform stress: interior accelerations vanish
     (the closures' sums are consistent), and total momentum is conserved."""
-    case = shear_case(closure)
+    case = shear_case(closure, strain)
     sim = sphks.make_simulation(case)
     nbrs = sim.allocate(case.state, case.params)
     d = jax.jit(sim.derivatives)(case.state.position, case.state.velocity, case.state.density,
@@ -106,3 +108,73 @@ def test_strain_magnitude_has_a_finite_gradient_at_zero_strain():
     shear = jax.grad(magnitude)(jnp.array([0.0, 3.0, 0.0, 0.0]))   # G_xz = du/dz = 3
     assert float(magnitude(jnp.array([0.0, 3.0, 0.0, 0.0]))) == pytest.approx(3.0)
     assert float(shear[1]) == pytest.approx(1.0) and float(shear[2]) == pytest.approx(1.0)
+
+
+def jittered_layers(dimension, n_along=16, n_layers=15, dx=0.02, z0=0.11, seed=0):
+    """Particles on a lattice of ``n_layers`` horizontal layers, jittered by 0.1 dx."""
+    rng = np.random.default_rng(seed)
+    axes = [np.arange(n_along) * dx] * (dimension - 1) + [np.arange(n_layers) * dx + z0]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dimension)
+    return grid + rng.normal(0.0, 0.1 * dx, grid.shape)
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_layer_mean_shear_of_linear_and_quadratic_profiles(dimension):
+    """A linear profile u = a z has |dU/dz| = a at every particle (the bed and surface layers
+    included: one-sided differences are exact for it); u = b z^2 has 2 b z inside, to the
+    layer width's linear-interpolation error."""
+    x = jittered_layers(dimension)
+    z = x[:, -1]
+    mass = jnp.full(z.shape, 0.4)
+    a, b = 3.0, 10.0
+    for along in range(dimension - 1):   # the shear of any horizontal component
+        velocity = np.zeros((dimension, z.size))
+        velocity[along] = a * z
+        shear = turbulence.layer_mean_shear(jnp.asarray(z), jnp.asarray(velocity), mass, 0.02, 30)
+        np.testing.assert_allclose(np.asarray(shear), a, rtol=1e-9)
+    velocity = np.zeros((dimension, z.size))
+    velocity[0] = b * z**2
+    velocity[-1] = 0.7   # the vertical component does not enter
+    shear = np.asarray(turbulence.layer_mean_shear(jnp.asarray(z), jnp.asarray(velocity), mass,
+                                                   0.02, 30))
+    inside = (z > 0.14) & (z < 0.36)
+    np.testing.assert_allclose(shear[inside], 2 * b * z[inside], atol=0.1 * 2 * b * 0.02)
+
+
+def test_layer_mean_shear_averages_particle_noise_and_ignores_inert_particles():
+    """Velocity noise of rms 0.15 m/s (the study channel's) barely moves the layer-mean
+    shear of a 256-particle layer, while its particle-scale gradient, ~0.15 m/s over a
+    spacing, is larger than the shear itself; massless padding particles carry no weight."""
+    rng = np.random.default_rng(1)
+    x = jittered_layers(3)
+    z = x[:, -1]
+    velocity = rng.normal(0.0, 0.15, (3, z.size))
+    velocity[0] += 3.0 * z
+    mass = jnp.full(z.shape, 0.4)
+    shear = np.asarray(turbulence.layer_mean_shear(jnp.asarray(z), jnp.asarray(velocity), mass,
+                                                   0.02, 30))
+    inside = (z > 0.14) & (z < 0.36)
+    assert abs(shear[inside].mean() - 3.0) < 0.15 and shear[inside].std() < 0.5
+    assert 0.15 / 0.02 > 2 * 3.0   # the noise's own gradient scale dwarfs the shear
+    padded_z = np.concatenate([z, [0.2, 0.25]])
+    padded_v = np.concatenate([velocity, np.full((3, 2), 50.0)], axis=1)
+    padded_m = jnp.concatenate([mass, jnp.zeros(2)])
+    padded = turbulence.layer_mean_shear(jnp.asarray(padded_z), jnp.asarray(padded_v), padded_m,
+                                         0.02, 30)
+    np.testing.assert_allclose(np.asarray(padded)[:z.size], shear, rtol=1e-6)
+
+
+def test_layer_mean_shear_has_finite_gradients():
+    """Differentiable in the particles' heights and velocities, including at zero shear."""
+    x = jittered_layers(2)
+    z = jnp.asarray(x[:, -1])
+    mass = jnp.full(z.shape, 0.4)
+
+    def total(z, velocity):
+        return jnp.sum(turbulence.layer_mean_shear(z, velocity, mass, 0.02, 30))
+
+    for u in (jnp.zeros((2, z.size)), jnp.stack([3.0 * z + 0.1 * jnp.sin(40 * z), 0 * z])):
+        gz, gv = jax.grad(total, argnums=(0, 1))(z, u)
+        assert bool(jnp.all(jnp.isfinite(gz))) and bool(jnp.all(jnp.isfinite(gv)))
+    # d/du of the summed shear of u = 3 z + eps: moving one particle's u changes its layers' means
+    assert float(jnp.abs(gv).max()) > 0.0
