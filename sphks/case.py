@@ -125,6 +125,8 @@ class Params:
       blin: SPS C_I (dimensionless, 0.0066).
       filter_width: SPS/mixing-length filter width Delta, m (the particle spacing).
       mixing_length_cap: largest mixing length l_cap, m.
+      mixing_length_origin: height above the bed where the mixing length starts to grow,
+        l_m = min(kappa (z - z_bed - origin), l_cap), m (its zero-plane displacement).
       bed_level: height of the bed surface in the box frame (last axis), m; the mixing
         length grows from it.
       dt: time step, s.
@@ -152,6 +154,7 @@ class Params:
     blin: Any
     filter_width: Any
     mixing_length_cap: Any
+    mixing_length_origin: Any
     bed_level: Any
     dt: Any
     box: Any

@@ -177,6 +177,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "blin": Key(NUMBER, 0.0066, "SPS isotropic constant C_I", **_range(0.0, 1.0)),
         "mixing_length_cap": Key(NUMBER, None, "largest mixing length l_cap (default: 0.09 x "
                                  "the case's depth)", **_positive("m")),
+        "mixing_length_origin": Key(NUMBER, 0.0, "height above the bed where the mixing length "
+                                    "starts to grow (its zero-plane displacement)",
+                                    **_range(0.0, 100.0), unit="m"),
     },
     "run": {
         "end_time": Key(NUMBER, 1.0, "simulated time (rounded up to whole chunks)", **_positive("s")),
@@ -517,7 +520,8 @@ def build_case(cfg: dict, *, variable_box: bool = False):
         gravity=tuple(float(g) for g in phys["gravity"]) if phys["gravity"] is not None else None,
         wall_strength=phys["wall_strength"], wall_range=phys["wall_range"],
         wall_p1=phys["wall_p1"], wall_p2=phys["wall_p2"], smagorinsky=phys["smagorinsky"],
-        blin=phys["blin"], mixing_length_cap=phys["mixing_length_cap"], cfl=run["cfl"], dt=run["dt"],
+        blin=phys["blin"], mixing_length_cap=phys["mixing_length_cap"],
+        mixing_length_origin=phys["mixing_length_origin"], cfl=run["cfl"], dt=run["dt"],
         neighbor_skin=run["neighbor_skin"],
     )
     kwargs = dict(cfg["geometry"])

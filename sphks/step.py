@@ -249,7 +249,8 @@ def make_simulation(case: Case) -> Simulation:
                     strain, strain_magnitude, eddy, params.blin, params.filter_width) / new_density
             else:
                 eddy = turbulence.mixing_length_viscosity(
-                    strain_magnitude, x_i[-1] - params.bed_level, params.mixing_length_cap)
+                    strain_magnitude, x_i[-1] - params.bed_level - params.mixing_length_origin,
+                    params.mixing_length_cap)
 
         # Stage 2: the walls' state and the pressure-dependent neighbour rows.
         if no_slip:

@@ -30,6 +30,7 @@ class PhysicsOptions:
     builder's default. wall_strength: LJ D, m^2/s^2. wall_range: LJ r0, m (None: dx).
     wall_p1, wall_p2: LJ exponents. smagorinsky, blin: SPS Cs and C_I.
     mixing_length_cap: largest mixing length, m (None: 0.09 times the case's depth).
+    mixing_length_origin: height above the bed where the mixing length starts, m.
     cfl: Courant number. dt: fixed time step, s (None:
     from the CFL, viscous and body-force limits). neighbor_skin: neighbour-list margin
     in units of dx.
@@ -49,6 +50,7 @@ class PhysicsOptions:
     smagorinsky: float = 0.12
     blin: float = 0.0066
     mixing_length_cap: float | None = None
+    mixing_length_origin: float = 0.0
     cfl: float = 0.2
     dt: float | None = None
     neighbor_skin: float = 0.3
@@ -203,6 +205,7 @@ def assemble_case(
         filter_width=spacing,
         mixing_length_cap=(options.mixing_length_cap if options.mixing_length_cap is not None
                            else 0.09 * depth),
+        mixing_length_origin=options.mixing_length_origin,
         bed_level=offset[-1] + float((info or {}).get("bed_level", 0.0)), dt=dt, box=box,
     )
     cast = lambda x: jnp.asarray(x, dtype=dtype)  # noqa: E731

@@ -13,14 +13,15 @@ from sphks.physics import turbulence
 GAMMA, DX = 2.0, 0.01
 
 
-def shear_case(turbulence_model, strain="particle"):
+def shear_case(turbulence_model, strain="particle", origin=0.0):
     fluid = lattice([0.0, 0.0], [0.3, 0.3], DX)
     velocity = np.zeros_like(fluid)
     velocity[:, 0] = GAMMA * fluid[:, 1]
     return assemble_case(
         model=sphks.Model(viscosity="laminar", turbulence=turbulence_model,
                           mixing_length_strain=strain),
-        options=sphks.PhysicsOptions(kinematic_viscosity=1e-6, mixing_length_cap=0.02),
+        options=sphks.PhysicsOptions(kinematic_viscosity=1e-6, mixing_length_cap=0.02,
+                                     mixing_length_origin=origin),
         fluid_position=fluid, boundary_position=np.zeros((0, 2)),
         boundary_normal=np.zeros((0, 2)), spacing=DX, boundary_spacing=DX,
         periodic=(False, False), periodic_length=(0.0, 0.0), gravity=(0.0, 0.0),
@@ -178,3 +179,27 @@ def test_layer_mean_shear_has_finite_gradients():
         assert bool(jnp.all(jnp.isfinite(gz))) and bool(jnp.all(jnp.isfinite(gv)))
     # d/du of the summed shear of u = 3 z + eps: moving one particle's u changes its layers' means
     assert float(jnp.abs(gv).max()) > 0.0
+
+
+@pytest.mark.parametrize("strain", ["particle", "layer"])
+def test_mixing_length_starts_at_its_origin(strain):
+    """Below its origin the mixing length is zero: with the origin above every particle the
+    closure adds nothing (accelerations equal the laminar ones), with it at the bed it does."""
+    def accelerations(case):
+        sim = sphks.make_simulation(case)
+        nbrs = sim.allocate(case.state, case.params)
+        return np.asarray(sim.derivatives(case.state.position, case.state.velocity,
+                                          case.state.density, case.state.mass, nbrs,
+                                          case.params).acceleration)
+
+    # a profile with curvature, so that any eddy viscosity leaves a net force
+    base = shear_case("none")
+    z = np.asarray(base.state.position)[:, 1]
+    curved = np.asarray(base.state.velocity).copy()
+    curved[:, 0] = 20.0 * (z - z.min()) ** 2
+    with_velocity = lambda case: case.set(state=case.state.set(velocity=jnp.asarray(curved)))  # noqa: E731
+    laminar = accelerations(with_velocity(base))
+    above = accelerations(with_velocity(shear_case("mixing_length", strain, origin=1.0)))
+    at_bed = accelerations(with_velocity(shear_case("mixing_length", strain, origin=0.0)))
+    np.testing.assert_allclose(above, laminar, rtol=1e-12, atol=1e-12)
+    assert np.abs(at_bed - laminar).max() > 1e3 * np.abs(laminar).max()
