@@ -50,7 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     ana.add_argument("--window", type=float, default=None,
                      help="averaging window at the end of the run, s (default: last half)")
     ana.add_argument("--band", type=float, nargs=2, default=None, metavar=("ZMIN", "ZMAX"),
-                     help="heights of the log-law fit, m above the bed (default: 0 to 0.9 H)")
+                     help="heights of the log-law and parabola fits, m above the bed (default: "
+                          "from the top of the roughness layer, the rows' crest plus the wall "
+                          "range r0, to 0.9 H)")
     ana.add_argument("--tolerance", type=float, default=0.02,
                      help="steady when V and kinetic energy drift less than this over the window "
                      "(relative, default 0.02)")
@@ -170,10 +172,29 @@ def _analysis_of(path: str, window=None, band=None, tolerance=0.02, depth="surfa
             data["time"], data["position"] - offset, data["velocity"], mass, data["wall_force"],
             slope=info["slope"], length=info["length"], spacing=info["spacing"],
             breadth=info.get("breadth") or None, window=window, band=band, tolerance=tolerance,
-            wall_impulse=data.get("wall_impulse"), depth=depth)
+            wall_impulse=data.get("wall_impulse"), depth=depth,
+            fit_from=_roughness_top(info, data["attrs"]))
     except ValueError as err:
         raise ConfigError("--window", window, str(err)) from None
     return data, info, result
+
+
+def _roughness_top(info: dict, attrs) -> float:
+    """The roughness layer's top above the bed, m: the channel builder's ``roughness_top``,
+    or for files written before it existed, the layout's elevation plus the wall range of
+    the file's own config (repulsive walls; 0 when the config cannot be read)."""
+    if "roughness_top" in info:
+        return float(info["roughness_top"])
+    from .config import loads
+
+    try:
+        cfg = loads(str(attrs["config"]), [str(o) for o in attrs.get("overrides", [])])
+    except (ConfigError, KeyError):
+        return 0.0
+    if cfg["model"]["wall"] not in ("lennard_jones", "monaghan_kos"):
+        return float(info.get("layout", [0.0])[0])
+    wall_range = cfg["physics"]["wall_range"] or cfg["case"]["spacing"]
+    return float(info.get("layout", [0.0])[0]) + wall_range
 
 
 TABLE_KEYS = ("depth", "volume_depth", "dilation", "reference_depth", "hydraulic_radius",

@@ -367,6 +367,7 @@ def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None =
     spacing = float(info["spacing"])
     breadth = float(info.get("breadth", 0.0)) or None
     impulse_at = {float(t): k for k, t in enumerate(result.time)}
+    repulsive = cell.case.model.repulsive_wall   # the fits start at the roughness layer's top
     rows = []
     for k, member in enumerate(result.members):
         index = [impulse_at[float(t)] for t in result.snapshot_time]
@@ -376,7 +377,8 @@ def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None =
             result.snapshot_time, result.positions[:, k] - offset, result.velocities[:, k],
             result.masses[k], np.zeros((len(index), offset.shape[0])), slope=member.slope,
             length=length, spacing=spacing, breadth=breadth, window=window,
-            tolerance=tolerance, wall_impulse=result.wall_impulse[index, k], depth=depth)
+            tolerance=tolerance, wall_impulse=result.wall_impulse[index, k], depth=depth,
+            fit_from=member.elevation + (member.wall_range if repulsive else 0.0))
         row = dict(member._asdict())
         row.update({key: value for key, value in table.items()
                     if key not in ("profile", "loglaw", "parabola")})

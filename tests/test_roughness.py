@@ -26,6 +26,8 @@ def test_presets_in_a_channel(name, dimension):
     n_rows = round(LENGTH / spacing)
     per_row = 1 if dimension == 2 else round(breadth / HC)
     assert info["n_roughness_particles"] == n_rows * per_row
+    # the roughness layer the fluid cannot enter: the rows' crest plus the wall range (dx)
+    assert info["roughness_top"] == pytest.approx(elevation + 0.02, abs=1e-9)
     rough = np.asarray(case.params.boundary.position)[-n_rows * per_row:] - offset
     np.testing.assert_allclose(rough[:, -1], elevation, atol=1e-12)   # raised e above the bed
     xs = np.unique(np.round(rough[:, 0], 9))

@@ -102,7 +102,7 @@ def free_surface_level(position, spacing, length):
 def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length, spacing,
                     breadth=None, rest_density=1000.0, window=None, band=None,
                     friction_velocity=None, tolerance=0.02, wall_impulse=None,
-                    depth="surface") -> dict:
+                    depth="surface", fit_from=0.0) -> dict:
     """The study's quantities from snapshots of a channel run (see module docstring).
 
     time (T,), position/velocity (T, N, d) physical frame, mass (N,), wall_force (T, d).
@@ -110,7 +110,10 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     from its change over the window (the exact time average) instead of the mean of the
     instantaneous snapshot forces.
     ``window`` (s): average over the last ``window`` seconds (default: the last half).
-    ``band`` = (z_min, z_max) of the log-law fit (default: the whole profile below 0.9 H).
+    ``band`` = (z_min, z_max) of the log-law and parabola fits (default: from ``fit_from``,
+    the top of the roughness layer in m above the bed, to 0.9 H: the log law holds above
+    the roughness, which the study expressed by shifting its profiles to the pseudo-bottom;
+    below it the fluid trapped between rows is nearly at rest).
     ``depth``: the depth the hydraulic quantities use (R, S_f, n, u*, Fr and the ks-n
     relations): "surface", the free surface's level as the study measured it, or
     "volume", the depth the fluid's mass fills at rest density (DEPTHS). The table's
@@ -152,7 +155,7 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     u_star = friction_velocity or float(np.sqrt(GRAVITY * hydraulic_radius * slope))
     mask = control_volume_mask(x, length, breadth)
     profile = velocity_profile(x, u, mask, spacing, surface)
-    band = band or (0.0, 0.9 * surface)
+    band = band or (fit_from, 0.9 * surface)
     loglaw = fit_log_law(profile.z, profile.velocity, friction_velocity=u_star, band=band)
     parabola = fit_parabola(profile.z, profile.velocity, band=band)
     froude = float(froude_number(v, reference))

@@ -76,6 +76,7 @@ def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spa
 
     n_rough = 0
     layout_info = {}
+    top = 0.0
     if roughness is not None:
         rows = roughness
         if isinstance(roughness, RoughnessLayout):
@@ -89,8 +90,9 @@ def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spa
         n_rough = len(rough)
         # Fluid starts clear of the rows: drop fluid particles inside a row's wall range
         # (periodic in x), as if the rows had been there when the channel was filled.
-        reach = options.wall_range if options.wall_range is not None else spacing
+        reach = _wall_range(options, spacing)
         fluid = fluid[_clear_of(fluid, rough, reach, length)]
+        top = float(np.max(np.asarray(rows.elevation)))
         boundary = np.concatenate([boundary, rough])
         normals = np.concatenate([normals, rough_normals])
 
@@ -109,8 +111,15 @@ def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spa
         dtype=dtype or _f32(), variable_box=variable_box,
         info=dict(geometry="channel", bed_level=0.0, slope=slope, length=length,
                   breadth=breadth if dimension == 3 else 0.0, depth=depth,
-                  n_roughness_particles=n_rough, free_surface_level=surface, **layout_info),
+                  n_roughness_particles=n_rough, free_surface_level=surface,
+                  roughness_top=top + (_wall_range(options, spacing) if repulsive else 0.0),
+                  **layout_info),
     )
+
+
+def _wall_range(options, spacing: float) -> float:
+    """The repulsive walls' range r0, m (the fluid spacing unless set)."""
+    return options.wall_range if options.wall_range is not None else spacing
 
 
 def _clear_of(points, obstacles, reach: float, length: float, block: int = 2048):

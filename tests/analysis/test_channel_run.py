@@ -98,3 +98,26 @@ def test_volume_depth_mode_uses_the_depth_the_mass_fills():
     with pytest.raises(ValueError, match="depth must be one of"):
         analyze_channel(time, position, velocity, mass, wall_force, slope=S, length=LENGTH,
                         spacing=DX, depth="bed")
+
+
+def test_fits_start_at_the_roughness_layer_top():
+    """Fluid trapped between rows (at rest below the crest) is not part of the log law: with
+    the layer's top as ``fit_from`` the default band leaves it out and the imposed ks, d
+    come back; fitted from the bed the same profile gives a wrong d and a poor fit."""
+    time, position, velocity, mass, wall_force, _ = synthetic_run()
+    xs = (np.arange(round(LENGTH / DX)) + 0.5) * DX
+    trapped = np.stack([xs, np.full_like(xs, 0.5 * DX)], axis=-1)   # one layer at rest
+    position = np.concatenate([np.repeat(trapped[None], len(time), axis=0), position], axis=1)
+    velocity = np.concatenate([np.zeros((len(time), len(xs), 2)), velocity], axis=1)
+    mass = np.concatenate([np.full(len(xs), mass[0]), mass])
+    kwargs = dict(slope=S, length=LENGTH, spacing=DX, window=1.0)
+    above = analyze_channel(time, position, velocity, mass, wall_force, fit_from=D + 0.01,
+                            **kwargs)
+    from_bed = analyze_channel(time, position, velocity, mass, wall_force, **kwargs)
+    assert above["zero_plane_displacement"] == pytest.approx(D, abs=2e-3)
+    assert above["ks_fit"] == pytest.approx(KS, rel=0.05)
+    assert above["profile_shape"] == "log-law" and above["loglaw_r_squared"] > 0.999
+    # from the bed, d is dragged below the trapped layer (5 mm instead of 20) and the
+    # residual is 5 cm/s instead of round-off
+    assert from_bed["zero_plane_displacement"] < 0.5 * D
+    assert from_bed["loglaw_rms"] > 0.02 > 1e6 * above["loglaw_rms"]
