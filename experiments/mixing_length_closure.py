@@ -3,6 +3,7 @@
     python experiments/mixing_length_closure.py [--cases smooth_S001 R4_S001 ...]
                                                 [--end-time 60] [--window 20] [--jobs 2]
                                                 [--origin crest|bed] [--results DIR]
+                                                [--rerun]
 
 Each configs/study/<case>.toml runs with ``sphks run`` in its own process with
 ``model.turbulence = "mixing_length"``, ``model.mixing_length_strain = "layer"`` (nu_t =
@@ -13,8 +14,9 @@ the wall range r0 that keeps fluid off the rows; r0 for the smooth bed). The las
 ``--window`` seconds are analysed twice: over the whole profile below 0.9 H ("whole", the
 fit band of the sessions before the seventh) and over the default band, which starts at the
 top of the roughness layer, e + r0 above the bed ("above roughness"; the study fitted its
-profiles "shifted to the pseudo-bottom"). Writes mixing_length_closure.csv /
-.md and mixing_length_closure_profiles.png (U against height above the origin, log scale,
+profiles "shifted to the pseudo-bottom"). A case whose run file is already
+in the results directory is analysed, not rerun (``--rerun`` runs it again). Writes
+mixing_length_closure.csv / .md and mixing_length_closure_profiles.png (U against height above the origin, log scale,
 with the log law of slope u*/kappa) to the results directory.
 """
 
@@ -37,7 +39,7 @@ from sphks.geometry.roughness import PRESETS
 HERE = os.path.dirname(os.path.abspath(__file__))
 STUDY = os.path.join(HERE, "..", "configs", "study")
 WALL_RANGE = 0.02          # r0 of the study configs, m
-COLUMNS = ("case", "band", "depth", "bulk_velocity", "manning_n", "manning_n_volume", "energy_slope",
+COLUMNS = ("case", "band", "status", "depth", "bulk_velocity", "manning_n", "manning_n_volume", "energy_slope",
            "friction_velocity", "zero_plane_displacement", "ks_fit", "ks_strickler_from_n",
            "loglaw_r_squared", "loglaw_rms", "parabola_r_squared", "parabola_rms",
            "profile_shape", "steady", "velocity_drift")
@@ -54,6 +56,10 @@ def origin_of(case: str, mode: str) -> float:
 
 def run_case(case: str, args) -> str:
     out = os.path.join(args.results, f"{case}.h5")
+    stopped = os.path.join(args.results, f"{case}.unstable.h5")
+    for existing in (out, stopped):
+        if os.path.exists(existing) and not args.rerun:
+            return existing
     origin = origin_of(case, args.origin)
     command = [sys.executable, "-m", "sphks.cli", "run", os.path.join(STUDY, f"{case}.toml"),
                "--quiet", "-o", out,
@@ -62,8 +68,18 @@ def run_case(case: str, args) -> str:
                "--set", f"physics.mixing_length_origin={origin}",
                "--set", f"run.end_time={args.end_time}",
                "--set", f"geometry.initial_velocity={args.initial_velocity}"]
-    subprocess.run(command, check=True)
+    if subprocess.run(command).returncode != 0:
+        if not os.path.exists(stopped):
+            raise RuntimeError(f"{case}: the run failed without a file of its last good state")
+        return stopped   # the guard stopped it (unstable, or a particle through a wall)
     return out
+
+
+def _status(path: str) -> str:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return str(f.attrs.get("status", "complete"))
 
 
 def table_rows(case: str, path: str, args):
@@ -75,7 +91,7 @@ def table_rows(case: str, path: str, args):
         table = sphks.analyze(path, window=args.window, band=band)
         tables[band_name] = table
         row = {k: table[k] for k in COLUMNS if k in table}
-        row.update(case=case, band=band_name)
+        row.update(case=case, band=band_name, status=_status(path))
         rows.append(row)
     return rows, tables["above roughness"]
 
@@ -86,8 +102,11 @@ def plot_profiles(results, path: str, args) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    slopes = sorted({case.split("_")[1] for case, _ in results}, reverse=True)
+    fig, axes = plt.subplots(1, len(slopes), figsize=(4.2 * len(slopes), 4.4), sharey=True,
+                             squeeze=False)
     for case, table in results:
+        ax = axes[0, slopes.index(case.split("_")[1])]
         profile = table["profile"]
         z = np.asarray(profile.z) - origin_of(case, args.origin)
         u = np.asarray(profile.velocity)
@@ -99,10 +118,12 @@ def plot_profiles(results, path: str, args) -> None:
         mid = int(np.argmin(np.abs(z[keep] - np.median(z[keep]))))
         ax.semilogx(fit_z, u[keep][mid] + u_star / KARMAN * np.log(fit_z / z[keep][mid]), ":",
                     color=line.get_color())
-    ax.set_xlabel("height above the mixing length's origin (m)")
-    ax.set_ylabel("time-averaged u (m/s)")
-    ax.set_title("layer-mean mixing length; dotted: slope u*/kappa of the log law")
-    ax.legend(fontsize=7)
+    for ax in axes[0]:
+        ax.set_xlabel("height above the mixing length's origin (m)")
+        ax.legend(fontsize=7)
+    axes[0, 0].set_ylabel("time-averaged u (m/s)")
+    fig.suptitle("layer-mean mixing length; dotted: the log law's slope u*/kappa, u* = sqrt(gRS)",
+                 fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -111,7 +132,7 @@ def plot_profiles(results, path: str, args) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", nargs="+", default=[f"{layout}_{slope}" for slope in
-                                                        ("S0005", "S001") for layout in
+                                                        ("S0005", "S001", "S002") for layout in
                                                         ("smooth", "R1", "R2", "R3", "R4")])
     parser.add_argument("--end-time", type=float, default=60.0)
     parser.add_argument("--window", type=float, default=20.0)
@@ -119,14 +140,11 @@ def main(argv=None) -> int:
     parser.add_argument("--origin", choices=("crest", "bed"), default="crest")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--results", default=os.path.join(HERE, "results", "mixing_length_closure"))
-    parser.add_argument("--analyse-only", action="store_true", help="reuse existing run files")
+    parser.add_argument("--rerun", action="store_true", help="rerun cases whose run file exists")
     args = parser.parse_args(argv)
     os.makedirs(args.results, exist_ok=True)
-    if args.analyse_only:
-        paths = {case: os.path.join(args.results, f"{case}.h5") for case in args.cases}
-    else:
-        with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
-            paths = dict(zip(args.cases, pool.map(lambda c: run_case(c, args), args.cases)))
+    with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
+        paths = dict(zip(args.cases, pool.map(lambda c: run_case(c, args), args.cases)))
     rows, whole = [], []
     for case in args.cases:
         case_rows, table = table_rows(case, paths[case], args)
