@@ -128,7 +128,7 @@ class Params:
       mixing_length_origin: height above the bed where the mixing length starts to grow,
         l_m = min(kappa (z - z_bed - origin), l_cap), m (its zero-plane displacement).
       bed_level: height of the bed surface in the box frame (last axis), m; the mixing
-        length grows from it.
+        length grows from bed_level + mixing_length_origin.
       dt: time step, s.
       box: (d,) the simulation box, m. Along the periodic axes it is the period the
         minimum image and the wrap use, traced, so a case whose ``Domain.variable_box`` is

@@ -185,16 +185,17 @@ def _roughness_top(info: dict, attrs) -> float:
     the file's own config (repulsive walls; 0 when the config cannot be read)."""
     if "roughness_top" in info:
         return float(info["roughness_top"])
+    from .case import Model
     from .config import loads
 
     try:
         cfg = loads(str(attrs["config"]), [str(o) for o in attrs.get("overrides", [])])
     except (ConfigError, KeyError):
         return 0.0
-    if cfg["model"]["wall"] not in ("lennard_jones", "monaghan_kos"):
-        return float(info.get("layout", [0.0])[0])
-    wall_range = cfg["physics"]["wall_range"] or cfg["case"]["spacing"]
-    return float(info.get("layout", [0.0])[0]) + wall_range
+    elevation = float(info.get("layout", [0.0])[0])
+    if not Model(**cfg["model"]).repulsive_wall:
+        return elevation
+    return elevation + (cfg["physics"]["wall_range"] or cfg["case"]["spacing"])
 
 
 TABLE_KEYS = ("depth", "volume_depth", "dilation", "reference_depth", "hydraulic_radius",

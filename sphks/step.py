@@ -138,7 +138,8 @@ def make_simulation(case: Case) -> Simulation:
     layer_strain = model.turbulence == "mixing_length" and model.mixing_length_strain == "layer"
     if layer_strain and domain.periodic[-1]:
         raise ValueError("the layer-mean mixing length needs a non-periodic last (vertical) axis")
-    n_layers = max(1, int(np.ceil(domain.box[-1] / float(np.max(case.params.filter_width)))))
+    n_layers = (max(1, int(np.ceil(domain.box[-1] / float(np.max(case.params.filter_width)))))
+                if layer_strain else 1)
     layer_width = domain.box[-1] / n_layers
 
     neighbor_fn = partition.neighbor_list(

@@ -48,6 +48,35 @@ def test_analyze_with_the_volume_depth(channel_run, capsys):
     assert stop.value.code == 2 and "--depth" in capsys.readouterr().err
 
 
+def test_the_fit_band_starts_at_the_roughness_layer_top(channel_run, tmp_path):
+    """R4 (e = 20 mm) with r0 = 20 mm: the fits start 40 mm above the bed, read from the
+    run's info, or from its config for a file written before info held it."""
+    import json
+    import shutil
+
+    from sphks.cli import _analysis_of, _roughness_top
+
+    data, info, _ = _analysis_of(str(channel_run))
+    assert info["roughness_top"] == pytest.approx(0.04, abs=1e-9)
+    older = tmp_path / "older.h5"
+    shutil.copy(channel_run, older)
+    with h5py.File(older, "r+") as f:
+        stripped = json.loads(f.attrs["info"])
+        del stripped["roughness_top"]
+        f.attrs["info"] = json.dumps(stripped)
+    assert _roughness_top(stripped, data["attrs"]) == pytest.approx(0.04, abs=1e-9)
+    band_new = _analysis_of(str(channel_run))[2]
+    band_old = _analysis_of(str(older))[2]
+    assert band_new["ks_fit"] == band_old["ks_fit"]
+    assert band_new["loglaw_r_squared"] == band_old["loglaw_r_squared"]
+    # the profile points below 40 mm are left out of the default band, kept from the bed
+    z = band_new["profile"].z
+    from_bed = _analysis_of(str(channel_run), band=(0.0, 0.9 * band_new["depth"]))[2]
+    below = int(((z >= 0.0) & (z < 0.04)).sum())
+    assert below > 0
+    assert from_bed["loglaw"].n_points == band_new["loglaw"].n_points + below
+
+
 def test_plot_writes_png_and_pdf(channel_run):
     assert main(["plot", str(channel_run), "--pdf"]) == 0
     stem = str(channel_run).rsplit(".", 1)[0]
