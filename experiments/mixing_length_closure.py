@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
-import csv
 import os
 import subprocess
 import sys
@@ -35,6 +34,8 @@ import numpy as np
 
 from sphks.analysis.loglaw import KARMAN, LOG_LAW_CONSTANT
 from sphks.geometry.roughness import PRESETS
+
+from _tables import write_tables
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 STUDY = os.path.join(HERE, "..", "configs", "study")
@@ -151,18 +152,10 @@ def main(argv=None) -> int:
         rows += case_rows
         whole.append((case, table))
     stem = os.path.join(args.results, "mixing_length_closure")
-    with open(stem + ".csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
-    with open(stem + ".md", "w") as f:
-        f.write("| " + " | ".join(COLUMNS) + " |\n|" + "---|" * len(COLUMNS) + "\n")
-        for row in rows:
-            f.write("| " + " | ".join(fmt(row.get(k, "")) for k in COLUMNS) + " |\n")
+    table = write_tables(rows, COLUMNS, stem)
     plot_profiles([(c, t) for c, t in whole if not c.startswith("smooth")],
                   stem + "_profiles.png", args)
-    print(open(stem + ".md").read())
+    print(table)
     print(f"log-law constant B = {LOG_LAW_CONSTANT}")
     return 0
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
-import csv
 import os
 import subprocess
 import sys
@@ -27,6 +26,8 @@ import sphks  # noqa: F401  (first: XLA flags)
 import numpy as np
 
 from sphks.analysis.loglaw import KARMAN
+
+from _tables import write_tables
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CONFIG = os.path.join(HERE, "..", "configs", "study", "R4_S001.toml")
@@ -106,17 +107,7 @@ def main(argv=None) -> int:
     fig.savefig(os.path.join(RESULTS, "resolution_profiles.png"), dpi=120)
     plt.close(fig)
 
-    stem = os.path.join(RESULTS, "resolution")
-    with open(stem + ".csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
-    with open(stem + ".md", "w") as f:
-        f.write("| " + " | ".join(COLUMNS) + " |\n|" + "---|" * len(COLUMNS) + "\n")
-        for row in rows:
-            f.write("| " + " | ".join(fmt(row.get(k, "")) for k in COLUMNS) + " |\n")
-    print(open(stem + ".md").read())
+    print(write_tables(rows, COLUMNS, os.path.join(RESULTS, "resolution")))
     return 0
 
 
