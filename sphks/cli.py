@@ -187,15 +187,15 @@ def _roughness_top(info: dict, attrs) -> float:
         return float(info["roughness_top"])
     from .case import Model
     from .config import loads
+    from .geometry.roughness import roughness_layer_top
 
     try:
         cfg = loads(str(attrs["config"]), [str(o) for o in attrs.get("overrides", [])])
     except (ConfigError, KeyError):
         return 0.0
-    elevation = float(info.get("layout", [0.0])[0])
-    if not Model(**cfg["model"]).repulsive_wall:
-        return elevation
-    return elevation + (cfg["physics"]["wall_range"] or cfg["case"]["spacing"])
+    return roughness_layer_top(info.get("layout", [0.0])[0],
+                               cfg["physics"]["wall_range"] or cfg["case"]["spacing"],
+                               Model(**cfg["model"]).repulsive_wall)
 
 
 TABLE_KEYS = ("depth", "volume_depth", "dilation", "reference_depth", "hydraulic_radius",

@@ -40,7 +40,7 @@ from .calibration.cell import LayoutCell, moving_at
 from .case import Params, State
 from .driver import Guards, SimulationUnstable, escaped_count
 from .geometry.channel import tilted_gravity
-from .geometry.roughness import RoughnessLayout
+from .geometry.roughness import RoughnessLayout, roughness_layer_top
 from .physics.vectors import norm2
 from .step import make_simulation
 
@@ -367,7 +367,7 @@ def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None =
     spacing = float(info["spacing"])
     breadth = float(info.get("breadth", 0.0)) or None
     impulse_at = {float(t): k for k, t in enumerate(result.time)}
-    repulsive = cell.case.model.repulsive_wall   # the fits start at the roughness layer's top
+    repulsive = cell.case.model.repulsive_wall
     rows = []
     for k, member in enumerate(result.members):
         index = [impulse_at[float(t)] for t in result.snapshot_time]
@@ -378,7 +378,7 @@ def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None =
             result.masses[k], np.zeros((len(index), offset.shape[0])), slope=member.slope,
             length=length, spacing=spacing, breadth=breadth, window=window,
             tolerance=tolerance, wall_impulse=result.wall_impulse[index, k], depth=depth,
-            fit_from=member.elevation + (member.wall_range if repulsive else 0.0))
+            fit_from=roughness_layer_top(member.elevation, member.wall_range, repulsive))
         row = dict(member._asdict())
         row.update({key: value for key, value in table.items()
                     if key not in ("profile", "loglaw", "parabola")})

@@ -15,7 +15,8 @@ import numpy as np
 from ..case import Case, Model
 from .cases import GRAVITY, NO_SLIP_LAYERS, _f32, _wall_gap
 from .common import PhysicsOptions, assemble_case, lattice, merge_boundaries, wall_layers
-from .roughness import RoughnessLayout, RowList, roughness_particles, row_count, rows_of
+from .roughness import (RoughnessLayout, RowList, roughness_layer_top, roughness_particles, row_count,
+                        rows_of)
 
 
 def tilted_gravity(slope: float, dimension: int) -> tuple[float, ...]:
@@ -112,7 +113,8 @@ def channel(*, dimension=2, length=0.32, breadth=0.5, depth=0.3, slope=0.01, spa
         info=dict(geometry="channel", bed_level=0.0, slope=slope, length=length,
                   breadth=breadth if dimension == 3 else 0.0, depth=depth,
                   n_roughness_particles=n_rough, free_surface_level=surface,
-                  roughness_top=top + (_wall_range(options, spacing) if repulsive else 0.0),
+                  roughness_top=roughness_layer_top(top, _wall_range(options, spacing),
+                                                    repulsive),
                   **layout_info),
     )
 

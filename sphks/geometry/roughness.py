@@ -61,6 +61,13 @@ def rows_of(layout: RoughnessLayout, n_rows: int) -> RowList:
                    elevation=jnp.full((n_rows,), 1.0, k.dtype) * layout.elevation)
 
 
+def roughness_layer_top(elevation: float, wall_range: float, repulsive: bool) -> float:
+    """Top of the roughness layer above the bed, m: the rows' crest plus, for repulsive
+    walls, the range r0 that keeps fluid off them (the lowest level moving fluid reaches
+    above the rows; r0 alone for a smooth repulsive bed)."""
+    return float(elevation) + (float(wall_range) if repulsive else 0.0)
+
+
 def roughness_particles(rows: RowList, *, bed_level: float, boundary_spacing: float,
                         breadth: float | None = None):
     """Boundary positions (n_rows * n_across, d) and inward normals of the rows.
