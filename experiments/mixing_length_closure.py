@@ -84,17 +84,15 @@ def _status(path: str) -> str:
 
 
 def table_rows(case: str, path: str, args):
-    rows, tables = [], {}
-    for band_name in ("whole", "above roughness"):
-        band = None   # the default: from the roughness layer's top
-        if band_name == "whole":
-            band = (0.0, 0.9 * sphks.analyze(path, window=args.window)["depth"])
-        table = sphks.analyze(path, window=args.window, band=band)
-        tables[band_name] = table
+    rows = []
+    above = sphks.analyze(path, window=args.window)   # the default band: from the layer's top
+    whole = sphks.analyze(path, window=args.window, band=(0.0, 0.9 * above["depth"]))
+    status = _status(path)
+    for band_name, table in (("whole", whole), ("above roughness", above)):
         row = {k: table[k] for k in COLUMNS if k in table}
-        row.update(case=case, band=band_name, status=_status(path))
+        row.update(case=case, band=band_name, status=status)
         rows.append(row)
-    return rows, tables["above roughness"]
+    return rows, above
 
 
 def plot_profiles(results, path: str, args) -> None:
