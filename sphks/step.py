@@ -121,6 +121,46 @@ def minimum_image(domain) -> Callable:
     return displacement
 
 
+def neighbour_block(capacity: int) -> int:
+    """How many neighbour columns ``neighbour_sums`` evaluates together.
+
+    On XLA's CPU backend a sum over more than 32 neighbours is split into a windowed
+    reduction that first stores every pair term of all K neighbours in memory; in blocks
+    of a few columns, summed in a loop, a block's pair terms stay in cache (measured on
+    the benchmark channel, same process, one thread: 3 columns 0.74-0.83 of the time of
+    all 45 at once; 2 and 4 columns 0.81-0.87, 7 and 9 columns no faster). Other backends
+    (GPU) take all columns at once: one kernel, no loop.
+    """
+    return min(capacity, 3) if jax.default_backend() == "cpu" else capacity
+
+
+def neighbour_sums(pair_terms: Callable, rows, pad_index: int, block: int):
+    """Sums over each row's neighbours of ``pair_terms``, ``block`` neighbour columns at a time.
+
+    rows: (n, K) neighbour indices (a jax-md Dense list's rows; ``pad_index`` marks an
+    empty slot). pair_terms(columns) takes a (c, n) block of them (neighbour slot first,
+    particle last) and returns a pytree of (..., c, n) pair arrays, zero where a pair does
+    not count. Returns the pytree of their sums over all K neighbours, (..., n). The K
+    slots are padded with ``pad_index`` to whole blocks and the blocks summed in a
+    ``lax.fori_loop`` (differentiable: a fixed trip count), or directly for one block.
+    """
+    n, capacity = rows.shape
+    width = max(1, min(block, capacity))
+    n_blocks = -(-capacity // width)
+    columns = jnp.pad(rows.T, ((0, n_blocks * width - capacity), (0, 0)),
+                      constant_values=pad_index)
+
+    def block_sums(b):
+        terms = pair_terms(lax.dynamic_slice_in_dim(columns, b * width, width, axis=0))
+        return jax.tree.map(lambda t: jnp.sum(t, axis=-2), terms)
+
+    if n_blocks == 1:
+        return block_sums(0)
+    zeros = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(block_sums, 0))
+    return lax.fori_loop(0, n_blocks, lambda b, acc: jax.tree.map(jnp.add, acc, block_sums(b)),
+                         zeros)
+
+
 def make_simulation(case: Case) -> Simulation:
     """Compile-ready functions for ``case`` (its model, domain and static sizes)."""
     model, domain = case.model, case.domain
@@ -164,74 +204,99 @@ def make_simulation(case: Case) -> Simulation:
     def all_positions(position, params):
         return jnp.concatenate([position, params.boundary.position], axis=0)
 
-    def gather(table, idx):
-        """Columns ``table[:, idx]`` of an (F, n_total + 1) table; column n_total pads."""
-        return table.at[:, idx].get(mode="promise_in_bounds")
+    def gather(table, columns):
+        """Columns ``table[:, columns]`` of an (F, n_table + 1) table; the last column pads."""
+        return table.at[:, columns].get(mode="promise_in_bounds")
 
     def soa(*arrays):
         """Stack per-particle arrays, (n,) or (n, d), into one (F, n) table."""
         return jnp.concatenate([a.T if a.ndim == 2 else a[None] for a in arrays], axis=0)
 
     def pair_geometry(centre, neighbour_position, valid, params):
-        """r_ij = x_i - x_j ((d, n, K)), r^2 and r; padded pairs sit far away."""
-        r_ij = displacement(centre[:, :, None], neighbour_position, axis=0,
+        """r_ij = x_i - x_j ((d, c, n)) for centres (d, n), r^2 and r; padded pairs sit far away."""
+        r_ij = displacement(centre[:, None, :], neighbour_position, axis=0,
                             box=params.box[:, None, None] if variable_box else None)
         r2 = jnp.where(valid, norm2(r_ij), far**2)
         return r_ij, r2, jnp.sqrt(r2)
 
     def derivatives(position, velocity, density, mass, nbrs, params: Params,
                     density_dt=0.0) -> Derivatives:
-        """Density rate, new density and accelerations in one pass over the pairs.
+        """Density rate, new density and accelerations in two passes over the pairs.
 
         The density is advanced first, rho' = rho + density_dt * drho/dt (or summed), and
         the pressure forces use rho'. With the leapfrog below this makes the (rho, v)
         acoustic pair a Stormer-Verlet update; evaluating both rates at the same state
         instead is a forward-Euler oscillator that slowly amplifies sound waves.
+
+        Each pass gathers one table of neighbour rows, [x, v, m, rho, extra rows...], and
+        sums its pair terms over the neighbours with ``neighbour_sums``.
         """
         h, rho0, c0 = params.smoothing_length, params.rest_density, params.sound_speed
         boundary = params.boundary
         x_i, v_i = position.T, velocity.T  # (d, n)
-        idx = nbrs.idx[:n_fluid]
-        valid = idx < n_total
-        from_fluid = idx < n_fluid
-        from_wall = valid & ~from_fluid
-        sph = valid if no_slip else from_fluid
+        v_own = v_i[:, None, :]  # broadcasts against (d, c, n) pair vectors
+        fluid_rows = nbrs.idx[:n_fluid]
+        block = neighbour_block(fluid_rows.shape[1])
         pad = lambda table: jnp.pad(table, ((0, 0), (0, 1)))  # noqa: E731
 
-        # Stage 1: geometry and kinematics of every pair, rows [x, v, rho, m]; the volume
-        # m/rho is formed per pair (on XLA's CPU backend a gathered value costs ~1 ns, more
-        # than the division). Walls enter the continuity equation at rest with their
-        # nominal volume m/rho0.
-        kinematics = gather(pad(jnp.concatenate([
-            soa(position, velocity, density, mass),
-            soa(boundary.position, jnp.zeros_like(boundary.position),
-                jnp.full((n_boundary,), rho0, density.dtype), boundary.mass)], axis=1)), idx)
-        r_ij, r2, dist = pair_geometry(x_i, kinematics[:dim], valid, params)
-        v_ij = v_i[:, :, None] - kinematics[dim:2 * dim]
-        rho_j, m_j = kinematics[2 * dim], kinematics[2 * dim + 1]
-        volume_j = m_j * (1.0 / jnp.where(valid, rho_j, rho0))  # padding columns hold zeros
-        dw_over_r = kern.derivative_over_r(dist, h)
-        grad_w = dw_over_r * r_ij
-        r2_eta = r2 + 0.01 * h**2
-        r_dot_grad_over_r2 = dw_over_r * r2 / r2_eta
+        def pairs(table, columns):
+            """The kinematics of the pairs (i, columns[k, i]) from ``table``'s rows."""
+            valid = columns < n_total
+            from_fluid = columns < n_fluid
+            g = gather(table, columns)
+            r_ij, r2, dist = pair_geometry(x_i, g[:dim], valid, params)
+            dw_over_r = kern.derivative_over_r(dist, h)
+            r2_eta = r2 + 0.01 * h**2
+            return dict(
+                valid=valid, from_fluid=from_fluid, from_wall=valid & ~from_fluid,
+                sph=valid if no_slip else from_fluid, r_ij=r_ij, r2_eta=r2_eta, dist=dist,
+                v_ij=v_own - g[dim:2 * dim], m_j=g[2 * dim],
+                rho_j=jnp.where(valid, g[2 * dim + 1], rho0),  # the padding column holds zeros
+                grad_w=dw_over_r * r_ij, r_dot_grad_over_r2=dw_over_r * r2 / r2_eta,
+                extra=g[2 * dim + 2:])
 
+        # Pass 1: the density (continuity with diffusion, or summation) and the velocity
+        # gradient. Walls enter the continuity equation at rest with their nominal volume
+        # m/rho0; the volume m/rho is formed per pair (on XLA's CPU backend a gathered value
+        # costs more than the division).
+        kinematics = pad(jnp.concatenate([
+            soa(position, velocity, mass, density),
+            soa(boundary.position, jnp.zeros_like(boundary.position), boundary.mass,
+                jnp.full((n_boundary,), rho0, density.dtype))], axis=1))
+        strain_from_pairs = model.turbulence != "none" and not layer_strain
+        hydro_gravity = jnp.where(periodic_axes, 0.0, params.gravity)
+
+        def density_terms_of(columns):
+            p = pairs(kinematics, columns)
+            volume_j = p["m_j"] / p["rho_j"]  # padding columns hold m = 0
+            terms = {}
+            if model.density_scheme == "summation":
+                in_sum = p["valid"] if no_slip else p["from_fluid"]
+                terms["mass_w"] = jnp.where(in_sum, p["m_j"] * kern.value(p["dist"], h), 0.0)
+            else:
+                rate = jnp.where(p["sph"], density_terms.continuity_rate(
+                    density, volume_j, p["v_ij"], p["grad_w"]), 0.0)
+                if model.density_diffusion != "none":
+                    hydro = None
+                    if model.density_diffusion == "fourtakas":
+                        hydro = density_terms.hydrostatic_density_difference(
+                            p["r_ij"], hydro_gravity, rho0, c0)
+                    rate = rate + jnp.where(p["from_fluid"], density_terms.diffusion_rate(
+                        density, p["rho_j"], volume_j, p["r_dot_grad_over_r2"], params.delta,
+                        h, c0, hydro), 0.0)
+                terms["rate"] = rate
+            if strain_from_pairs:
+                terms["gradient"] = jnp.where(p["sph"], turbulence.velocity_gradient_terms(
+                    volume_j, -p["v_ij"], p["grad_w"]), 0.0)
+            return terms
+
+        first = neighbour_sums(density_terms_of, fluid_rows, n_total, block)
         if model.density_scheme == "summation":
-            in_sum = valid if no_slip else from_fluid
-            new_density = density_terms.summation_density(
-                jnp.where(in_sum, m_j, 0.0), kern.value(dist, h), mass, kern.value(0.0, h))
+            new_density = density_terms.summation_density(first["mass_w"], mass,
+                                                          kern.value(0.0, h))
             density_rate = jnp.zeros_like(density)
         else:
-            rate = density_terms.continuity_rate(density, volume_j, v_ij, grad_w)
-            density_rate = jnp.sum(jnp.where(sph, rate, 0.0), axis=-1)
-            if model.density_diffusion != "none":
-                hydro = None
-                if model.density_diffusion == "fourtakas":
-                    hydro_gravity = jnp.where(periodic_axes, 0.0, params.gravity)
-                    hydro = density_terms.hydrostatic_density_difference(
-                        r_ij, hydro_gravity, rho0, c0)
-                diff = density_terms.diffusion_rate(
-                    density, rho_j, volume_j, r_dot_grad_over_r2, params.delta, h, c0, hydro)
-                density_rate = density_rate + jnp.sum(jnp.where(from_fluid, diff, 0.0), axis=-1)
+            density_rate = first["rate"]
             new_density = density + density_dt * density_rate
         pressure = tait_pressure(new_density, rho0, c0)
 
@@ -241,8 +306,7 @@ def make_simulation(case: Case) -> Simulation:
                 strain_magnitude = turbulence.layer_mean_shear(
                     x_i[-1], v_i, mass, layer_width, n_layers)
             else:
-                gradient = turbulence.velocity_gradient(volume_j, -v_ij, grad_w, sph)
-                strain, strain_magnitude = turbulence.strain_rate(gradient)
+                strain, strain_magnitude = turbulence.strain_rate(first["gradient"])
             if model.turbulence == "sps":
                 eddy = turbulence.smagorinsky_viscosity(
                     strain_magnitude, params.smagorinsky, params.filter_width)
@@ -254,85 +318,97 @@ def make_simulation(case: Case) -> Simulation:
                     strain_magnitude, x_i[-1] - params.bed_level - params.mixing_length_origin,
                     params.mixing_length_cap)
 
-        # Stage 2: the walls' state and the pressure-dependent neighbour rows.
+        # The walls' state: pressure and velocity extrapolated from their fluid neighbours.
         if no_slip:
             # Wall rows list fluid neighbours only (the mask drops boundary-boundary pairs).
-            idx_w = jnp.minimum(nbrs.idx[n_fluid:], n_fluid)
-            fluid_w = idx_w < n_fluid
-            f = gather(pad(soa(position, velocity, new_density, pressure)), idx_w)
-            r_wf, _, dist_w = pair_geometry(boundary.position.T, f[:dim], fluid_w, params)
-            w_wf = jnp.where(fluid_w, kern.value(dist_w, h), 0.0)
-            wall_pressure, wall_velocity = walls.adami_wall_state(
-                w_wf, f[2 * dim + 1], f[2 * dim], f[dim:2 * dim], r_wf, params.gravity)
+            fluid_table = pad(soa(position, velocity, new_density, pressure))
+
+            def wall_terms(columns):
+                fluid = columns < n_fluid
+                f = gather(fluid_table, columns)
+                r_wf, _, dist_w = pair_geometry(boundary.position.T, f[:dim], fluid, params)
+                w_wf = jnp.where(fluid, kern.value(dist_w, h), 0.0)
+                return walls.adami_wall_sums_terms(w_wf, f[2 * dim + 1], f[2 * dim],
+                                                   f[dim:2 * dim], r_wf, params.gravity)
+
+            wall_pressure, wall_velocity = walls.adami_wall_state(neighbour_sums(
+                wall_terms, jnp.minimum(nbrs.idx[n_fluid:], n_fluid), n_fluid, block))
             wall_density = tait_density(wall_pressure, rho0, c0)
         else:
-            wall_pressure = jnp.zeros((n_boundary,), density.dtype)
-            wall_velocity = jnp.zeros((dim, n_boundary), density.dtype)
             wall_density = jnp.full((n_boundary,), rho0, density.dtype)
 
-        # The neighbours' p/rho^2 follows from their gathered density by the Tait law
-        # (cheaper per pair than a second gathered row; for no-slip walls it is the wall
-        # pressure, since wall_density is its Tait inverse).
-        fluid_rows = [new_density]
-        wall_rows = [wall_density]
+        # Pass 2: the accelerations. The neighbours' p/rho^2 follows from their gathered
+        # density by the Tait law (cheaper per pair than another gathered row; for no-slip
+        # walls it is the wall pressure, since wall_density is its Tait inverse).
+        fluid_extra, wall_extra = [], []
         if no_slip:
-            fluid_rows.append(jnp.zeros_like(position))
-            wall_rows.append(wall_velocity.T)
+            fluid_extra.append(jnp.zeros_like(position))
+            wall_extra.append(wall_velocity.T)
         if model.turbulence == "mixing_length":
-            fluid_rows.append(eddy)
-            wall_rows.append(jnp.zeros((n_boundary,), density.dtype))
+            fluid_extra.append(eddy)
+            wall_extra.append(jnp.zeros((n_boundary,), density.dtype))
         if model.turbulence == "sps":
-            fluid_rows.append(sps_over_rho2.reshape(dim * dim, n_fluid).T)
-            wall_rows.append(jnp.zeros((n_boundary, dim * dim), density.dtype))
+            fluid_extra.append(sps_over_rho2.reshape(dim * dim, n_fluid).T)
+            wall_extra.append(jnp.zeros((n_boundary, dim * dim), density.dtype))
         if model.wall == "monaghan_kos":
-            fluid_rows.append(jnp.zeros_like(position))
-            wall_rows.append(boundary.normal)
-        dynamics = gather(pad(jnp.concatenate([soa(*fluid_rows), soa(*wall_rows)], axis=1)), idx)
-        column = 1 + (dim if no_slip else 0)  # next unread row of ``dynamics``
-        rho_j = jnp.where(valid, dynamics[0], rho0)  # the padding column holds zeros
-        p_over_rho2_j = tait_pressure(rho_j, rho0, c0) / rho_j**2
-        if no_slip:
-            # No-slip: the viscous terms see the wall's extrapolated velocity 2 v_w - v~.
-            v_ij = v_ij - dynamics[1:1 + dim]
-
-        pressure_term = -m_j * ((pressure / new_density**2)[:, None] + p_over_rho2_j)
-        pair_acc = jnp.where(sph, pressure_term, 0.0) * grad_w
-        if model.artificial_viscosity:
-            art = viscous_terms.artificial_viscosity(
-                params.alpha, h, c0, new_density, rho_j, m_j, v_ij, r_ij, r2_eta, grad_w)
-            pair_acc = pair_acc + jnp.where(sph, art, 0.0)
+            fluid_extra.append(jnp.zeros_like(position))
+            wall_extra.append(boundary.normal)
+        dynamics = pad(jnp.concatenate([
+            soa(position, velocity, mass, new_density, *fluid_extra),
+            soa(boundary.position, jnp.zeros_like(boundary.position), boundary.mass,
+                wall_density, *wall_extra)], axis=1))
+        own_p_over_rho2 = pressure / new_density**2
         nu = params.kinematic_viscosity if model.laminar_viscosity else 0.0
-        if model.turbulence == "mixing_length":
-            nu = nu + 0.5 * (eddy[:, None] + dynamics[column])
-            column += 1
-        if model.laminar_viscosity or model.turbulence == "mixing_length":
-            lam = viscous_terms.laminar_viscosity(
-                nu, new_density, rho_j, m_j, v_ij, r_dot_grad_over_r2)
-            viscous_pairs = valid if (no_slip or model.wall_viscous) else from_fluid
-            pair_acc = pair_acc + jnp.where(viscous_pairs, lam, 0.0)
-        if model.turbulence == "sps":
-            # sum_j m_j (tau_i/rho_i^2 + tau_j/rho_j^2) . grad_i W, with rows tau/rho^2.
-            own = sps_over_rho2.reshape(dim, dim, n_fluid, 1)
-            theirs = dynamics[column:column + dim * dim].reshape(dim, dim, n_fluid, -1)
-            column += dim * dim
-            stress = own + theirs
-            sps_acc = jnp.stack([sum(stress[a, b] * grad_w[b] for b in range(dim))
-                                 for a in range(dim)])
-            pair_acc = pair_acc + jnp.where(sph, m_j * sps_acc, 0.0)
-        if model.wall == "lennard_jones":
-            # fluid-fluid pairs enter at r = far (no force, zero gradient): two fluid
-            # particles can pass within microns of each other (the kernel has no hard core),
-            # where the wall law overflows float32 and its masked gradient would be NaN
-            pair_acc = pair_acc + jnp.where(from_wall, walls.lennard_jones(
-                r_ij, jnp.where(from_wall, dist, far), params.wall_strength, params.wall_range,
-                params.wall_p1, params.wall_p2), 0.0)
-        elif model.wall == "monaghan_kos":
-            pair_acc = pair_acc + jnp.where(from_wall, walls.monaghan_kos(
-                r_ij, dynamics[column:column + dim], v_i[:, :, None], c0, h, params.wall_range,
-                params.boundary_spacing), 0.0)
-        wall_acc = jnp.sum(jnp.where(from_wall, pair_acc, 0.0), axis=-1).T
-        acceleration = jnp.sum(pair_acc, axis=-1).T + params.gravity
-        return Derivatives(acceleration, density_rate, wall_acc, new_density)
+
+        def acceleration_terms(columns):
+            p = pairs(dynamics, columns)
+            sph, from_wall, m_j, rho_j = p["sph"], p["from_wall"], p["m_j"], p["rho_j"]
+            extra, row = p["extra"], 0  # next unread row of ``extra``
+            v_ij = p["v_ij"]
+            if no_slip:
+                # No-slip: the viscous terms see the wall's extrapolated velocity 2 v_w - v~.
+                v_ij = v_ij - extra[:dim]
+                row = dim
+            p_over_rho2_j = tait_pressure(rho_j, rho0, c0) / rho_j**2
+            pair_acc = jnp.where(sph, -m_j * (own_p_over_rho2 + p_over_rho2_j), 0.0) * p["grad_w"]
+            if model.artificial_viscosity:
+                art = viscous_terms.artificial_viscosity(
+                    params.alpha, h, c0, new_density, rho_j, m_j, v_ij, p["r_ij"], p["r2_eta"],
+                    p["grad_w"])
+                pair_acc = pair_acc + jnp.where(sph, art, 0.0)
+            pair_nu = nu
+            if model.turbulence == "mixing_length":
+                pair_nu = nu + 0.5 * (eddy + extra[row])
+                row += 1
+            if model.laminar_viscosity or model.turbulence == "mixing_length":
+                lam = viscous_terms.laminar_viscosity(
+                    pair_nu, new_density, rho_j, m_j, v_ij, p["r_dot_grad_over_r2"])
+                viscous_pairs = p["valid"] if (no_slip or model.wall_viscous) else p["from_fluid"]
+                pair_acc = pair_acc + jnp.where(viscous_pairs, lam, 0.0)
+            if model.turbulence == "sps":
+                # sum_j m_j (tau_i/rho_i^2 + tau_j/rho_j^2) . grad_i W, with rows tau/rho^2.
+                theirs = extra[row:row + dim * dim]
+                stress = sps_over_rho2[:, :, None, :] + theirs.reshape(dim, dim, *theirs.shape[1:])
+                row += dim * dim
+                sps_acc = jnp.stack([sum(stress[a, b] * p["grad_w"][b] for b in range(dim))
+                                     for a in range(dim)])
+                pair_acc = pair_acc + jnp.where(sph, m_j * sps_acc, 0.0)
+            if model.wall == "lennard_jones":
+                # fluid-fluid pairs enter at r = far (no force, zero gradient): two fluid
+                # particles can pass within microns of each other (the kernel has no hard
+                # core), where the wall law overflows float32 and its masked gradient would
+                # be NaN
+                pair_acc = pair_acc + jnp.where(from_wall, walls.lennard_jones(
+                    p["r_ij"], jnp.where(from_wall, p["dist"], far), params.wall_strength,
+                    params.wall_range, params.wall_p1, params.wall_p2), 0.0)
+            elif model.wall == "monaghan_kos":
+                pair_acc = pair_acc + jnp.where(from_wall, walls.monaghan_kos(
+                    p["r_ij"], extra[row:row + dim], v_own, c0, h, params.wall_range,
+                    params.boundary_spacing), 0.0)
+            return pair_acc, jnp.where(from_wall, pair_acc, 0.0)
+
+        acceleration, wall_acc = neighbour_sums(acceleration_terms, fluid_rows, n_total, block)
+        return Derivatives(acceleration.T + params.gravity, density_rate, wall_acc.T, new_density)
 
     def allocate(state: State, params: Params, extra_capacity: int = 0):
         return neighbor_fn.allocate(all_positions(state.position, params),

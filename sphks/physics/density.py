@@ -1,22 +1,21 @@
 """Density evolution: the continuity equation, density diffusion, density summation.
 
-All per-pair functions take arrays over (particle i, neighbour slot k) and return the
-contribution of neighbour k to particle i; the caller masks and sums over k. Vectors
-carry their component axis first, shape (d, n, K) (structure of arrays, which XLA
-vectorises best). Conventions: r_ij = x_i - x_j (m), v_ij = v_i - v_j (m/s),
+All per-pair functions take arrays over (neighbour slot k, particle i), shape (K, n),
+and return the contribution of neighbour k to particle i; the caller masks and sums over
+k. A particle's own values (density_i, ...) are (n,) arrays, which broadcast against
+them. Vectors carry their component axis first, shape (d, K, n) (structure of arrays,
+which XLA vectorises best). Conventions: r_ij = x_i - x_j (m), v_ij = v_i - v_j (m/s),
 grad_w = grad_i W(r_ij) (1/m^(d+1)).
 """
 
 from __future__ import annotations
-
-import jax.numpy as jnp
 
 from .vectors import dot
 
 
 def continuity_rate(density_i, volume_j, v_ij, grad_w):
     """drho_i/dt = rho_i sum_j V_j v_ij . grad_i W_ij (kg/m^3/s), per pair."""
-    return density_i[:, None] * volume_j * dot(v_ij, grad_w)
+    return density_i * volume_j * dot(v_ij, grad_w)
 
 
 def hydrostatic_density_difference(r_ij, hydrostatic_gravity, rest_density, sound_speed):
@@ -39,12 +38,12 @@ def diffusion_rate(density_i, density_j, volume_j, r_dot_grad_over_r2, delta, h,
     (rho^H_j - rho^H_i) only the dynamic part diffuses (Fourtakas et al. 2019), so a still
     column stays still.
     """
-    psi = density_i[:, None] - density_j
+    psi = density_i - density_j
     if hydrostatic_difference is not None:
         psi = psi + hydrostatic_difference
     return delta * h * sound_speed * 2.0 * psi * volume_j * r_dot_grad_over_r2
 
 
-def summation_density(mass_j, w_ij, self_mass, self_w):
-    """rho_i = m_i W(0) + sum_j m_j W_ij (kg/m^3), summed over the pairs given."""
-    return self_mass * self_w + jnp.sum(mass_j * w_ij, axis=-1)
+def summation_density(neighbour_sum, self_mass, self_w):
+    """rho_i = m_i W(0) + sum_j m_j W_ij (kg/m^3), given the neighbours' sum_j m_j W_ij."""
+    return self_mass * self_w + neighbour_sum

@@ -29,12 +29,14 @@ import jax.numpy as jnp
 KARMAN = 0.41
 
 
-def velocity_gradient(volume_j, v_ji, grad_w, mask):
-    """G[a, b, i] = sum_j V_j (v_j - v_i)_a (grad_i W)_b over the masked pairs ((d, d, n), 1/s)."""
-    weight = jnp.where(mask, volume_j, 0.0)
+def velocity_gradient_terms(volume_j, v_ji, grad_w):
+    """Pair terms V_j (v_j - v_i)_a (grad_i W)_b of G[a, b] ((d, d, K, n), 1/s).
+
+    Pairs as in ``density`` ((K, n), vectors (d, K, n)); the caller masks them and sums
+    over the neighbour axis (-2) to get G (d, d, n)."""
     d = v_ji.shape[0]
-    return jnp.stack([jnp.stack([jnp.sum(weight * v_ji[a] * grad_w[b], axis=-1)
-                                 for b in range(d)]) for a in range(d)])
+    return jnp.stack([jnp.stack([volume_j * v_ji[a] * grad_w[b] for b in range(d)])
+                      for a in range(d)])
 
 
 def strain_rate(gradient):

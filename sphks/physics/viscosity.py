@@ -1,5 +1,5 @@
 """Viscous accelerations (m/s^2) per pair; see ``density`` for the pair conventions
-(vectors are (d, n, K), component axis first)."""
+(pairs (K, n), own values (n,), vectors (d, K, n), component axis first)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ def artificial_viscosity(alpha, h, sound_speed, density_i, density_j, mass_j, v_
     """
     v_dot_r = dot(v_ij, r_ij)
     mu = h * jnp.minimum(v_dot_r, 0.0) / r2_eta
-    rho_bar = 0.5 * (density_i[:, None] + density_j)
+    rho_bar = 0.5 * (density_i + density_j)
     pi_ij = -alpha * sound_speed * mu / rho_bar
     return -(mass_j * pi_ij) * grad_w
 
@@ -30,5 +30,5 @@ def laminar_viscosity(kinematic_viscosity, density_i, density_j, mass_j, v_ij,
     For equal densities this is Morris et al. (1997). ``kinematic_viscosity`` may be a
     per-pair array (an eddy viscosity nu + nu_t).
     """
-    coeff = mass_j * 4.0 * kinematic_viscosity * r_dot_grad_over_r2 / (density_i[:, None] + density_j)
+    coeff = mass_j * 4.0 * kinematic_viscosity * r_dot_grad_over_r2 / (density_i + density_j)
     return coeff * v_ij

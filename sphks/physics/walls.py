@@ -2,8 +2,8 @@
 
 Repulsive walls act on a fluid particle i from each boundary particle j in range; the
 functions return accelerations (force per unit mass, m/s^2) per pair, with r_ij = x_i - x_j
-pointing from the wall particle to the fluid particle. Vectors are (d, n, K), component
-axis first.
+pointing from the wall particle to the fluid particle. Pairs are (neighbour slot K,
+particle n) arrays, vectors (d, K, n), component axis first.
 """
 
 from __future__ import annotations
@@ -47,20 +47,29 @@ def monaghan_kos(r_ij, normal_j, velocity_i, sound_speed, h, wall_range, boundar
     return (r_term * p_term) * normal_j
 
 
-def adami_wall_state(w_wf, pressure_f, density_f, velocity_f, r_wf, body_force):
+def adami_wall_sums_terms(w_wf, pressure_f, density_f, velocity_f, r_wf, body_force):
+    """Pair terms of the Adami et al. (2012) wall state, per wall particle w and fluid f.
+
+    Returns the (K, n_wall)-shaped terms [W_wf, p_f W_wf + rho_f (g . r_wf) W_wf,
+    v_f W_wf (d rows)] stacked on a first axis of length d + 2; their sums over the fluid
+    neighbours (axis -2) are what ``adami_wall_state`` takes. Pairs with W = 0 add nothing.
+    """
+    head = sum(body_force[k] * r_wf[k] for k in range(r_wf.shape[0]))
+    return jnp.concatenate([w_wf[None], (w_wf * (pressure_f + density_f * head))[None],
+                            w_wf * velocity_f])
+
+
+def adami_wall_state(sums):
     """Pressure (Pa) and no-slip velocity (m/s) of wall particles, Adami et al. (2012).
 
-    Per wall particle w over its fluid neighbours f (arrays over (w, k)):
+    From the sums over each wall particle's fluid neighbours of ``adami_wall_sums_terms``:
     p_w = [sum_f p_f W_wf + g . sum_f rho_f r_wf W_wf] / sum_f W_wf and
     v_w = -sum_f v_f W_wf / sum_f W_wf (a wall at rest: 2 v_wall - v_tilde).
     A wall particle with no fluid neighbour gets p_w = 0, v_w = 0. Returns p_w (n_wall,)
     and v_w (d, n_wall).
     """
-    w_sum = jnp.sum(w_wf, axis=-1)
-    safe = jnp.where(w_sum > 0.0, w_sum, 1.0)
-    weighted_r = jnp.sum(density_f * w_wf * r_wf, axis=-1)  # (d, n_wall)
-    head = sum(body_force[k] * weighted_r[k] for k in range(r_wf.shape[0]))
-    pressure = (jnp.sum(pressure_f * w_wf, axis=-1) + head) / safe
-    velocity = -jnp.sum(w_wf * velocity_f, axis=-1) / safe
+    w_sum, pressure_sum, velocity_sum = sums[0], sums[1], sums[2:]
     has_fluid = w_sum > 0.0
-    return jnp.where(has_fluid, pressure, 0.0), jnp.where(has_fluid, velocity, 0.0)
+    safe = jnp.where(has_fluid, w_sum, 1.0)
+    return (jnp.where(has_fluid, pressure_sum / safe, 0.0),
+            jnp.where(has_fluid, -velocity_sum / safe, 0.0))

@@ -51,7 +51,11 @@ def test_velocity_gradient_and_strain_of_a_linear_shear():
     k = kernel("wendland_c2", 2)
     grad_w = k.derivative_over_r(dist, case.params.smoothing_length) * r
     volume = jnp.where(valid, (case.state.mass / case.state.density)[0], 0.0)
-    g = turbulence.velocity_gradient(volume, jnp.moveaxis(vj - v[:, None, :], -1, 0), grad_w, valid)
+    # the engine's pair layout: (neighbour slot, particle), vectors (d, slot, particle)
+    terms = turbulence.velocity_gradient_terms(
+        volume.T, jnp.moveaxis(vj - v[:, None, :], -1, 0).transpose(0, 2, 1),
+        grad_w.transpose(0, 2, 1))
+    g = jnp.sum(jnp.where(valid.T, terms, 0.0), axis=-2)
     s, magnitude = turbulence.strain_rate(g)
     inside, _ = interior(case)
     np.testing.assert_allclose(np.asarray(g[0, 1])[inside], GAMMA, rtol=0.01)
