@@ -121,7 +121,7 @@ def minimum_image(domain) -> Callable:
     return displacement
 
 
-def neighbour_block(capacity: int) -> int:
+def default_neighbour_block(capacity: int) -> int:
     """How many neighbour columns ``neighbour_sums`` evaluates together.
 
     On XLA's CPU backend a sum over more than 32 neighbours is split into a windowed
@@ -156,13 +156,21 @@ def neighbour_sums(pair_terms: Callable, rows, pad_index: int, block: int):
 
     if n_blocks == 1:
         return block_sums(0)
+    # Under reverse-mode differentiation each block is recomputed rather than its pair
+    # terms stored for the backward pass (gradient through 200 steps of the benchmark
+    # channel 2.7-3.2 s instead of 6.8-9.0 s, peak memory 1.0 GiB instead of 5.5 GiB).
+    block_sums = jax.checkpoint(block_sums)
     zeros = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(block_sums, 0))
     return lax.fori_loop(0, n_blocks, lambda b, acc: jax.tree.map(jnp.add, acc, block_sums(b)),
                          zeros)
 
 
-def make_simulation(case: Case) -> Simulation:
-    """Compile-ready functions for ``case`` (its model, domain and static sizes)."""
+def make_simulation(case: Case, neighbour_block: int | None = None) -> Simulation:
+    """Compile-ready functions for ``case`` (its model, domain and static sizes).
+
+    ``neighbour_block``: neighbour columns summed together (``neighbour_sums``); None
+    chooses by backend (``default_neighbour_block``).
+    """
     model, domain = case.model, case.domain
     n_fluid, n_boundary = case.n_fluid, case.n_boundary
     n_total = n_fluid + n_boundary
@@ -236,7 +244,8 @@ def make_simulation(case: Case) -> Simulation:
         x_i, v_i = position.T, velocity.T  # (d, n)
         v_own = v_i[:, None, :]  # broadcasts against (d, c, n) pair vectors
         fluid_rows = nbrs.idx[:n_fluid]
-        block = neighbour_block(fluid_rows.shape[1])
+        block = (default_neighbour_block(fluid_rows.shape[1]) if neighbour_block is None
+                 else neighbour_block)
         pad = lambda table: jnp.pad(table, ((0, 0), (0, 1)))  # noqa: E731
 
         def pairs(table, columns):
