@@ -121,30 +121,39 @@ def minimum_image(domain) -> Callable:
     return displacement
 
 
-def default_neighbour_block(capacity: int) -> int:
-    """How many neighbour columns ``neighbour_sums`` evaluates together.
+BLOCK_PAIRS = 4320  # pairs per block on CPU: 3 neighbour columns of the benchmark's 1,440 rows
+
+
+def default_neighbour_block(n_rows: int, capacity: int) -> int:
+    """How many of ``capacity`` neighbour columns ``neighbour_sums`` evaluates together.
 
     On XLA's CPU backend a sum over more than 32 neighbours is split into a windowed
     reduction that first stores every pair term of all K neighbours in memory; in blocks
     of a few columns, summed in a loop, a block's pair terms stay in cache (measured on
     the benchmark channel, same process, one thread: 3 columns 0.74-0.83 of the time of
-    all 45 at once; 2 and 4 columns 0.81-0.87, 7 and 9 columns no faster). Other backends
+    all 45 at once; 2 and 4 columns 0.81-0.87, 7 and 9 columns no faster). A block holds
+    about BLOCK_PAIRS pairs and at least 3 columns, so few rows (the walls' 144) take few
+    blocks: each loop iteration costs a few microseconds however small. Other backends
     (GPU) take all columns at once: one kernel, no loop.
     """
-    return min(capacity, 3) if jax.default_backend() == "cpu" else capacity
+    if jax.default_backend() != "cpu":
+        return capacity
+    return min(capacity, max(3, BLOCK_PAIRS // max(n_rows, 1)))
 
 
-def neighbour_sums(pair_terms: Callable, rows, pad_index: int, block: int):
+def neighbour_sums(pair_terms: Callable, rows, pad_index: int, block: int | None = None):
     """Sums over each row's neighbours of ``pair_terms``, ``block`` neighbour columns at a time.
 
     rows: (n, K) neighbour indices (a jax-md Dense list's rows; ``pad_index`` marks an
     empty slot). pair_terms(columns) takes a (c, n) block of them (neighbour slot first,
     particle last) and returns a pytree of (..., c, n) pair arrays, zero where a pair does
-    not count. Returns the pytree of their sums over all K neighbours, (..., n). The K
+    not count. ``block``: columns per block (None: ``default_neighbour_block``). Returns the pytree of their sums over all K neighbours, (..., n). The K
     slots are padded with ``pad_index`` to whole blocks and the blocks summed in a
     ``lax.fori_loop`` (differentiable: a fixed trip count), or directly for one block.
     """
     n, capacity = rows.shape
+    if block is None:
+        block = default_neighbour_block(n, capacity)
     width = max(1, min(block, capacity))
     n_blocks = -(-capacity // width)
     columns = jnp.pad(rows.T, ((0, n_blocks * width - capacity), (0, 0)),
@@ -260,8 +269,7 @@ def make_simulation(case: Case, neighbour_block: int | None = None) -> Simulatio
         x_i, v_i = position.T, velocity.T  # (d, n)
         v_own = v_i[:, None, :]  # broadcasts against (d, c, n) pair vectors
         fluid_rows = nbrs.idx[:n_fluid]
-        block = (default_neighbour_block(fluid_rows.shape[1]) if neighbour_block is None
-                 else neighbour_block)
+        block = neighbour_block
         pad = lambda table: jnp.pad(table, ((0, 0), (0, 1)))  # noqa: E731
 
         def pairs(table, columns):
