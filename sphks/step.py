@@ -4,13 +4,16 @@ The fluid and boundary particles share one jax-md neighbour list (Dense format) 
 the concatenated positions ``[fluid; boundary]``. Boundary-boundary pairs are masked out
 when the list is built; with repulsive walls the boundary rows are empty, with the
 no-slip wall they list the fluid neighbours used to extrapolate the wall's pressure and
-velocity. Each fluid particle sums over its own row, so no scatter is needed.
+velocity. Each fluid particle sums over its own row, so no scatter is needed (a half
+list with scatter-adds to both ends was 1.5x slower on CPU and is not deterministic on
+GPU); on CPU the rows are summed a block of neighbour columns at a time
+(``neighbour_sums``).
 
-Integrator: kick-drift-kick leapfrog (velocity Verlet) with one pass over the pairs per
-step: v_half = v + dt/2 a; x' = x + dt v_half; rho' = rho + dt drho/dt(x', v_half, rho);
-a' = a(x', v_half, rho'); v' = v_half + dt/2 a'. Density is updated with the positions
-(drift), so the acoustic (rho, v) pair is integrated symplectically. Positions stay
-wrapped in the periodic box.
+Integrator: kick-drift-kick leapfrog (velocity Verlet) with one force evaluation per
+step (a density pass, then an acceleration pass over the pairs): v_half = v + dt/2 a;
+x' = x + dt v_half; rho' = rho + dt drho/dt(x', v_half, rho); a' = a(x', v_half, rho');
+v' = v_half + dt/2 a'. Density is updated with the positions (drift), so the acoustic
+(rho, v) pair is integrated symplectically. Positions stay wrapped in the periodic box.
 """
 
 from __future__ import annotations
@@ -147,8 +150,9 @@ def neighbour_sums(pair_terms: Callable, rows, pad_index: int, block: int | None
     rows: (n, K) neighbour indices (a jax-md Dense list's rows; ``pad_index`` marks an
     empty slot). pair_terms(columns) takes a (c, n) block of them (neighbour slot first,
     particle last) and returns a pytree of (..., c, n) pair arrays, zero where a pair does
-    not count. ``block``: columns per block (None: ``default_neighbour_block``). Returns the pytree of their sums over all K neighbours, (..., n). The K
-    slots are padded with ``pad_index`` to whole blocks and the blocks summed in a
+    not count. ``block``: columns per block (None: ``default_neighbour_block``).
+    Returns the pytree of their sums over all K neighbours, (..., n). The K slots are
+    padded with ``pad_index`` to whole blocks and the blocks summed in a
     ``lax.fori_loop`` (differentiable: a fixed trip count), or directly for one block.
     """
     n, capacity = rows.shape
@@ -269,7 +273,6 @@ def make_simulation(case: Case, neighbour_block: int | None = None) -> Simulatio
         x_i, v_i = position.T, velocity.T  # (d, n)
         v_own = v_i[:, None, :]  # broadcasts against (d, c, n) pair vectors
         fluid_rows = nbrs.idx[:n_fluid]
-        block = neighbour_block
         pad = lambda table: jnp.pad(table, ((0, 0), (0, 1)))  # noqa: E731
 
         def pairs(table, columns):
@@ -323,7 +326,7 @@ def make_simulation(case: Case, neighbour_block: int | None = None) -> Simulatio
                     volume_j, -p["v_ij"], p["grad_w"]), 0.0)
             return terms
 
-        first = neighbour_sums(density_terms_of, fluid_rows, n_total, block)
+        first = neighbour_sums(density_terms_of, fluid_rows, n_total, neighbour_block)
         if model.density_scheme == "summation":
             new_density = density_terms.summation_density(first["mass_w"], mass,
                                                           kern.value(0.0, h))
@@ -365,7 +368,7 @@ def make_simulation(case: Case, neighbour_block: int | None = None) -> Simulatio
                                                    f[dim:2 * dim], r_wf, params.gravity)
 
             wall_pressure, wall_velocity = walls.adami_wall_state(neighbour_sums(
-                wall_terms, jnp.minimum(nbrs.idx[n_fluid:], n_fluid), n_fluid, block))
+                wall_terms, jnp.minimum(nbrs.idx[n_fluid:], n_fluid), n_fluid, neighbour_block))
             wall_density = tait_density(wall_pressure, rho0, c0)
         else:
             wall_density = jnp.full((n_boundary,), rho0, density.dtype)
@@ -440,7 +443,8 @@ def make_simulation(case: Case, neighbour_block: int | None = None) -> Simulatio
                     params.boundary_spacing), 0.0)
             return pair_acc, jnp.where(from_wall, pair_acc, 0.0)
 
-        acceleration, wall_acc = neighbour_sums(acceleration_terms, fluid_rows, n_total, block)
+        acceleration, wall_acc = neighbour_sums(acceleration_terms, fluid_rows,
+                                                n_total, neighbour_block)
         return Derivatives(acceleration.T + params.gravity, density_rate, wall_acc.T, new_density)
 
     def allocate(state: State, params: Params, extra_capacity: int = 0):

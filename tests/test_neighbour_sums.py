@@ -47,7 +47,11 @@ def _disordered(case, sim, nbrs):
     return x, v, rho, sim.rebuild(x, nbrs, case.params)
 
 
-@pytest.mark.parametrize("model", MODELS, ids=lambda m: "-".join(v for k, v in m.items() if k != "gradient"))
+def _model_id(model):
+    return "-".join(v for k, v in model.items() if k != "gradient")
+
+
+@pytest.mark.parametrize("model", MODELS, ids=_model_id)
 def test_derivatives_and_their_gradient_do_not_depend_on_the_block(model):
     model = dict(model)
     with_gradient = model.pop("gradient", None) == "yes"
