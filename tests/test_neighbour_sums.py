@@ -1,6 +1,8 @@
 """Neighbour sums in blocks of columns (``step.neighbour_sums``) equal the sums over all
-neighbours at once, for every wall, viscosity, turbulence and density model, and so do
-their gradients: the CPU backend sums in blocks, other backends (GPU) in one block."""
+neighbours at once, for every wall, viscosity, turbulence and density model, and so does
+a gradient through them: the CPU backend sums in blocks, other backends (GPU) in one
+block. (The blocked path's gradients are also checked against finite differences in
+test_gradients.py, which runs it on CPU.)"""
 
 import jax
 import jax.numpy as jnp
@@ -13,7 +15,7 @@ from sphks.step import make_simulation, neighbour_sums
 MODELS = [
     dict(wall="no_slip", viscosity="laminar", gradient="yes"),
     dict(wall="no_slip", viscosity="artificial", density_diffusion="molteni_colagrossi"),
-    dict(wall="lennard_jones", viscosity="laminar", turbulence="sps", gradient="yes"),
+    dict(wall="lennard_jones", viscosity="laminar", turbulence="sps"),
     dict(wall="monaghan_kos", viscosity="artificial", turbulence="mixing_length"),
     dict(wall="no_slip", viscosity="laminar", density_scheme="summation"),
 ]
