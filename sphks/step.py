@@ -124,24 +124,25 @@ def minimum_image(domain) -> Callable:
     return displacement
 
 
-BLOCK_PAIRS = 4320  # pairs per block on CPU: 3 neighbour columns of the benchmark's 1,440 rows
+BLOCK_COLUMNS = 3  # neighbour columns per block on CPU
 
 
-def default_neighbour_block(n_rows: int, capacity: int) -> int:
+def default_neighbour_block(capacity: int) -> int:
     """How many of ``capacity`` neighbour columns ``neighbour_sums`` evaluates together.
 
     On XLA's CPU backend a sum over more than 32 neighbours is split into a windowed
     reduction that first stores every pair term of all K neighbours in memory; in blocks
-    of a few columns, summed in a loop, a block's pair terms stay in cache (measured on
-    the benchmark channel, same process, one thread: 3 columns 0.74-0.83 of the time of
-    all 45 at once; 2 and 4 columns 0.81-0.87, 7 and 9 columns no faster). A block holds
-    about BLOCK_PAIRS pairs and at least 3 columns, so few rows (the walls' 144) take few
-    blocks: each loop iteration costs a few microseconds however small. Other backends
+    of a few columns, summed in a loop, a block's pair terms stay in cache. Measured
+    (same process, one thread): the benchmark channel (1,440 fluid rows, K = 45) with 3
+    columns 0.74-0.83 of the time of all 45 at once, 2 and 4 columns 0.81-0.87, 7 and 9
+    no faster; the quick calibration cell (152 rows, K = 47) with 3 columns 0.82 of one
+    block, but with 2 blocks of 28 columns 2.2x slower; the 144 wall rows the same with
+    3 columns, 2 blocks or one. So 3 columns whatever the row count. Other backends
     (GPU) take all columns at once: one kernel, no loop.
     """
     if jax.default_backend() != "cpu":
         return capacity
-    return min(capacity, max(3, BLOCK_PAIRS // max(n_rows, 1)))
+    return min(capacity, BLOCK_COLUMNS)
 
 
 def neighbour_sums(pair_terms: Callable, rows, pad_index: int, block: int | None = None):
@@ -157,7 +158,7 @@ def neighbour_sums(pair_terms: Callable, rows, pad_index: int, block: int | None
     """
     n, capacity = rows.shape
     if block is None:
-        block = default_neighbour_block(n, capacity)
+        block = default_neighbour_block(capacity)
     width = max(1, min(block, capacity))
     n_blocks = -(-capacity // width)
     columns = jnp.pad(rows.T, ((0, n_blocks * width - capacity), (0, 0)),
