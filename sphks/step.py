@@ -125,6 +125,7 @@ def minimum_image(domain) -> Callable:
 
 
 BLOCK_COLUMNS = 3  # neighbour columns per block on CPU
+WHOLE_ROWS = 1 << 30  # as ``neighbour_block``: every column in one block, on any backend
 
 
 def default_neighbour_block(capacity: int) -> int:

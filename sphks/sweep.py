@@ -42,7 +42,7 @@ from .driver import Guards, SimulationUnstable, escaped_count
 from .geometry.channel import tilted_gravity
 from .geometry.roughness import RoughnessLayout, roughness_layer_top
 from .physics.vectors import norm2
-from .step import make_simulation
+from .step import WHOLE_ROWS, make_simulation
 
 SWEEP_KEYS = ("slope", "elevation", "spacing", "wall_strength", "wall_range")
 
@@ -213,7 +213,10 @@ class BatchRunner:
 
     def __init__(self, cell: LayoutCell, steps_per_chunk: int = 500, devices=None):
         self.cell = cell
-        self.sim = make_simulation(cell.case)
+        # Vmapped members sum all neighbour columns at once: under vmap the CPU's blocked
+        # neighbour sums (step.neighbour_sums) run batched gathers per block, and the batched
+        # sweep and calibration tests took 1.6-1.8x as long as with one block.
+        self.sim = make_simulation(cell.case, neighbour_block=WHOLE_ROWS)
         self.steps_per_chunk = steps_per_chunk
         self.devices = list(devices) if devices is not None else jax.devices()
         self.mesh = Mesh(np.asarray(self.devices), ("members",))
