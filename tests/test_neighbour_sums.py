@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import sphks
-from sphks.step import make_simulation, neighbour_sums
+from sphks.step import WHOLE_ROWS, make_simulation, neighbour_sums
 
 MODELS = [
     dict(wall="no_slip", viscosity="laminar", gradient="yes"),
@@ -61,7 +61,7 @@ def test_derivatives_and_their_gradient_do_not_depend_on_the_block(model):
                             model=sphks.Model(**model),
                             options=sphks.PhysicsOptions(kinematic_viscosity=0.01),
                             dtype=jnp.float64)
-    whole = make_simulation(case, neighbour_block=10_000)
+    whole = make_simulation(case, neighbour_block=WHOLE_ROWS)
     nbrs = whole.allocate(case.state, case.params)
     x, v, rho, nbrs = _disordered(case, whole, nbrs)
     capacity = nbrs.idx.shape[1]
