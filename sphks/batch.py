@@ -191,6 +191,10 @@ class BatchRunner:
         self.steps_per_chunk = steps_per_chunk
         self.devices = list(devices) if devices is not None else default_devices()
         self._by_count: dict[int, _Compiled] = {}
+        # the largest list capacity a batch of each size has had: later lists keep it, so a
+        # calibration's many short runs (spin-up, window, extensions, the rows' stages) reuse
+        # one compiled chunk instead of compiling one per capacity (a new shape)
+        self._capacity: dict[int, int] = {}
 
     def devices_for(self, count: int) -> list:
         """The devices a batch of ``count`` members runs on: min(count, devices) of them."""
@@ -259,11 +263,14 @@ class BatchRunner:
         return params, self._shard(states, batch), nbrs
 
     def allocate(self, states, params, count: int, extra: int = 0):
-        """Per-member lists with one capacity (the largest any member needs, plus ``extra``)."""
+        """Per-member lists with one capacity: the largest any member needs plus ``extra``,
+        or the largest this runner's batches of ``count`` members have had, if larger."""
         members = [(jax.tree_util.tree_map(lambda x, k=k: x[k], states),
                     jax.tree_util.tree_map(lambda x, k=k: x[k], params)) for k in range(count)]
         lists = [self.sim.allocate(s, p) for s, p in members]
-        capacity = max(nb.max_occupancy for nb in lists) + extra
+        capacity = max(max(nb.max_occupancy for nb in lists) + extra,
+                       self._capacity.get(count, 0))
+        self._capacity[count] = capacity
         lists = [self.sim.allocate(s, p, extra_capacity=capacity - nb.max_occupancy)
                  for (s, p), nb in zip(members, lists)]
         return stack(lists)

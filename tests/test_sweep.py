@@ -409,3 +409,19 @@ def test_an_unstable_sweep_keeps_its_last_good_states(quick_sweep, tmp_path, cap
     assert not out.exists()
     with h5py.File(tmp_path / "next.unstable.h5") as f:
         np.testing.assert_array_equal(f["final/position"][()], expected)
+
+
+def test_a_runner_keeps_its_largest_list_capacity_for_later_batches(batch, resumed):
+    # a calibration runs many short batches (spin-up, window, extensions): a smaller list
+    # would be a new shape and a new compilation of the chunk each time
+    from sphks.batch import stack
+
+    cell, members, _ = batch
+    _, first, _, runner = resumed
+    params = stack([member_params(cell, m) for m in members])
+    needed = runner.allocate(first.final, params, len(members)).idx.shape[-1]
+    grown = runner.allocate(first.final, params, len(members), extra=7).idx.shape[-1]
+    assert grown >= needed + 7
+    assert runner.allocate(first.final, params, len(members)).idx.shape[-1] == grown
+    fresh = BatchRunner(cell, steps_per_chunk=CHUNK, devices=jax.devices()[:1])
+    assert fresh.allocate(first.final, params, len(members)).idx.shape[-1] < grown
