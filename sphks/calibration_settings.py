@@ -9,7 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .analysis.channel_run import DEPTHS
-from .parameters import choice, increasing_pair, integer, number_range, parameter, positive, subset
+from .parameters import (Rule, choice, increasing_pair, integer, list_of_numbers, number_range,
+                         parameter, positive, subset)
 
 CALIBRATION = "calibration"  # the config section of the settings
 
@@ -127,6 +128,17 @@ class Settings:
     seed: int = parameter(0, doc="seed of the replicas' perturbations of the initial "
                           "positions and velocities (reproducible)", rule=integer(0),
                           section=CALIBRATION)
+    # several conditions: one layout for every slope (sphks calibrate --slope S1,S2,...)
+    slopes: tuple[float, ...] | None = parameter(
+        None, doc="bed slopes of the conditions calibrated together: one layout meeting the "
+        "target at every slope, all in one batch (default: geometry.slope alone)",
+        rule=Rule(list, lambda v: list_of_numbers(v, 0.0, 1.0) and len(set(v)) == len(v) >= 2,
+                  "a list of at least 2 distinct slopes, each in (0, 1) (one slope: "
+                  "geometry.slope)"), section=CALIBRATION)
+    target_ks: float | None = parameter(
+        None, doc="the wall's equivalent sand roughness ks: sets target_n at every condition "
+        "from the study's eq. 7 at geometry.depth (sphks calibrate --target-ks)", unit="m",
+        rule=positive(), section=CALIBRATION)
 
     def bounds_problem(self, initial: tuple[float, float], depth: float,
                        boundary_spacing: float) -> tuple[str, list, str] | None:

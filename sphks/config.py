@@ -437,15 +437,28 @@ def calibration_settings(cfg: dict) -> Settings:
     if geo["roughness"] == "none":
         raise ConfigError("geometry.roughness", "none", "a calibration needs evenly spaced rows "
                           "to start from: a preset R1-R4 or \"custom\"")
+    if cal["target_ks"] is not None:
+        # eq. 7 (the depth-averaged rough log law equated with Manning's) at the depth
+        from .analysis.hydraulics import KARMAN, LOG_LAW_CONSTANT, n_from_ks_loglaw
+
+        target = float(n_from_ks_loglaw(cal["target_ks"], geo["depth"]))
+        if not 0.0 < target < 1.0:
+            raise ConfigError("calibration.target_ks", cal["target_ks"],
+                              f"gives no Manning n by eq. 7 at geometry.depth = "
+                              f"{geo['depth']:g} m (n = {target:.3g}): need ks < "
+                              f"{geo['depth'] * math.exp(LOG_LAW_CONSTANT * KARMAN - 1.0):.3g} m")
+        cal = dict(cal, target_n=target)
     if cal["target_n"] is None:
-        raise ConfigError("calibration.target_n", None, "required (or give --target-n)")
+        raise ConfigError("calibration.target_n", None, "required (or give --target-n or "
+                          "--target-ks)")
     e0, s0 = ((geo["roughness_elevation"], geo["roughness_spacing"])
               if geo["roughness"] == "custom" else PRESETS[geo["roughness"]])
     e_bounds = tuple(cal["elevation_bounds"] or (0.0, max(0.1 * geo["depth"], e0)))
     s_bounds = tuple(cal["spacing_bounds"] or (0.75 * s0, 1.5 * s0))
     values = {name: cal[name] for name in keys_of(Settings, CALIBRATION)}
     values.update(elevation_bounds=e_bounds, spacing_bounds=s_bounds,
-                  optimise=tuple(cal["optimise"]), steps_per_chunk=cfg["run"]["steps_per_chunk"])
+                  optimise=tuple(cal["optimise"]), steps_per_chunk=cfg["run"]["steps_per_chunk"],
+                  slopes=None if cal["slopes"] is None else tuple(float(v) for v in cal["slopes"]))
     settings = Settings(**values)
     problem = settings.bounds_problem((e0, s0), geo["depth"],
                                       case["boundary_spacing"] or 0.5 * case["spacing"])

@@ -100,6 +100,15 @@ class Iterate(NamedTuple):
     replica_n: tuple = ()                   # each replica's n (the steered one)
     replica_regimes: str = ""               # each replica's cavity regime, comma-separated
     regime_verdict: str = ""                # ensemble.regime_verdict: single or ambiguous: why
+    # several conditions (calibration.slopes, ``conditions``): the fields above are the
+    # condition furthest from its target; these give each condition's, in slope order
+    condition_slope: tuple = ()             # bed slope S
+    condition_target_n: tuple = ()          # its target n
+    condition_n: tuple = ()                 # its n (the steered one)
+    condition_error: tuple = ()             # (n - target) / target
+    condition_half_width: tuple = ()        # its 95 % half-width / n
+    condition_bulk_velocity: tuple = ()     # its V, m/s
+    condition_verdict: str = ""             # each condition's regime verdict, " | "-separated
 
 
 @dataclass
@@ -116,6 +125,9 @@ class Result:
     reachable: tuple[float, float] | None = None
     flow: SteadyFlow | None = None
     wall_seconds: float = 0.0
+    conditions: list = field(default_factory=list)   # several conditions: each one's
+    # confirmation (``confirmation_summary`` with its slope and target_n); ``confirmation``
+    # is then the condition furthest from its target
 
     def as_dict(self) -> dict:
         """The result as plain data (the report's JSON): target, the confirmation
@@ -128,6 +140,14 @@ class Result:
                                              zip(c.get("replica_n", []),
                                                  c.get("replica_regimes", []))],
                          regime_verdict=c.get("regime_verdict"))
+        if self.conditions:
+            confirmed["conditions"] = [dict(
+                slope=k["slope"], target_n=k["target_n"], confirmed_n=k["manning_n"],
+                confirmed_interval=[k["interval_low"], k["interval_high"]],
+                relative_error=k["relative_error"], relative_half_width=k["relative_half_width"],
+                confirmed_replicas=[dict(manning_n=n, cavity_regime=r) for n, r in
+                                    zip(k["replica_n"], k["replica_regimes"])],
+                regime_verdict=k["regime_verdict"], confirmation=k) for k in self.conditions]
         return dict(confirmed, settings=asdict(self.settings),
                     history=[it._asdict() for it in self.history],
                     layout=dict(elevation=self.layout.elevation, spacing=self.layout.spacing),
@@ -190,6 +210,10 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
     if problem is not None:
         key, value, allowed = problem
         raise ValueError(f"{key} = {value!r}: {allowed}")
+    if settings.gradient == "adjoint" and settings.slopes:
+        raise ValueError(f"calibration.slopes = {list(settings.slopes)}: the adjoint gradient "
+                         "follows one trajectory at one slope; use calibration.gradient = "
+                         "\"finite_difference\" with several slopes")
     if settings.gradient == "adjoint" and settings.replicas > 1:
         raise ValueError(f"calibration.replicas = {settings.replicas}: the adjoint gradient "
                          "follows one trajectory; use calibration.replicas = 1 with "
@@ -239,6 +263,7 @@ class Measured(NamedTuple):
     replica_n: tuple = ()
     replica_regimes: str = ""
     verdict: str = ""
+    conditions: tuple = ()   # several conditions: each one's ``Measured`` (``conditions``)
 
     @property
     def ambiguous(self) -> bool:
@@ -266,8 +291,13 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
              adjoint: Callable[[dict, float], dict] | None = None,
              evaluate_many: Callable[[list, str], list] | None = None,
              log: Callable[[str], None] = lambda line: None,
-             on_iterate: Callable[[list], None] = lambda history: None) -> Outcome:
+             on_iterate: Callable[[list], None] = lambda history: None,
+             targets: tuple | None = None, slopes: tuple | None = None) -> Outcome:
     """The optimisation loop over layouts ``{"elevation": e, "spacing": s}`` (m).
+
+    ``targets`` and ``slopes`` (several conditions, one target n and bed slope each):
+    ``conditions.optimise_conditions``, the least-squares Gauss-Newton loop over every
+    condition's residual; without them, one condition at ``settings.target_n``:
 
     ``evaluate(values, purpose)`` measures the steady n of a layout; purpose is "iterate"
     (the new iterate: the caller warm-starts later calls from it), "settle" (the same
@@ -290,6 +320,11 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     with "unreachable: no uniform flow found below n = ..." once the two are closer than half a
     finite-difference step.
     """
+    if targets is not None and len(targets) > 1:
+        from .conditions import optimise_conditions
+
+        return optimise_conditions(evaluate, settings, initial, targets, slopes,
+                                   evaluate_many=evaluate_many, log=log, on_iterate=on_iterate)
     names = settings.optimise
     lo = {p: settings.bounds(p)[0] for p in PARAMETERS}
     span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in PARAMETERS}
@@ -509,6 +544,13 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
 
     replicas = settings.replicas
     spacing = float(cell.case.info.spacing)
+    # the conditions: one bed slope each (calibration.slopes), all in every batch, the
+    # members condition by condition, B replicas each
+    slopes = tuple(settings.slopes) if settings.slopes else (float(slope),)
+    several = len(slopes) > 1
+    targets = (settings.target_n,) * len(slopes)
+    group = replicas * len(slopes)   # the members of one layout's measurement
+    member_slopes = [s for s in slopes for _ in range(replicas)] if several else None
 
     def move_batch(values: dict, states, layout_from):
         """``move`` for stacked replica states (the stages as one batch each)."""
@@ -519,16 +561,16 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         for k in range(1, stages):
             stage = _layout(dict(values, elevation=e_from + (values["elevation"] - e_from)
                                  * k / stages), dtype)
-            states = runner.relax_batch(states, [stage] * replicas, base)
+            states = runner.relax_batch(states, [stage] * group, base, slopes=member_slopes)
         return states, layout
 
     def measure(values: dict, state, layout_from, nbrs, spin_up):
-        """The flow at ``values`` from ``state`` (stacked replica states when B > 1: an
-        ``EnsembleFlow`` of one batch), and its layout."""
-        if replicas > 1:
+        """The flow at ``values`` from ``state`` (stacked replica states when B > 1 or
+        with several conditions: an ``EnsembleFlow`` of one batch), and its layout."""
+        if group > 1:
             states, layout = move_batch(values, state, layout_from)
-            flows = runner.measure_batch(states, [layout] * replicas, base, spin_up=spin_up,
-                                         average=settings.average)
+            flows = runner.measure_batch(states, [layout] * group, base, spin_up=spin_up,
+                                         average=settings.average, slopes=member_slopes)
             return EnsembleFlow(tuple(flows)), layout
         state, layout, nbrs = move(values, state, layout_from, nbrs)
         flow = runner.measure(state, cell.params(layout, base), nbrs, spin_up=spin_up,
@@ -537,11 +579,23 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
 
     def fresh(state, first: int):
         """The replicas ``first`` .. ``first + B - 1`` of a fresh ``state`` (reference
-        cell), stacked; ``state`` itself when B = 1."""
+        cell), stacked; ``state`` itself when B = 1 (one condition)."""
         if replicas == 1:
-            return state
+            return stack([state] * len(slopes)) if several else state
+        one = stacked_replicas(state, replicas, seed=settings.seed, spacing=spacing,
+                               length=float(cell.reference_length), first=first)
+        if not several:
+            return one
+        return jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * len(slopes)), one)
+
+    def fresh_condition(velocity: float):
+        """One condition's B fresh replicas (B .. 2B - 1) moving at ``velocity`` (m/s),
+        stacked (B = 1: a stack of one)."""
+        state = moving_at(cell.case.state, velocity)
+        if replicas == 1:
+            return stack([state])
         return stacked_replicas(state, replicas, seed=settings.seed, spacing=spacing,
-                                length=float(cell.reference_length), first=first)
+                                length=float(cell.reference_length), first=replicas)
 
     # the warm start (the last iterate's flow and layout) and the last iterate's flow that
     # was not speeding up (a bisection away from a runaway layout starts from it)
@@ -563,8 +617,18 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
                 current["calm"] = dict(flow=new, layout=layout)
         return result
 
+    def split(flow) -> list:
+        """Each condition's flow of a batch's ``EnsembleFlow`` (B = 1: its ``SteadyFlow``)."""
+        return [EnsembleFlow(flow.flows[k * replicas:(k + 1) * replicas]) if replicas > 1
+                else flow.flows[k] for k in range(len(slopes))]
+
     def measured(flow) -> Measured:
-        return measured_flow(flow, objective=settings.objective, slope=slope)
+        if not several:
+            return measured_flow(flow, objective=settings.objective, slope=slope)
+        from .conditions import combined
+
+        return combined([measured_flow(f, objective=settings.objective, slope=s)
+                         for f, s in zip(split(flow), slopes)], targets)
 
     def evaluate_many(sides: list, purpose: str) -> list:
         """The finite differences' sides as one vmapped batch (B replicas each), each
@@ -575,18 +639,19 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         if flow is None or any(abs(v["elevation"] - e_from) > max_jump for v in sides):
             return [evaluate(v, purpose) for v in sides]
         layouts = [_layout(v, dtype) for v in sides]
-        if replicas == 1:
+        if group == 1:
             states = stack([cell.restretch(flow.state, layout_from, lay) for lay in layouts])
         else:
             states = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[
                 jax.vmap(lambda s, lay=lay: cell.restretch(s, layout_from, lay))(flow.state)
                 for lay in layouts])
-        members = [lay for lay in layouts for _ in range(replicas)]
+        members = [lay for lay in layouts for _ in range(group)]
         flows = runner.measure_batch(states, members, base, spin_up=settings.spin_up,
-                                     average=settings.average)
-        if replicas == 1:
+                                     average=settings.average,
+                                     slopes=member_slopes * len(sides) if several else None)
+        if group == 1:
             return [measured(f) for f in flows]
-        return [measured(EnsembleFlow(tuple(flows[k * replicas:(k + 1) * replicas])))
+        return [measured(EnsembleFlow(tuple(flows[k * group:(k + 1) * group])))
                 for k in range(len(sides))]
 
     adjoint = None
@@ -638,8 +703,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         replay.wrap("evaluate", evaluate, lambda m: Measured(*m)), settings, initial,
         adjoint=None if adjoint is None else replay.wrap("adjoint", adjoint), log=log,
         evaluate_many=(replay.wrap("evaluate_many", evaluate_many, measured_list)
-                       if _batched(settings) or replicas > 1 else None),
-        on_iterate=on_iterate)
+                       if _batched(settings) or group > 1 else None),
+        on_iterate=on_iterate, **(dict(targets=targets, slopes=slopes) if several else {}))
     if resume:
         outcome = outcome._replace(history=finished + outcome.history[done:])
     last = outcome.history[-1]
@@ -662,6 +727,10 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     # (nothing carried over from the iterates; replicas B .. 2B - 1, none of the first
     # iterate's), its fluid set moving at the last iterate's bulk velocity, close to the
     # uniform flow (as study runs start), run until steady.
+    if several:   # every condition's fresh starts in one batch, each at its own V
+        return judge_confirmation(_confirm_conditions(
+            result, last, measure, fresh_condition, slopes, targets, split, log, started,
+            cell.reference))
     log(f"confirming with {replicas} independent forward run{'s' * (replicas > 1)} from the "
         f"initial state at V0 = {last.bulk_velocity:.3f} m/s ...")
     confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing},
@@ -676,6 +745,35 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         f"steady = {c['steady']}, cavities {c.get('cavity_regime', '?')} ({c['regime_verdict']})"
         f", profile {c.get('profile_shape') or 'without a verdict'}")
     return judge_confirmation(result)
+
+
+def _confirm_conditions(result: Result, last: Iterate, measure, fresh_condition, slopes,
+                        targets, split, log, started, reference) -> Result:
+    """The confirmation of several conditions: each condition's B fresh starts (moving at
+    its last iterate's V), all in one batch at the last layout; ``result.conditions`` gets
+    each one's ``confirmation_summary`` (with slope and target_n), ``result.confirmation``
+    the one furthest from its target."""
+    velocities = list(last.condition_bulk_velocity)
+    replicas = result.settings.replicas
+    log(f"confirming {len(slopes)} conditions with {replicas} independent forward "
+        f"run{'s' * (replicas > 1)} each from the initial state at V0 = "
+        f"{', '.join(f'{v:.3f}' for v in velocities)} m/s ...")
+    states = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs),
+                                    *[fresh_condition(v) for v in velocities])
+    settings = result.settings
+    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing}, states,
+                         reference, None, settings.confirm_spin_up)
+    result.conditions = [dict(confirmation_summary(f, t), slope=float(s), target_n=float(t))
+                         for f, s, t in zip(split(confirm), slopes, targets)]
+    result.confirmation = max(result.conditions, key=lambda k: abs(k["relative_error"]))
+    result.wall_seconds = wallclock.perf_counter() - started
+    for c in result.conditions:
+        log(f"confirmation at S = {c['slope']:g}: n = {c['manning_n']:.5g} ± "
+            f"{c['half_width']:.2g} (95 %, {c['replicas']} replica{'s' * (c['replicas'] > 1)};"
+            f" {c['relative_error']:+.2%} from the target {c['target_n']:g}), V = "
+            f"{c['bulk_velocity']:.4g} m/s, steady = {c['steady']}, cavities "
+            f"{c.get('cavity_regime', '?')} ({c['regime_verdict']})")
+    return result
 
 
 def confirmation_summary(flow, target: float) -> dict:
@@ -739,6 +837,8 @@ def judge_confirmation(result: Result) -> Result:
     c, tolerance = result.confirmation, result.settings.tolerance
     if not (result.converged and c):
         return result
+    if result.conditions:
+        return _judge_conditions(result)
     found = (f"n = {c['manning_n']:.5g} ± {c['half_width']:.2g} (95 %, {c['replicas']} fresh "
              f"start{'s' * (c['replicas'] > 1)}; {c['relative_error']:+.2%} from the target "
              f"{result.settings.target_n:g})")
@@ -750,6 +850,28 @@ def judge_confirmation(result: Result) -> Result:
                          f"{'' if c.get('steady', True) else '; still drifting'}")
     else:
         result.status = f"converged and confirmed: {found}; iterates {result.status}"
+    return result
+
+
+def _judge_conditions(result: Result) -> Result:
+    """``judge_confirmation`` of several conditions: "converged and confirmed" only when
+    every condition's confirmation confirms; else "not confirmed", with each condition's
+    finding and what is wrong with those that do not."""
+    tolerance = result.settings.tolerance
+    found = "; ".join(
+        f"S = {k['slope']:g}: n = {k['manning_n']:.5g} ± {k['half_width']:.2g} "
+        f"({k['relative_error']:+.2%} from {k['target_n']:g})" for k in result.conditions)
+    count = result.conditions[0]["replicas"]
+    starts = f"95 %, {count} fresh start{'s' * (count > 1)} each"
+    problems = [(k, confirmation_problems(k, tolerance)) for k in result.conditions]
+    failed = [f"S = {k['slope']:g}: {', '.join(p)}{'' if k.get('steady', True) else ', still drifting'}"
+              for k, p in problems if p]
+    if failed:
+        result.converged = False
+        result.status = (f"not confirmed: the iterates converged but the confirmation gives "
+                         f"{found} ({starts}): {'; '.join(failed)}")
+    else:
+        result.status = f"converged and confirmed: {found} ({starts}); iterates {result.status}"
     return result
 
 

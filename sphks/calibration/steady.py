@@ -27,6 +27,7 @@ from ..calibration_settings import DEPTHS
 from ..case import Params, State
 from ..driver import Guards, advance_fn, run
 from ..geometry.cell import LayoutCell
+from ..geometry.channel import tilted_gravity
 from ..geometry.roughness import roughness_layer_top
 from ..step import make_simulation
 
@@ -231,29 +232,42 @@ class SteadyRunner:
             return "", f"no verdict: {err}"
         return table["profile_shape"], table["profile_verdict_reasons"]
 
-    def _members(self, layouts: list, base: Params) -> list:
+    def _slopes(self, layouts: list, slopes) -> list[float]:
+        """The members' bed slopes: ``slopes`` (one per layout) or the runner's ``slope``."""
+        if slopes is None:
+            return [self.slope] * len(layouts)
+        if len(slopes) != len(layouts):
+            raise ValueError(f"{len(slopes)} slopes for {len(layouts)} layouts: one each")
+        return [float(s) for s in slopes]
+
+    def _members(self, layouts: list, base: Params, slopes=None) -> list:
         if self._batch is None:   # compiled on first use: the vmapped chunk
             self._batch = BatchRunner(self.cell, self.steps_per_chunk)
-        return [Member(self.slope, float(lay.elevation), float(lay.spacing),
-                       float(base.wall_strength), float(base.wall_range)) for lay in layouts]
+        return [Member(slope, float(lay.elevation), float(lay.spacing),
+                       float(base.wall_strength), float(base.wall_range))
+                for slope, lay in zip(self._slopes(layouts, slopes), layouts)]
 
-    def relax_batch(self, states: State, layouts: list, base: Params, chunks: int = 1) -> State:
+    def relax_batch(self, states: State, layouts: list, base: Params, chunks: int = 1,
+                    slopes=None) -> State:
         """``relax`` for stacked states, one layout each: ``chunks`` chunks as one batch
-        (derivatives recomputed at the layouts first), no measurement."""
-        member = self._members(layouts, base)
+        (derivatives recomputed at the layouts first), no measurement. ``slopes``: each
+        member's bed slope (default: the runner's ``slope`` for all)."""
+        member = self._members(layouts, base, slopes)
         return self._batch.run(member, chunks * self.dt * self.steps_per_chunk, start=states,
                                guards=self.guards, reinitialise=True).final
 
     def measure_batch(self, states: State, layouts: list, base: Params, *, spin_up: float,
-                      average: float) -> list[SteadyFlow]:
+                      average: float, slopes=None) -> list[SteadyFlow]:
         """``measure`` for several layouts at once: one vmapped batch (``batch.BatchRunner``).
 
         states: the members' stacked starting states (one time), already carried to their
         layouts; layouts: their ``RoughnessLayout``s; base: the parameters the layouts go
-        into. The window is extended (for every member) while any member drifts. The flows
-        carry their final state but no list and no samples (they are not warm starts).
+        into; slopes: each member's bed slope S (its gravity and its n; default: the
+        runner's ``slope`` for all). The window is extended (for every member) while any
+        member drifts. The flows carry their final state but no list and no samples (they
+        are not warm starts).
         """
-        member = self._members(layouts, base)
+        member = self._members(layouts, base, slopes)
         chunk = self.dt * self.steps_per_chunk
         started = float(np.asarray(states.time)[0])
         if spin_up > 0:
@@ -273,19 +287,26 @@ class SteadyRunner:
             if all(d.steady for d in drifts):
                 break
         flows = []
+        dtype, dimension = self.cell.case.dtype, int(base.gravity.shape[0])
         for k, layout in enumerate(layouts):
             params = self.cell.params(layout, base)
+            if member[k].slope != self.slope:   # its own slope: its weight drives it
+                params = params.set(gravity=jnp.asarray(
+                    tilted_gravity(member[k].slope, dimension), dtype))
             final = jax.tree_util.tree_map(lambda x, k=k: x[k], states)
             flows.append(self._flow(
                 window.time, window.bulk_velocity[:, k], window.wall_impulse[:, k],
                 window.positions[:, k], drifts[k], params, float(np.sum(window.masses[k])),
-                simulated=float(final.time) - started, state=final, nbrs=None, samples=()))
+                slope=member[k].slope, simulated=float(final.time) - started, state=final,
+                nbrs=None, samples=()))
         return flows
 
     def _flow(self, times, velocity, impulse, positions, drift, params: Params, mass: float,
-              **rest) -> SteadyFlow:
+              slope: float | None = None, **rest) -> SteadyFlow:
         """The ``SteadyFlow`` of a window: times (T,) s, bulk velocities (T,) m/s, wall
-        impulses (T, d) N s and fluid positions (T, N, d) at the window's chunk ends."""
+        impulses (T, d) N s and fluid positions (T, N, d) at the window's chunk ends, at bed
+        slope ``slope`` (default: the runner's)."""
+        slope = self.slope if slope is None else slope
         t = np.asarray(times)
         vel = np.asarray(velocity)
         v = float(np.mean(vel))
@@ -304,17 +325,17 @@ class SteadyRunner:
         drag = mean_drag()
         shear = drag / (length * wetted)
         driving = mass * float(params.gravity[0])
-        friction_slope = energy_slope(drag, driving, self.slope)
+        friction_slope = energy_slope(drag, driving, slope)
         # 4 consecutive blocks of the window: their spread gives the standard errors
         edges = np.linspace(0, len(t) - 1, 5).round().astype(int)
         blocks = [slice(lo, hi + 1) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
         block_v = np.array([vel[b].mean() for b in blocks])
         block_drag = np.array([mean_drag(b) for b in blocks])
-        block_n = manning_n(radius, self.slope, block_v)
-        block_nf = manning_n(radius, np.maximum(energy_slope(block_drag, driving, self.slope), 0.0),
+        block_n = manning_n(radius, slope, block_v)
+        block_nf = manning_n(radius, np.maximum(energy_slope(block_drag, driving, slope), 0.0),
                              block_v)
         return SteadyFlow(
-            manning_n=float(manning_n(radius, self.slope, v)), bulk_velocity=v, depth=depth,
+            manning_n=float(manning_n(radius, slope, v)), bulk_velocity=v, depth=depth,
             dilation=surface / volume, hydraulic_radius=radius, bed_shear=shear,
             energy_slope=friction_slope,
             friction_n=float(manning_n(radius, max(friction_slope, 0.0), v)),

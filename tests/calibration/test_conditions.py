@@ -1,0 +1,164 @@
+"""Several conditions at once (``calibration.slopes``): the least-squares Gauss-Newton loop on
+synthetic resistance laws whose optimum is known in closed form.
+
+``optimise`` sees only ``evaluate(values, purpose)``; here each condition's n is a law of
+(e, s) linear in the parameters (so central differences are exact), and the loop must take
+the Gauss-Newton step (J^T J)^-1 J^T r of the residuals r_c = ln(n_c / n*_c), reach a layout
+that meets every condition when one exists, and stop with each condition's miss at the
+least-squares optimum when none does."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import optimize
+
+from sphks.calibration import Measured, Settings, optimise
+from sphks.calibration.conditions import combined, conditions_of, gauss_newton_step
+from sphks.calibration.resume import Replay
+
+E_BOUNDS, S_BOUNDS = (0.0, 0.012), (0.03, 0.06)
+SPAN = {"elevation": E_BOUNDS[1] - E_BOUNDS[0], "spacing": S_BOUNDS[1] - S_BOUNDS[0]}
+START = {"elevation": 0.006, "spacing": 0.045}
+SLOPES = (0.005, 0.02)
+# n_c = a_c + b_c e + d_c s: rows raise n, wider spacing lowers it, each slope its own way
+LAWS = [(0.024, 1.0, -0.10), (0.018, 1.6, -0.05)]
+
+
+def law(c, values):
+    a, b, d = LAWS[c]
+    return a + b * values["elevation"] + d * values["spacing"]
+
+
+class Conditions:
+    """``evaluate`` of the synthetic conditions: one ``Measured`` with one entry each."""
+
+    def __init__(self, laws=LAWS, targets=None):
+        self.laws, self.calls = laws, []
+        self.targets = targets
+
+    def __call__(self, values, purpose):
+        self.calls.append((dict(values), purpose))
+        each = [Measured(a + b * values["elevation"] + d * values["spacing"])
+                for a, b, d in self.laws]
+        return combined(each, self.targets)
+
+
+def settings(**kw):
+    return Settings(target_n=0.03, elevation_bounds=E_BOUNDS, spacing_bounds=S_BOUNDS,
+                    slopes=SLOPES, **kw)
+
+
+def test_the_step_is_the_gauss_newton_step_of_every_residual():
+    rng = np.random.default_rng(4)
+    for conditions, parameters in ((2, 2), (3, 2), (3, 1)):
+        J, r = rng.normal(size=(conditions, parameters)), rng.normal(size=conditions)
+        rate, direction = gauss_newton_step(J, r)
+        analytic = np.linalg.solve(J.T @ J, J.T @ r)
+        assert rate * direction == pytest.approx(analytic, rel=1e-10, abs=1e-12)
+    # one residual: the single-condition step, rate 1 / |J|^2 on r J^T (minimum norm)
+    J, r = rng.normal(size=(1, 2)), rng.normal(size=1)
+    rate, direction = gauss_newton_step(J, r)
+    assert rate == pytest.approx(1 / np.sum(J**2)) and direction == pytest.approx(r[0] * J[0])
+    assert rate * direction == pytest.approx(np.linalg.pinv(J) @ r)
+
+
+def test_the_loop_takes_that_step_from_exact_differences():
+    targets = (0.028, 0.0288)   # met at e = 8 mm, s = 40 mm
+    evaluate = Conditions(targets=targets)
+    out = optimise(evaluate, settings(max_iterations=2, max_step=1.0), START,
+                   targets=targets, slopes=SLOPES)
+    first, second = out.history[:2]
+    n = np.array([law(c, START) for c in range(2)])
+    J = np.array([[LAWS[c][1] * SPAN["elevation"] / n[c], LAWS[c][2] * SPAN["spacing"] / n[c]]
+                  for c in range(2)])
+    step = -np.linalg.solve(J.T @ J, J.T @ np.log(n / np.array(targets)))
+    assert second.elevation == pytest.approx(START["elevation"] + step[0] * SPAN["elevation"],
+                                             rel=1e-9)
+    assert second.spacing == pytest.approx(START["spacing"] + step[1] * SPAN["spacing"], rel=1e-9)
+    # the central differences are exact for these laws: dn_c/de = b_c
+    assert first.gradient_source == "finite_difference"
+    assert first.condition_n == pytest.approx(tuple(n))
+    assert sum(p == "difference" for _, p in evaluate.calls) == 4   # 4 sides, all conditions
+
+
+def test_two_conditions_converge_to_the_layout_that_meets_both():
+    targets = (0.028, 0.0288)   # met at e = 8 mm, s = 40 mm
+    # the layout meeting both: the 2 x 2 linear system of the laws
+    A = np.array([[LAWS[c][1], LAWS[c][2]] for c in range(2)])
+    exact = np.linalg.solve(A, np.array(targets) - np.array([LAWS[c][0] for c in range(2)]))
+    assert E_BOUNDS[0] < exact[0] < E_BOUNDS[1] and S_BOUNDS[0] < exact[1] < S_BOUNDS[1]
+    out = optimise(Conditions(targets=targets), settings(tolerance=1e-4), START,
+                   targets=targets, slopes=SLOPES)
+    assert out.converged, out.status
+    assert out.status.startswith("converged: every condition within")
+    last = out.history[-1]
+    assert all(abs(e) < 1e-4 for e in last.condition_error)
+    assert out.values["elevation"] == pytest.approx(exact[0], rel=1e-3)
+    assert out.values["spacing"] == pytest.approx(exact[1], rel=1e-3)
+    assert len(out.history) <= 6
+    # the per-condition record: slopes, targets, n and errors of every iterate
+    for it in out.history:
+        assert it.condition_slope == SLOPES and it.condition_target_n == targets
+        n = [law(c, {"elevation": it.elevation, "spacing": it.spacing}) for c in range(2)]
+        assert it.condition_n == pytest.approx(tuple(n))
+        assert it.condition_error == pytest.approx(tuple((v - t) / t for v, t in zip(n, targets)))
+        worst = int(np.argmax(np.abs(it.condition_error)))
+        assert it.manning_n == it.condition_n[worst]
+
+
+def test_no_layout_meets_both_the_loop_stops_at_the_least_squares_optimum():
+    # rows only (s fixed): the slopes pull e apart; the misfit's minimum in e is interior
+    targets = (0.030, 0.036)
+    s = START["spacing"]
+
+    def misfit(e):
+        return sum(math.log(law(c, {"elevation": e, "spacing": s}) / t) ** 2
+                   for c, t in enumerate(targets))
+
+    best = optimize.minimize_scalar(misfit, bounds=E_BOUNDS, method="bounded",
+                                    options=dict(xatol=1e-10)).x
+    errors_at_best = [law(c, {"elevation": best, "spacing": s}) / t - 1
+                      for c, t in enumerate(targets)]
+    assert min(errors_at_best) < -0.01 < 0.01 < max(errors_at_best)   # both miss, each its way
+    cfg = settings(optimise=("elevation",), tolerance=0.01)
+    out = optimise(Conditions(targets=targets), cfg, START, targets=targets, slopes=SLOPES)
+    assert not out.converged
+    assert out.status.startswith("stopped: one layout cannot meet every condition"), out.status
+    for slope in SLOPES:
+        assert f"S = {slope:g}: n = " in out.status
+    # stopped within the resolution (half a difference step) of the optimum
+    assert abs(out.values["elevation"] - best) <= 0.5 * cfg.fd_step * SPAN["elevation"]
+    last = out.history[-1]
+    assert np.sign(last.condition_error[0]) != np.sign(last.condition_error[1])
+
+
+def test_targets_beyond_the_bounds_stop_on_the_bound_with_each_miss():
+    targets = (0.05, 0.06)   # both above what e <= 12 mm gives
+    out = optimise(Conditions(targets=targets), settings(optimise=("elevation",)), START,
+                   targets=targets, slopes=SLOPES)
+    assert not out.converged
+    assert out.values["elevation"] == pytest.approx(E_BOUNDS[1])
+    assert "elevation at its upper bound" in out.status, out.status
+    last = out.history[-1]
+    assert all(e < -0.01 for e in last.condition_error)
+
+
+def test_an_answer_of_several_conditions_survives_the_resume_record():
+    """``--resume`` replays recorded answers through JSON: each condition's ``Measured``
+    comes back equal."""
+    answer = combined([Measured(0.03, steady=True, replica_n=(0.029, 0.031), verdict="single"),
+                       Measured(0.02, steady=False, verdict="ambiguous: two regimes")],
+                      (0.031, 0.029))
+    replay = Replay()
+    live = replay.wrap("evaluate", lambda v, p: answer, lambda m: Measured(*m))(
+        {"elevation": 0.01}, "iterate")
+    again = Replay(json.loads(replay.text())).wrap("evaluate", None, lambda m: Measured(*m))(
+        {"elevation": 0.01}, "iterate")
+    for one in (live, again):
+        parts = conditions_of(one)
+        assert [p.manning_n for p in parts] == [0.03, 0.02]
+        assert list(parts[0].replica_n) == [0.029, 0.031]
+        assert one.ambiguous and not one.steady   # ambiguous when any condition is
+        assert one.manning_n == 0.02              # the condition furthest from its target
