@@ -57,6 +57,36 @@ _HEIGHT = _number("a number >= 0, m", lambda v: 0 <= v < float("inf"))
 OVERWRITE_HELP = "replace existing output files (default: refuse to overwrite them)"
 
 
+def _slopes(text: str):
+    """--slope: one bed slope in (0, 1) (a float), or a comma list of at least 2 distinct
+    ones (a tuple: the conditions calibrated together)."""
+    allowed = "a slope in (0, 1), or a comma list of distinct slopes in (0, 1), e.g. 0.005,0.01"
+    items = text.split(",")
+    values = []
+    for item in items:
+        try:
+            value = float(item)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: {'an empty item' if not item.strip() else repr(item) + ' is not a number'}"
+                f"; {allowed}") from None
+        if not 0 < value < 1:
+            raise argparse.ArgumentTypeError(f"{text!r}: {item.strip()} is not in (0, 1); {allowed}")
+        values.append(value)
+    if len(set(values)) < len(values):
+        raise argparse.ArgumentTypeError(f"{text!r}: a slope given twice; {allowed}")
+    return values[0] if len(values) == 1 else tuple(values)
+
+
+def _one_depth(text: str) -> float:
+    """--depth: one flow depth > 0, m; a list is refused (each depth is its own cell)."""
+    if "," in text:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: one depth > 0, m: conditions at several depths have different "
+            "particle counts and cannot share a batch; run one calibration per depth")
+    return _POSITIVE(text)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="sphks",
@@ -139,10 +169,18 @@ def _parser() -> argparse.ArgumentParser:
                      "section (default: configs/quick.toml, the quick 2D case)")
     cal.add_argument("--target-n", type=_POSITIVE, default=None, metavar="N",
                      help="target Manning n, s/m^(1/3) (default: calibration.target_n)")
-    cal.add_argument("--slope", type=_FRACTION, default=None, metavar="S",
-                     help="bed slope S, dimensionless (default: geometry.slope)")
-    cal.add_argument("--depth", type=_POSITIVE, default=None, metavar="H",
-                     help="flow depth, m (default: geometry.depth)")
+    cal.add_argument("--target-ks", type=_POSITIVE, default=None, metavar="KS",
+                     help="the wall's equivalent sand roughness ks, m: the target n of every "
+                     "condition from the study's eq. 7 at the flow depth (instead of "
+                     "--target-n; sets calibration.target_ks)")
+    cal.add_argument("--slope", type=_slopes, default=None, metavar="S[,S...]",
+                     help="bed slope S, dimensionless (default: geometry.slope); a comma list "
+                     "(0.005,0.01,0.02) calibrates one layout for all of them, each slope a "
+                     "condition of the same batch with calibration.replicas replicas "
+                     "(calibration.slopes); converged when every condition is within the "
+                     "tolerance")
+    cal.add_argument("--depth", type=_one_depth, default=None, metavar="H",
+                     help="flow depth, m (default: geometry.depth); one depth per calibration")
     cal.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
     cal.add_argument("--output", "-o", default=None,
@@ -548,12 +586,17 @@ def _sweep(args) -> int:
 
 
 def _calibration_overrides(args) -> list[str]:
-    """The --set overrides with the --target-n, --slope and --depth flags appended."""
+    """The --set overrides with the --target-n, --target-ks, --slope and --depth flags
+    appended (a list of slopes as calibration.slopes)."""
     overrides = list(args.overrides)
-    for flag, key in ((args.target_n, "calibration.target_n"), (args.slope, "geometry.slope"),
+    several = isinstance(args.slope, tuple)
+    for flag, key in ((args.target_n, "calibration.target_n"),
+                      (args.target_ks, "calibration.target_ks"),
+                      (args.slope, "calibration.slopes" if several else "geometry.slope"),
                       (args.depth, "geometry.depth")):
         if flag is not None:
-            overrides.append(f"{key}={flag!r}")
+            value = list(flag) if isinstance(flag, tuple) else flag
+            overrides.append(f"{key}={value!r}")
     return overrides
 
 
@@ -571,14 +614,22 @@ def _calibrate(args) -> int:
     from .resources import replicas_limit
 
     path = args.config or QUICK_CONFIG
+    if args.target_n is not None and args.target_ks is not None:
+        raise ConfigError("--target-ks", args.target_ks, "give --target-n or --target-ks, "
+                          "not both (--target-ks sets every condition's target n by eq. 7)")
     if args.config is None and not os.path.isfile(path):
         raise ConfigError("config", None, "give a config file (the default configs/quick.toml "
                           "is only found in a source checkout)")
     overrides = _calibration_overrides(args)
     cfg, text = _load_checked(path, overrides)
+    if args.target_n is not None and cfg["calibration"]["target_ks"] is not None:
+        raise ConfigError("--target-n", args.target_n, "the config sets calibration.target_ks "
+                          f"= {cfg['calibration']['target_ks']!r}, which sets the target n; "
+                          "give one of them")
     set_cores(cfg["run"]["cores"])   # the batched sides' devices
     settings = calibration_settings(cfg)
-    too_many = replicas_limit(cfg, settings.replicas)
+    conditions = len(settings.slopes or ()) or 1
+    too_many = replicas_limit(cfg, settings.replicas * conditions)
     if too_many is not None:
         raise ConfigError("calibration.replicas", settings.replicas, too_many)
     output, flag = _output_of(args, cfg["calibration"]["output"], "calibration.output")
@@ -597,9 +648,10 @@ def _calibrate(args) -> int:
     resume = None
     if args.resume:
         template = cell.case.state
-        if settings.replicas > 1:   # the warm starts are the replicas' stacked states
+        members = settings.replicas * conditions
+        if members > 1:   # the warm starts are the replicas' (conditions') stacked states
             template = jax.tree_util.tree_map(
-                lambda x: jax.numpy.stack([x] * settings.replicas), template)
+                lambda x: jax.numpy.stack([x] * members), template)
         resume = read_progress(args.resume, template, lambda state: _allocate(cell, state))
         for what, mine, theirs in (("config", text, resume["config"]),
                                    ("--set overrides and flags", overrides, resume["overrides"])):
@@ -608,7 +660,11 @@ def _calibrate(args) -> int:
                               "the same config, flags and --set overrides")
     log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr,
                                                                       flush=True))
-    log(f"sphks calibrate: target n = {settings.target_n:g}, slope {cfg['geometry']['slope']:g}, "
+    slopes = ", ".join(f"{v:g}" for v in settings.slopes or (cfg["geometry"]["slope"],))
+    ks = (f" (ks = {settings.target_ks:g} m by eq. 7)" if settings.target_ks is not None
+          else "")
+    log(f"sphks calibrate: target n = {settings.target_n:.5g}{ks}, slope"
+        f"{'s' * (conditions > 1)} {slopes}, "
         f"depth {cfg['geometry']['depth']:g} m; {case.n_fluid} fluid + {case.n_boundary} boundary"
         f" particles, dt = {float(case.params.dt):.3e} s; e in {list(settings.elevation_bounds)} "
         f"m, s in {list(settings.spacing_bounds)} m")
@@ -641,6 +697,10 @@ def _calibrate(args) -> int:
         return EXIT_UNSTABLE
     written = write_report(result, output, pdf=args.pdf, **provenance)
     c = result.confirmation
+    if result.conditions:
+        _print_conditions(result)
+        print("\n".join(written))
+        return 0 if result.converged else EXIT_NOT_CONVERGED
     print(f"{result.status}\nlayout: e = {result.layout.elevation * 1e3:.3f} mm, s = "
           f"{result.layout.spacing * 1e3:.3f} mm; n = {result.achieved_n:.5f} (target "
           f"{settings.target_n:.5f}, last iterate); confirmation ({c['replicas']} fresh "
@@ -650,6 +710,24 @@ def _calibrate(args) -> int:
           f"{c['regime_verdict']})")
     print("\n".join(written))
     return 0 if result.converged else EXIT_NOT_CONVERGED
+
+
+def _print_conditions(result) -> None:
+    """The final lines of a calibration of several conditions: the status, the layout, and
+    each condition's last iterate and confirmation (n with its 95 % interval)."""
+    from .calibration.calibrator import confirmation_problems
+
+    last = result.history[-1]
+    print(f"{result.status}\nlayout: e = {result.layout.elevation * 1e3:.3f} mm, s = "
+          f"{result.layout.spacing * 1e3:.3f} mm")
+    for k, n in zip(result.conditions, last.condition_n):
+        problems = confirmation_problems(k, result.settings.tolerance)
+        state = ("confirmed" if result.converged else "not confirmed" if problems else
+                 "this condition within the tolerance")
+        print(f"S = {k['slope']:g}: target {k['target_n']:.5f}; last iterate n = {n:.5f}; "
+              f"confirmation ({k['replicas']} fresh start{'s' * (k['replicas'] > 1)}): n = "
+              f"{k['manning_n']:.5f} [{k['interval_low']:.5f}, {k['interval_high']:.5f}] "
+              f"({k['relative_error']:+.2%}; {state}; replicas {k['regime_verdict']})")
 
 
 def _allocate(cell, state):
@@ -662,10 +740,11 @@ def _allocate(cell, state):
 def _argv_of(args) -> list[str]:
     """The calibrate arguments that fix the calibration (config, flags, --set overrides)."""
     words = [args.config or QUICK_CONFIG]
-    for flag, value in (("--target-n", args.target_n), ("--slope", args.slope),
-                        ("--depth", args.depth)):
+    for flag, value in (("--target-n", args.target_n), ("--target-ks", args.target_ks),
+                        ("--slope", args.slope), ("--depth", args.depth)):
         if value is not None:
-            words += [flag, repr(value)]
+            words += [flag, ",".join(map(repr, value)) if isinstance(value, tuple)
+                      else repr(value)]
     return words + [f"--set '{o}'" for o in args.overrides]
 
 

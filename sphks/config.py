@@ -444,9 +444,10 @@ def calibration_settings(cfg: dict) -> Settings:
         target = float(n_from_ks_loglaw(cal["target_ks"], geo["depth"]))
         if not 0.0 < target < 1.0:
             raise ConfigError("calibration.target_ks", cal["target_ks"],
-                              f"gives no Manning n by eq. 7 at geometry.depth = "
-                              f"{geo['depth']:g} m (n = {target:.3g}): need ks < "
-                              f"{geo['depth'] * math.exp(LOG_LAW_CONSTANT * KARMAN - 1.0):.3g} m")
+                              f"gives n = {target:.3g} by eq. 7 at geometry.depth = "
+                              f"{geo['depth']:g} m, not in (0, 1) (eq. 7 needs ks below "
+                              f"{geo['depth'] * math.exp(LOG_LAW_CONSTANT * KARMAN - 1.0):.3g} m"
+                              " = 12 H)")
         cal = dict(cal, target_n=target)
     if cal["target_n"] is None:
         raise ConfigError("calibration.target_n", None, "required (or give --target-n or "

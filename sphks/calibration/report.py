@@ -79,12 +79,22 @@ def markdown(result: Result) -> str:
     if result.reachable is not None:
         lines.append(f"| reachable n within the bounds | {result.reachable[0]:.5f} .. "
                      f"{result.reachable[1]:.5f} |")
+    if result.conditions:
+        lines[lines.index(f"| target n | {s.target_n:.5f} |")] = (
+            f"| target n (every condition) | {s.target_n:.5f}"
+            f"{f' (ks = {s.target_ks:g} m, eq. 7)' if s.target_ks is not None else ''} |")
+        lines += ["", "## Conditions", "",
+                  "The confirmation rows above are the condition furthest from its target.", "",
+                  *_conditions_table(result)]
     law = "R^(2/3) S_f^(1/2) / V" if s.objective == "friction_n" else "R^(2/3) S^(1/2) / V"
     lines += ["", f"Bounds: e in [{s.elevation_bounds[0] * 1e3:g}, {s.elevation_bounds[1] * 1e3:g}]"
               f" mm, s in [{s.spacing_bounds[0] * 1e3:g}, {s.spacing_bounds[1] * 1e3:g}] mm; "
               f"optimised: {', '.join(s.optimise)}; gradient: {s.gradient}; tolerance "
               f"{s.tolerance:.0%}; iterates steer by {s.objective} ({law}).", "",
               "## History", "",
+              *(["Each row is the condition furthest from its target at that iterate; "
+                 "each condition's iterates follow the table.", ""]
+                if result.history and result.history[0].condition_slope else []),
               "| iter | e (mm) | s (mm) | n (steered) | ± (s.e.) | ± (95 %) | replicas' n "
               "| regimes | error | n (bed slope) | V (m/s) "
               "| H (m) | S_f | steady | cavities (exchange, 1/s) | dn/de (1/m) | dn/ds (1/m) "
@@ -101,7 +111,38 @@ def markdown(result: Result) -> str:
             f"{it.depth:.4f} | {it.energy_slope:.5f} | {'runaway' if it.runaway else it.steady}"
             f" | {it.cavity_regime or '-'} ({it.cavity_exchange_rate:.3g}) | {it.dn_de:.4g} | "
             f"{it.dn_ds:.4g} | {it.gradient_source} | {it.wall_seconds:.0f} |")
+    if result.history and result.history[0].condition_slope:
+        lines += ["", "### Each condition's iterates", "",
+                  "| iter | S | target n | n (steered) | ± (95 %) | error | V (m/s) | regimes |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for it in result.history:
+            for k, slope in enumerate(it.condition_slope):
+                lines.append(
+                    f"| {it.iteration} | {slope:g} | {it.condition_target_n[k]:.5f} | "
+                    f"{it.condition_n[k]:.5f} | {it.condition_half_width[k]:.1%} | "
+                    f"{it.condition_error[k]:+.2%} | {it.condition_bulk_velocity[k]:.4f} | "
+                    f"{(it.condition_verdict.split(' | ') + [''] * len(it.condition_slope))[k] or '-'} |")
     return "\n".join(lines) + "\n"
+
+
+def _conditions_table(result: Result) -> list[str]:
+    """Each condition's last iterate and confirmation (n with its 95 % interval), and
+    whether it confirms, as markdown rows."""
+    from .calibrator import confirmation_problems
+
+    last = result.history[-1] if result.history else None
+    rows = ["| S | target n | last iterate n | confirmed n (fresh starts) | 95 % interval "
+            "| from the target | replicas' n (regime) | verdict | confirms |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for k, c in enumerate(result.conditions):
+        problems = confirmation_problems(c, result.settings.tolerance)
+        iterate = (f"{last.condition_n[k]:.5f} ({last.condition_error[k]:+.2%})"
+                   if last is not None and len(last.condition_n) > k else "-")
+        rows.append(f"| {c['slope']:g} | {c['target_n']:.5f} | {iterate} | "
+                    f"{c['manning_n']:.5f} | {_interval_cell(c)} | {c['relative_error']:+.2%} | "
+                    f"{_replicas_cell(c)} | {c.get('regime_verdict', '-')} | "
+                    f"{'yes' if not problems else 'no: ' + '; '.join(problems)} |")
+    return rows
 
 
 def _interval_cell(c: dict) -> str:
@@ -146,7 +187,11 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     ax1.axhspan(target * (1 - tol), target * (1 + tol), color="tab:green", alpha=0.2,
                 label=f"target ± {tol:.0%}")
     ax1.axhline(target, color="tab:green", lw=1)
-    ax1.plot(it, n, "o-", color="k", label=f"iterate: {result.settings.objective} (steered)")
+    if result.history[0].condition_slope:
+        _plot_conditions(ax1, result, it)
+    else:
+        ax1.plot(it, n, "o-", color="k",
+                 label=f"iterate: {result.settings.objective} (steered)")
     if result.settings.objective != "manning_n":
         ax1.plot(it, [h.uniform_n for h in result.history], "x:", color="0.4",
                  label="iterate: n with the bed slope")
@@ -158,7 +203,7 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     if np.any(np.isfinite(half)):
         ax1.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="none",
                      ecolor="k", capsize=3, lw=0.8)
-    if result.confirmation:
+    if result.confirmation and not result.conditions:
         c = result.confirmation
         ax1.errorbar([it[-1] + 0.15], [c["manning_n"]], yerr=[np.nan_to_num(c.get("half_width", 0.0))],
                      fmt="s", color="tab:red", capsize=4,
@@ -175,6 +220,23 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     fig.tight_layout()
     fig.savefig(path, format=fmt, dpi=120)
     plt.close(fig)
+
+
+def _plot_conditions(ax, result: Result, it) -> None:
+    """Each condition's iterates (n +- 95 %) and confirmation on ``ax``."""
+    colours = ["tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:cyan", "tab:olive"]
+    for k, slope in enumerate(result.history[0].condition_slope):
+        colour = colours[k % len(colours)]
+        n = np.array([h.condition_n[k] for h in result.history])
+        half = np.array([h.condition_half_width[k] for h in result.history]) * n
+        ax.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="o-",
+                    color=colour, capsize=3, lw=1, label=f"iterate at S = {slope:g}")
+        if len(result.conditions) > k:
+            c = result.conditions[k]
+            ax.errorbar([it[-1] + 0.15 + 0.1 * k], [c["manning_n"]],
+                        yerr=[np.nan_to_num(c.get("half_width", 0.0))], fmt="s",
+                        color=colour, capsize=4, mec="k",
+                        label=f"confirmation at S = {slope:g} (95 %)")
 
 
 def _history(history: list[Iterate]) -> dict:
@@ -218,8 +280,10 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
                      confirmed_half_width=c.get("half_width", float("nan")))
     confirmation = {k: ",".join(v) if isinstance(v, list) and v and isinstance(v[0], str)
                     else v for k, v in result.confirmation.items()}   # HDF5 attrs: no str lists
+    conditions = [{k: ",".join(v) if isinstance(v, list) and v and isinstance(v[0], str)
+                   else v for k, v in c.items()} for c in result.conditions]
     write_report_file(paths[0], attrs, _history(result.history),
-                      confirmation=confirmation,
+                      confirmation=confirmation, conditions=conditions,
                       final_state=None if result.flow is None else result.flow.state)
     write_text(paths[1], json.dumps(data, indent=2) + "\n")
     write_text(paths[2], markdown(result))

@@ -289,10 +289,10 @@ class SteadyRunner:
         flows = []
         dtype, dimension = self.cell.case.dtype, int(base.gravity.shape[0])
         for k, layout in enumerate(layouts):
-            params = self.cell.params(layout, base)
-            if member[k].slope != self.slope:   # its own slope: its weight drives it
-                params = params.set(gravity=jnp.asarray(
-                    tilted_gravity(member[k].slope, dimension), dtype))
+            # the member's own slope tilts its gravity (as ``batch.member_params`` does):
+            # its weight drives it, whatever slope ``base`` was built with
+            params = self.cell.params(layout, base).set(gravity=jnp.asarray(
+                tilted_gravity(member[k].slope, dimension), dtype))
             final = jax.tree_util.tree_map(lambda x, k=k: x[k], states)
             flows.append(self._flow(
                 window.time, window.bulk_velocity[:, k], window.wall_impulse[:, k],

@@ -6,7 +6,10 @@
            reachable_low/high (if unreachable), settings (JSON), config (TOML text),
            overrides (JSON list of --set strings), versions (JSON)
     /history/<field>      one dataset per ``Iterate`` field, one entry per finished iterate
-    /confirmation         attrs: the independent forward run's measurements
+    /confirmation         attrs: the independent forward run's measurements (several
+                          conditions: the condition furthest from its target's)
+    /conditions/<k>       several conditions (calibration.slopes): attrs: condition k's
+                          confirmation, with its slope and target_n
     /final/state          the last iterate's steady state (``pytree.save_pytree``)
     /resume               while in progress: what ``sphks calibrate --resume`` continues
                           from: attrs calls (JSON: every measurement the optimiser asked
@@ -35,7 +38,8 @@ IN_PROGRESS = "in progress"
 
 
 def write_report_file(path: str, attrs: dict, history: dict, *, confirmation: dict | None = None,
-                      final_state=None, resume: dict | None = None) -> None:
+                      final_state=None, resume: dict | None = None,
+                      conditions: list | None = None) -> None:
     """Write the report atomically. ``history``: field -> list of values; ``resume``:
     {"calls": JSON text, "iterates": K, "warm": {name: (elevation, spacing, state, nbrs)}}."""
     with replacing(path) as partial, h5py.File(partial, "w") as f:
@@ -43,6 +47,8 @@ def write_report_file(path: str, attrs: dict, history: dict, *, confirmation: di
         f.attrs.update(attrs)
         if confirmation:
             f.create_group("confirmation").attrs.update(confirmation)
+        for k, condition in enumerate(conditions or ()):
+            f.require_group("conditions").create_group(str(k)).attrs.update(condition)
         group = f.create_group("history")
         for name, values in history.items():
             group[name] = np.asarray(values, dtype="S" if values and isinstance(values[0], str)
