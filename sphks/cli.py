@@ -67,11 +67,11 @@ def _slopes(text: str):
         try:
             value = float(item)
         except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{text!r}: {'an empty item' if not item.strip() else repr(item) + ' is not a number'}"
-                f"; {allowed}") from None
+            what = "an empty item" if not item.strip() else f"{item!r} is not a number"
+            raise argparse.ArgumentTypeError(f"{text!r}: {what}; {allowed}") from None
         if not 0 < value < 1:
-            raise argparse.ArgumentTypeError(f"{text!r}: {item.strip()} is not in (0, 1); {allowed}")
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: {item.strip()} is not in (0, 1); {allowed}")
         values.append(value)
     if len(set(values)) < len(values):
         raise argparse.ArgumentTypeError(f"{text!r}: a slope given twice; {allowed}")

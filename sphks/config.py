@@ -21,6 +21,7 @@ import numpy as np
 from .case import (DENSITY_DIFFUSIONS, DENSITY_SCHEMES, MIXING_LENGTH_STRAINS, TURBULENCE_MODELS,
                    VISCOSITY_MODELS, WALL_MODELS, Model)
 from . import _xla_cpu
+from .analysis.hydraulics import KARMAN, LOG_LAW_CONSTANT, n_from_ks_loglaw
 from .calibration_settings import CALIBRATION, Settings
 from .geometry import BUILDERS, PhysicsOptions
 from .geometry.roughness import PRESETS, RoughnessLayout, preset
@@ -439,8 +440,6 @@ def calibration_settings(cfg: dict) -> Settings:
                           "to start from: a preset R1-R4 or \"custom\"")
     if cal["target_ks"] is not None:
         # eq. 7 (the depth-averaged rough log law equated with Manning's) at the depth
-        from .analysis.hydraulics import KARMAN, LOG_LAW_CONSTANT, n_from_ks_loglaw
-
         target = float(n_from_ks_loglaw(cal["target_ks"], geo["depth"]))
         if not 0.0 < target < 1.0:
             raise ConfigError("calibration.target_ks", cal["target_ks"],

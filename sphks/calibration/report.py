@@ -19,7 +19,7 @@ import numpy as np
 from ..io.atomic import replacing, write_text
 from ..io.calibration_report import IN_PROGRESS, write_report_file
 from ..io.paths import derived
-from .calibrator import Iterate, Result
+from .calibrator import Iterate, Result, confirmation_problems
 
 
 def report_paths(output: str, pdf: bool = False) -> list[str]:
@@ -116,20 +116,19 @@ def markdown(result: Result) -> str:
                   "| iter | S | target n | n (steered) | ± (95 %) | error | V (m/s) | regimes |",
                   "|---|---|---|---|---|---|---|---|"]
         for it in result.history:
+            verdicts = it.condition_verdict.split(" | ") + [""] * len(it.condition_slope)
             for k, slope in enumerate(it.condition_slope):
                 lines.append(
                     f"| {it.iteration} | {slope:g} | {it.condition_target_n[k]:.5f} | "
                     f"{it.condition_n[k]:.5f} | {it.condition_half_width[k]:.1%} | "
                     f"{it.condition_error[k]:+.2%} | {it.condition_bulk_velocity[k]:.4f} | "
-                    f"{(it.condition_verdict.split(' | ') + [''] * len(it.condition_slope))[k] or '-'} |")
+                    f"{verdicts[k] or '-'} |")
     return "\n".join(lines) + "\n"
 
 
 def _conditions_table(result: Result) -> list[str]:
     """Each condition's last iterate and confirmation (n with its 95 % interval), and
     whether it confirms, as markdown rows."""
-    from .calibrator import confirmation_problems
-
     last = result.history[-1] if result.history else None
     rows = ["| S | target n | last iterate n | confirmed n (fresh starts) | 95 % interval "
             "| from the target | replicas' n (regime) | verdict | confirms |",
@@ -200,7 +199,7 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
         ax1.plot(it[runaway], n[runaway], "v", color="tab:orange", ms=9, ls="none",
                  label="no uniform flow (still speeding up)")
     half = np.array([h.n_half_width * h.manning_n for h in result.history])
-    if np.any(np.isfinite(half)):
+    if np.any(np.isfinite(half)) and not result.history[0].condition_slope:
         ax1.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="none",
                      ecolor="k", capsize=3, lw=0.8)
     if result.confirmation and not result.conditions:
@@ -214,6 +213,8 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     ax2.plot(it, [h.elevation * 1e3 for h in result.history], "o-", label="row elevation e")
     ax2.plot(it, [h.spacing * 1e3 for h in result.history], "s-", label="row spacing s")
     ax2.set_xlabel("iteration")
+    if result.conditions:   # room for each condition's confirmation beside the last
+        ax2.set_xlim(-0.5, it[-1] + 0.5 + 0.1 * len(result.conditions))
     ax2.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax2.set_ylabel("layout (mm)")
     ax2.legend(fontsize=8)
