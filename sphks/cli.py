@@ -163,7 +163,12 @@ def _parser() -> argparse.ArgumentParser:
         f"unstable run, {EXIT_UNREACHABLE} target outside the reachable range, "
         f"{EXIT_NOT_CONVERGED} not converged within calibration.max_iterations, stopped at "
         "layouts whose replicas settle in two regimes, or not confirmed (the fresh starts' "
-        "mean off the target by more than the tolerance, or their 95 % half-width above it).")
+        "mean off the target by more than the tolerance, or their 95 % half-width above it). "
+        "With several slopes (--slope S1,S2,...) one layout is calibrated for all: each "
+        "slope a condition of the same batch, the misfit the least squares over all of "
+        "them, converged and confirmed only when every condition is; where no layout meets "
+        "every condition the report says by how much each misses (exit "
+        f"{EXIT_NOT_CONVERGED}).")
     cal.add_argument("config", nargs="?", default=None,
                      help="TOML config of a channel with evenly spaced rows and a [calibration] "
                      "section (default: configs/quick.toml, the quick 2D case)")
