@@ -241,7 +241,14 @@ def _plot_conditions(ax, result: Result, it) -> None:
 
 
 def _history(history: list[Iterate]) -> dict:
-    return {name: [getattr(h, name) for h in history] for name in Iterate._fields}
+    """Field -> values of the iterates (the condition_* fields only with several
+    conditions, so that one condition's report is as it was)."""
+    return {name: [getattr(h, name) for h in history] for name in _fields(history)}
+
+
+def _fields(history: list[Iterate]) -> list[str]:
+    several = any(h.condition_slope for h in history)
+    return [name for name in Iterate._fields if several or not name.startswith("condition_")]
 
 
 def _provenance(settings, config_text: str, overrides, versions: dict | None) -> dict:
@@ -268,6 +275,8 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
     ``STEM_convergence.pdf``); returns their paths."""
     paths = report_paths(output, pdf)
     data = _clean(result.as_dict())
+    data["history"] = [{k: v for k, v in h.items() if k in _fields(result.history)}
+                       for h in data["history"]]
     attrs = dict(_provenance(result.settings, config_text, overrides, versions),
                  target_n=result.settings.target_n, achieved_n=result.achieved_n,
                  converged=result.converged, status=result.status,
