@@ -1046,6 +1046,15 @@ def _condition_iterate(iteration, values, conds, targets, slopes, gradients, sou
         condition_verdict=" | ".join(c.verdict or "-" for c in conds))
 
 
+class _Step(NamedTuple):
+    """A Gauss-Newton step of several conditions (``optimise_conditions``)."""
+
+    rate: float
+    direction: np.ndarray
+    predicted: np.ndarray   # the residuals the linear model predicts at the step's end
+    stalled: bool
+
+
 def iterate_line(it: Iterate) -> str:
     """The log line of an iterate of several conditions: the layout, then each condition's
     n +- its 95 % interval and its miss."""
@@ -1137,6 +1146,25 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
         u = {p: jnp.asarray(new_u[p]) for p in names}
         values.update({p: lo[p] + span[p] * float(u[p]) for p in names})
 
+    def model(gradients, n):
+        """The Gauss-Newton model at the current layout: the step's rate and direction,
+        the residuals it predicts at its (projected, unclipped) end, and whether it stalls
+        (that end closer than the resolution while a condition stays off by more than the
+        tolerance); None when the gradient vanished."""
+        n_step = np.maximum(n, STEP_MIN_N)
+        r = np.log(n_step / targets)
+        J = np.array([[gradients[c][p] * span[p] / n_step[c] for p in names]
+                      for c in range(len(targets))])
+        if not np.all(np.isfinite(J)) or not np.any(J != 0):
+            return None
+        rate, direction = gauss_newton_step(J, r)
+        full = {p: min(max(float(u[p]) - rate * direction[k], 0.0), 1.0)
+                for k, p in enumerate(names)}
+        predicted = r + J @ np.array([full[p] - float(u[p]) for p in names])
+        stalled = bool(_distance(full, u) < resolution
+                       and np.any(np.abs(np.expm1(predicted)) >= tolerance))
+        return _Step(rate, direction, predicted, stalled)
+
     def where() -> str:
         at = [f"{p} at its {'lower' if float(u[p]) <= 1e-9 else 'upper'} bound"
               for p in names if float(u[p]) <= 1e-9 or float(u[p]) >= 1 - 1e-9]
@@ -1168,6 +1196,12 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
                 gradients, source = _gradients(evaluate, evaluate_many, settings, names,
                                                values, n, previous, gradients, lo, span,
                                                slopes, log)
+            if source == "secant" and getattr(model(gradients, n), "stalled", False):
+                # a stop rests on measured differences, not on a secant estimate
+                log("  the secant gradients say no layout meets every condition: central "
+                    "differences again before stopping")
+                gradients, source = _gradients(evaluate, evaluate_many, settings, names,
+                                               values, n, None, None, lo, span, slopes, log)
         history.append(_condition_iterate(iteration, values, conds, targets, slopes,
                                           gradients, source, wallclock.perf_counter() - t0,
                                           runaway))
@@ -1206,19 +1240,12 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
                 f"after settling); one layout cannot meet every condition here: "
                 f"{misses(slopes, n, targets)}"), None)
         previous = (dict(values), n)
-        n_step = np.maximum(n, STEP_MIN_N)
-        r = np.log(n_step / targets)
-        J = np.array([[gradients[c][p] * span[p] / n_step[c] for p in names]
-                      for c in range(len(targets))])
-        if not np.all(np.isfinite(J)) or not np.any(J != 0):
+        step = model(gradients, n)
+        if step is None:
             return Outcome(history, values, False, "stopped: the gradient of n vanished", None)
-        rate, direction = gauss_newton_step(J, r)
-        full = {p: min(max(float(u[p]) - rate * direction[k], 0.0), 1.0)
-                for k, p in enumerate(names)}
-        predicted = r + J @ np.array([full[p] - float(u[p]) for p in names])
-        if (_distance(full, u) < resolution
-                and np.any(np.abs(np.expm1(predicted)) >= tolerance)):
-            best = targets * np.exp(predicted)
+        rate, direction = step.rate, step.direction
+        if step.stalled:
+            best = targets * np.exp(step.predicted)
             return Outcome(history, values, False, (
                 f"stopped: one layout cannot meet every condition: at {where()}: "
                 f"{misses(slopes, n, targets)}; the least-squares misfit is at its minimum "

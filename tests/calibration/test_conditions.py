@@ -132,6 +132,8 @@ def test_no_layout_meets_both_the_loop_stops_at_the_least_squares_optimum():
     assert abs(out.values["elevation"] - best) <= 0.5 * cfg.fd_step * SPAN["elevation"]
     last = out.history[-1]
     assert np.sign(last.condition_error[0]) != np.sign(last.condition_error[1])
+    # the stop rests on measured differences, not on the secant estimate
+    assert last.gradient_source == "finite_difference" and len(out.history) > 1
 
 
 def test_targets_beyond_the_bounds_stop_on_the_bound_with_each_miss():
