@@ -1059,10 +1059,12 @@ def iterate_line(it: Iterate) -> str:
     """The log line of an iterate of several conditions: the layout, then each condition's
     n +- its 95 % interval and its miss."""
     parts = []
-    for s, n, err, half in zip(it.condition_slope, it.condition_n, it.condition_error,
-                               it.condition_half_width):
+    verdicts = it.condition_verdict.split(" | ") + [""] * len(it.condition_slope)
+    for s, n, err, half, verdict in zip(it.condition_slope, it.condition_n,
+                                        it.condition_error, it.condition_half_width, verdicts):
         band = f" ± {half:.1%}" if math.isfinite(half) else ""
-        parts.append(f"S = {s:g}: n = {n:.5f}{band} ({err:+.2%})")
+        two = f", {verdict}" if verdict.startswith("ambiguous") else ""
+        parts.append(f"S = {s:g}: n = {n:.5f}{band} ({err:+.2%}{two})")
     flow = " (runaway)" if it.runaway else "" if it.steady else " (drifting)"
     return (f"iter {it.iteration:2d}  e = {it.elevation * 1e3:7.3f} mm  s = "
             f"{it.spacing * 1e3:7.3f} mm  {';  '.join(parts)}{flow}  ({it.gradient_source})"

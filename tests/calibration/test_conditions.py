@@ -164,3 +164,27 @@ def test_an_answer_of_several_conditions_survives_the_resume_record():
         assert list(parts[0].replica_n) == [0.029, 0.031]
         assert one.ambiguous and not one.steady   # ambiguous when any condition is
         assert one.manning_n == 0.02              # the condition furthest from its target
+
+
+def test_a_layout_ambiguous_at_one_condition_never_converges():
+    """Where one condition's replicas settle in two regimes (here: rows above 9.5 mm at
+    S = 0.02) the layout cannot converge, even where both n meet their targets (10 mm):
+    the loop bisects back towards the last single-regime layout and stops between."""
+    s = START["spacing"]
+    targets = tuple(law(c, {"elevation": 0.010, "spacing": s}) for c in range(2))
+
+    def evaluate(values, purpose):
+        each = [Measured(law(c, values), verdict="single") for c in range(2)]
+        if values["elevation"] > 0.0095:
+            each[1] = each[1]._replace(verdict="ambiguous: two regimes")
+        return combined(each, targets)
+
+    out = optimise(evaluate, settings(optimise=("elevation",)), START, targets=targets,
+                   slopes=SLOPES)
+    assert not out.converged
+    assert out.status.startswith("stopped: the layouts between"), out.status
+    assert out.values["elevation"] <= 0.0095
+    assert any(it.elevation > 0.0095 and it.regime_verdict.startswith("ambiguous")
+               for it in out.history)
+    assert all(it.condition_verdict.split(" | ")[1].startswith("ambiguous") ==
+               (it.elevation > 0.0095) for it in out.history)
