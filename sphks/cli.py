@@ -636,7 +636,10 @@ def _calibrate(args) -> int:
     conditions = len(settings.slopes or ()) or 1
     too_many = replicas_limit(cfg, settings.replicas * conditions)
     if too_many is not None:
-        raise ConfigError("calibration.replicas", settings.replicas, too_many)
+        raise ConfigError("calibration.replicas", settings.replicas, too_many + (
+            f" (with {conditions} slopes every layout runs slopes x replicas = "
+            f"{conditions * settings.replicas} members: the limit is on that product)"
+            if conditions > 1 else ""))
     output, flag = _output_of(args, cfg["calibration"]["output"], "calibration.output")
     paths = report_paths(output, args.pdf)
     if args.resume:

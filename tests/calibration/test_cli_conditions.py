@@ -212,3 +212,23 @@ def test_two_slopes_in_the_markdown_and_the_hdf5(two_slopes):
         assert f["history/condition_n"].shape == (len(report["history"]), len(SLOPES))
         # the final state: every condition's replicas, stacked
         assert f["final/state/position"].shape[0] == len(SLOPES) * REPLICAS
+
+
+def test_the_memory_check_counts_slopes_times_replicas(tmp_path, monkeypatch, capsys):
+    """Replicas that fit for one slope are refused for three: every layout runs
+    slopes x replicas members (and a difference 4 x that)."""
+    from sphks import resources
+    from sphks.config import load
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(resources, "memory_limit", lambda: (64 * 2**20, "available memory"))
+    per = resources.estimate(load(QUICK_CONFIG)[0]).bytes
+    replicas = int(64 * 2**20 // (4 * per)) // 2          # fits alone, not x 3
+    assert resources.replicas_limit(load(QUICK_CONFIG)[0], replicas) is None
+    code = main(["calibrate", QUICK_CONFIG, "--slope", "0.005,0.01,0.02", "--set",
+                 f"calibration.replicas={replicas}", "-o", str(tmp_path / "cal.h5")])
+    err = capsys.readouterr().err
+    assert code == EXIT_CONFIG
+    assert err.startswith(f"sphks: config error: calibration.replicas = {replicas}: "), err
+    assert f"slopes x replicas = {3 * replicas} members" in err
+    assert len(err.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == []
