@@ -31,6 +31,10 @@ iterate (and limits later steps towards it to half the way). A target outside wh
 carrying the measured reachable range and the history; so does a target below the lowest n
 at which the cell still holds a uniform flow (layouts smoother than that keep speeding up:
 the loop bisects towards the edge between the two and reports it, see ``optimise``).
+
+Several conditions (``calibration.slopes``): one layout for every bed slope, each slope's
+B replicas members of the same batch; the loop is least-squares Gauss-Newton over every
+condition's residual (``optimise_conditions``, the section at the end of this module).
 """
 
 from __future__ import annotations
@@ -100,6 +104,15 @@ class Iterate(NamedTuple):
     replica_n: tuple = ()                   # each replica's n (the steered one)
     replica_regimes: str = ""               # each replica's cavity regime, comma-separated
     regime_verdict: str = ""                # ensemble.regime_verdict: single or ambiguous: why
+    # several conditions (calibration.slopes, ``conditions``): the fields above are the
+    # condition furthest from its target; these give each condition's, in slope order
+    condition_slope: tuple = ()             # bed slope S
+    condition_target_n: tuple = ()          # its target n
+    condition_n: tuple = ()                 # its n (the steered one)
+    condition_error: tuple = ()             # (n - target) / target
+    condition_half_width: tuple = ()        # its 95 % half-width / n
+    condition_bulk_velocity: tuple = ()     # its V, m/s
+    condition_verdict: str = ""             # each condition's regime verdict, " | "-separated
 
 
 @dataclass
@@ -116,6 +129,9 @@ class Result:
     reachable: tuple[float, float] | None = None
     flow: SteadyFlow | None = None
     wall_seconds: float = 0.0
+    conditions: list = field(default_factory=list)   # several conditions: each one's
+    # confirmation (``confirmation_summary`` with its slope and target_n); ``confirmation``
+    # is then the condition furthest from its target
 
     def as_dict(self) -> dict:
         """The result as plain data (the report's JSON): target, the confirmation
@@ -128,6 +144,14 @@ class Result:
                                              zip(c.get("replica_n", []),
                                                  c.get("replica_regimes", []))],
                          regime_verdict=c.get("regime_verdict"))
+        if self.conditions:
+            confirmed["conditions"] = [dict(
+                slope=k["slope"], target_n=k["target_n"], confirmed_n=k["manning_n"],
+                confirmed_interval=[k["interval_low"], k["interval_high"]],
+                relative_error=k["relative_error"], relative_half_width=k["relative_half_width"],
+                confirmed_replicas=[dict(manning_n=n, cavity_regime=r) for n, r in
+                                    zip(k["replica_n"], k["replica_regimes"])],
+                regime_verdict=k["regime_verdict"], confirmation=k) for k in self.conditions]
         return dict(confirmed, settings=asdict(self.settings),
                     history=[it._asdict() for it in self.history],
                     layout=dict(elevation=self.layout.elevation, spacing=self.layout.spacing),
@@ -190,6 +214,10 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
     if problem is not None:
         key, value, allowed = problem
         raise ValueError(f"{key} = {value!r}: {allowed}")
+    if settings.gradient == "adjoint" and settings.slopes:
+        raise ValueError(f"calibration.slopes = {list(settings.slopes)}: the adjoint gradient "
+                         "follows one trajectory at one slope; use calibration.gradient = "
+                         "\"finite_difference\" with several slopes")
     if settings.gradient == "adjoint" and settings.replicas > 1:
         raise ValueError(f"calibration.replicas = {settings.replicas}: the adjoint gradient "
                          "follows one trajectory; use calibration.replicas = 1 with "
@@ -239,6 +267,7 @@ class Measured(NamedTuple):
     replica_n: tuple = ()
     replica_regimes: str = ""
     verdict: str = ""
+    conditions: tuple = ()   # several conditions: each one's ``Measured`` (``conditions``)
 
     @property
     def ambiguous(self) -> bool:
@@ -266,8 +295,13 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
              adjoint: Callable[[dict, float], dict] | None = None,
              evaluate_many: Callable[[list, str], list] | None = None,
              log: Callable[[str], None] = lambda line: None,
-             on_iterate: Callable[[list], None] = lambda history: None) -> Outcome:
+             on_iterate: Callable[[list], None] = lambda history: None,
+             targets: tuple | None = None, slopes: tuple | None = None) -> Outcome:
     """The optimisation loop over layouts ``{"elevation": e, "spacing": s}`` (m).
+
+    ``targets`` and ``slopes`` (several conditions, one target n and bed slope each):
+    ``optimise_conditions``, the least-squares Gauss-Newton loop over every
+    condition's residual; without them, one condition at ``settings.target_n``:
 
     ``evaluate(values, purpose)`` measures the steady n of a layout; purpose is "iterate"
     (the new iterate: the caller warm-starts later calls from it), "settle" (the same
@@ -290,6 +324,9 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     with "unreachable: no uniform flow found below n = ..." once the two are closer than half a
     finite-difference step.
     """
+    if targets is not None and len(targets) > 1:
+        return optimise_conditions(evaluate, settings, initial, targets, slopes,
+                                   evaluate_many=evaluate_many, log=log, on_iterate=on_iterate)
     names = settings.optimise
     lo = {p: settings.bounds(p)[0] for p in PARAMETERS}
     span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in PARAMETERS}
@@ -509,6 +546,13 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
 
     replicas = settings.replicas
     spacing = float(cell.case.info.spacing)
+    # the conditions: one bed slope each (calibration.slopes), all in every batch, the
+    # members condition by condition, B replicas each
+    slopes = tuple(settings.slopes) if settings.slopes else (float(slope),)
+    several = len(slopes) > 1
+    targets = (settings.target_n,) * len(slopes)
+    group = replicas * len(slopes)   # the members of one layout's measurement
+    member_slopes = [s for s in slopes for _ in range(replicas)] if several else None
 
     def move_batch(values: dict, states, layout_from):
         """``move`` for stacked replica states (the stages as one batch each)."""
@@ -519,16 +563,16 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         for k in range(1, stages):
             stage = _layout(dict(values, elevation=e_from + (values["elevation"] - e_from)
                                  * k / stages), dtype)
-            states = runner.relax_batch(states, [stage] * replicas, base)
+            states = runner.relax_batch(states, [stage] * group, base, slopes=member_slopes)
         return states, layout
 
     def measure(values: dict, state, layout_from, nbrs, spin_up):
-        """The flow at ``values`` from ``state`` (stacked replica states when B > 1: an
-        ``EnsembleFlow`` of one batch), and its layout."""
-        if replicas > 1:
+        """The flow at ``values`` from ``state`` (stacked replica states when B > 1 or
+        with several conditions: an ``EnsembleFlow`` of one batch), and its layout."""
+        if group > 1:
             states, layout = move_batch(values, state, layout_from)
-            flows = runner.measure_batch(states, [layout] * replicas, base, spin_up=spin_up,
-                                         average=settings.average)
+            flows = runner.measure_batch(states, [layout] * group, base, spin_up=spin_up,
+                                         average=settings.average, slopes=member_slopes)
             return EnsembleFlow(tuple(flows)), layout
         state, layout, nbrs = move(values, state, layout_from, nbrs)
         flow = runner.measure(state, cell.params(layout, base), nbrs, spin_up=spin_up,
@@ -537,11 +581,23 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
 
     def fresh(state, first: int):
         """The replicas ``first`` .. ``first + B - 1`` of a fresh ``state`` (reference
-        cell), stacked; ``state`` itself when B = 1."""
+        cell), stacked; ``state`` itself when B = 1 (one condition)."""
         if replicas == 1:
-            return state
+            return stack([state] * len(slopes)) if several else state
+        one = stacked_replicas(state, replicas, seed=settings.seed, spacing=spacing,
+                               length=float(cell.reference_length), first=first)
+        if not several:
+            return one
+        return jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * len(slopes)), one)
+
+    def fresh_condition(velocity: float):
+        """One condition's B fresh replicas (B .. 2B - 1) moving at ``velocity`` (m/s),
+        stacked (B = 1: a stack of one)."""
+        state = moving_at(cell.case.state, velocity)
+        if replicas == 1:
+            return stack([state])
         return stacked_replicas(state, replicas, seed=settings.seed, spacing=spacing,
-                                length=float(cell.reference_length), first=first)
+                                length=float(cell.reference_length), first=replicas)
 
     # the warm start (the last iterate's flow and layout) and the last iterate's flow that
     # was not speeding up (a bisection away from a runaway layout starts from it)
@@ -563,8 +619,16 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
                 current["calm"] = dict(flow=new, layout=layout)
         return result
 
+    def split(flow) -> list:
+        """Each condition's flow of a batch's ``EnsembleFlow`` (B = 1: its ``SteadyFlow``)."""
+        return [EnsembleFlow(flow.flows[k * replicas:(k + 1) * replicas]) if replicas > 1
+                else flow.flows[k] for k in range(len(slopes))]
+
     def measured(flow) -> Measured:
-        return measured_flow(flow, objective=settings.objective, slope=slope)
+        if not several:
+            return measured_flow(flow, objective=settings.objective, slope=slope)
+        return combined([measured_flow(f, objective=settings.objective, slope=s)
+                         for f, s in zip(split(flow), slopes)], targets)
 
     def evaluate_many(sides: list, purpose: str) -> list:
         """The finite differences' sides as one vmapped batch (B replicas each), each
@@ -575,18 +639,19 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         if flow is None or any(abs(v["elevation"] - e_from) > max_jump for v in sides):
             return [evaluate(v, purpose) for v in sides]
         layouts = [_layout(v, dtype) for v in sides]
-        if replicas == 1:
+        if group == 1:
             states = stack([cell.restretch(flow.state, layout_from, lay) for lay in layouts])
         else:
             states = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[
                 jax.vmap(lambda s, lay=lay: cell.restretch(s, layout_from, lay))(flow.state)
                 for lay in layouts])
-        members = [lay for lay in layouts for _ in range(replicas)]
+        members = [lay for lay in layouts for _ in range(group)]
         flows = runner.measure_batch(states, members, base, spin_up=settings.spin_up,
-                                     average=settings.average)
-        if replicas == 1:
+                                     average=settings.average,
+                                     slopes=member_slopes * len(sides) if several else None)
+        if group == 1:
             return [measured(f) for f in flows]
-        return [measured(EnsembleFlow(tuple(flows[k * replicas:(k + 1) * replicas])))
+        return [measured(EnsembleFlow(tuple(flows[k * group:(k + 1) * group])))
                 for k in range(len(sides))]
 
     adjoint = None
@@ -638,8 +703,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         replay.wrap("evaluate", evaluate, lambda m: Measured(*m)), settings, initial,
         adjoint=None if adjoint is None else replay.wrap("adjoint", adjoint), log=log,
         evaluate_many=(replay.wrap("evaluate_many", evaluate_many, measured_list)
-                       if _batched(settings) or replicas > 1 else None),
-        on_iterate=on_iterate)
+                       if _batched(settings) or group > 1 else None),
+        on_iterate=on_iterate, **(dict(targets=targets, slopes=slopes) if several else {}))
     if resume:
         outcome = outcome._replace(history=finished + outcome.history[done:])
     last = outcome.history[-1]
@@ -662,6 +727,10 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     # (nothing carried over from the iterates; replicas B .. 2B - 1, none of the first
     # iterate's), its fluid set moving at the last iterate's bulk velocity, close to the
     # uniform flow (as study runs start), run until steady.
+    if several:   # every condition's fresh starts in one batch, each at its own V
+        return judge_confirmation(_confirm_conditions(
+            result, last, measure, fresh_condition, slopes, targets, split, log, started,
+            cell.reference))
     log(f"confirming with {replicas} independent forward run{'s' * (replicas > 1)} from the "
         f"initial state at V0 = {last.bulk_velocity:.3f} m/s ...")
     confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing},
@@ -676,6 +745,35 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         f"steady = {c['steady']}, cavities {c.get('cavity_regime', '?')} ({c['regime_verdict']})"
         f", profile {c.get('profile_shape') or 'without a verdict'}")
     return judge_confirmation(result)
+
+
+def _confirm_conditions(result: Result, last: Iterate, measure, fresh_condition, slopes,
+                        targets, split, log, started, reference) -> Result:
+    """The confirmation of several conditions: each condition's B fresh starts (moving at
+    its last iterate's V), all in one batch at the last layout; ``result.conditions`` gets
+    each one's ``confirmation_summary`` (with slope and target_n), ``result.confirmation``
+    the one furthest from its target."""
+    velocities = list(last.condition_bulk_velocity)
+    replicas = result.settings.replicas
+    log(f"confirming {len(slopes)} conditions with {replicas} independent forward "
+        f"run{'s' * (replicas > 1)} each from the initial state at V0 = "
+        f"{', '.join(f'{v:.3f}' for v in velocities)} m/s ...")
+    states = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs),
+                                    *[fresh_condition(v) for v in velocities])
+    settings = result.settings
+    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing}, states,
+                         reference, None, settings.confirm_spin_up)
+    result.conditions = [dict(confirmation_summary(f, t), slope=float(s), target_n=float(t))
+                         for f, s, t in zip(split(confirm), slopes, targets)]
+    result.confirmation = max(result.conditions, key=lambda k: abs(k["relative_error"]))
+    result.wall_seconds = wallclock.perf_counter() - started
+    for c in result.conditions:
+        log(f"confirmation at S = {c['slope']:g}: n = {c['manning_n']:.5g} ± "
+            f"{c['half_width']:.2g} (95 %, {c['replicas']} replica{'s' * (c['replicas'] > 1)};"
+            f" {c['relative_error']:+.2%} from the target {c['target_n']:g}), V = "
+            f"{c['bulk_velocity']:.4g} m/s, steady = {c['steady']}, cavities "
+            f"{c.get('cavity_regime', '?')} ({c['regime_verdict']})")
+    return result
 
 
 def confirmation_summary(flow, target: float) -> dict:
@@ -739,6 +837,8 @@ def judge_confirmation(result: Result) -> Result:
     c, tolerance = result.confirmation, result.settings.tolerance
     if not (result.converged and c):
         return result
+    if result.conditions:
+        return _judge_conditions(result)
     found = (f"n = {c['manning_n']:.5g} ± {c['half_width']:.2g} (95 %, {c['replicas']} fresh "
              f"start{'s' * (c['replicas'] > 1)}; {c['relative_error']:+.2%} from the target "
              f"{result.settings.target_n:g})")
@@ -750,6 +850,28 @@ def judge_confirmation(result: Result) -> Result:
                          f"{'' if c.get('steady', True) else '; still drifting'}")
     else:
         result.status = f"converged and confirmed: {found}; iterates {result.status}"
+    return result
+
+
+def _judge_conditions(result: Result) -> Result:
+    """``judge_confirmation`` of several conditions: "converged and confirmed" only when
+    every condition's confirmation confirms; else "not confirmed", with each condition's
+    finding and what is wrong with those that do not."""
+    tolerance = result.settings.tolerance
+    found = "; ".join(
+        f"S = {k['slope']:g}: n = {k['manning_n']:.5g} ± {k['half_width']:.2g} "
+        f"({k['relative_error']:+.2%} from {k['target_n']:g})" for k in result.conditions)
+    count = result.conditions[0]["replicas"]
+    starts = f"95 %, {count} fresh start{'s' * (count > 1)} each"
+    problems = [(k, confirmation_problems(k, tolerance)) for k in result.conditions]
+    failed = [f"S = {k['slope']:g}: {', '.join(p)}"
+              f"{'' if k.get('steady', True) else ', still drifting'}" for k, p in problems if p]
+    if failed:
+        result.converged = False
+        result.status = (f"not confirmed: the iterates converged but the confirmation gives "
+                         f"{found} ({starts}): {'; '.join(failed)}")
+    else:
+        result.status = f"converged and confirmed: {found} ({starts}); iterates {result.status}"
     return result
 
 
@@ -830,3 +952,317 @@ def _regimes(it: Iterate) -> str:
 
 def _flow_word(it: Iterate) -> str:
     return " (runaway)" if it.runaway else "" if it.steady else " (drifting)"
+
+
+# Several conditions at once (calibration.slopes): one roughness layout for every bed slope.
+#
+# Several flow conditions at once: one roughness layout calibrated for every bed slope.
+#
+# A condition is a bed slope S_c with its target n*_c (``calibration.slopes``; the targets
+# are all ``target_n``, or eq. 7 of the reference study at the channel's depth with
+# ``calibration.target_ks``). Every layout is measured at all the conditions in one batch
+# (conditions x replicas members, ``SteadyRunner.measure_batch`` with per-member slopes);
+# the optimiser's ``evaluate`` answers one ``Measured`` whose ``conditions`` hold each
+# condition's own (``conditions_of``).
+#
+# The objective is the least-squares misfit (1/2) sum_c r_c^2 with r_c = ln(n_c / n*_c), in
+# parameters u scaled to [0, 1] by their bounds. Each iterate takes the Gauss-Newton step
+# u <- u - J^+ r, J_cp = dr_c/du_p = (dn_c/dp) span_p / n_c, J^+ the pseudo-inverse
+# ((J^T J)^-1 J^T where J has full column rank; the minimum-norm step otherwise). It goes
+# through the same optax chain as one condition's (``optax.sgd`` with its learning rate
+# injected, ``optax.clip``, ``optax.projections.projection_box``): ``gauss_newton_step``
+# gives the rate and the direction, for one residual exactly the single-condition step
+# (rate 1 / |J|^2 on r J^T), for several rate 1 on J^+ r.
+#
+# Converged: every condition within the tolerance (and no condition's replicas ambiguous).
+# When one layout cannot meet every condition the loop stops with each condition's miss:
+# when the Gauss-Newton step to the best layout the linear model sees within the bounds is
+# shorter than the resolution (half a finite-difference step) and the model still leaves a
+# condition off by more than the tolerance (the misfit's minimum, or the bounds, reached).
+
+def conditions_of(measured) -> list[Measured]:
+    """The per-condition ``Measured`` of an ``evaluate`` answer (itself when it has none);
+    entries read back from JSON (lists) become ``Measured`` again."""
+    if not measured.conditions:
+        return [measured]
+    return [c if isinstance(c, Measured) else Measured(*c) for c in measured.conditions]
+
+
+def combined(conditions: list[Measured], targets) -> Measured:
+    """One ``Measured`` for several conditions: the fields of the condition furthest from
+    its target (relative), steady only when all are, ambiguous when any is, and every
+    condition's own in ``conditions``."""
+    worst = int(np.argmax([abs(c.manning_n - t) / t for c, t in zip(conditions, targets)]))
+    verdicts = [c.verdict for c in conditions]
+    ambiguous = next((v for v in verdicts if v.startswith("ambiguous")), None)
+    return conditions[worst]._replace(
+        steady=all(c.steady for c in conditions),
+        simulated=max(c.simulated for c in conditions),
+        verdict=ambiguous or conditions[worst].verdict, conditions=tuple(conditions))
+
+
+def gauss_newton_step(jacobian, residuals) -> tuple[float, np.ndarray]:
+    """(learning rate, direction) whose optax sgd update -rate x direction is the
+    Gauss-Newton step of the residuals r (C,) with Jacobian J (C, P) = dr/du: for one
+    residual rate 1 / |J|^2 on r J^T (the minimum-norm step), for several rate 1 on
+    J^+ r (the least-squares step (J^T J)^-1 J^T r where J has full column rank)."""
+    J = np.atleast_2d(np.asarray(jacobian, float))
+    r = np.atleast_1d(np.asarray(residuals, float))
+    if len(r) == 1:
+        return 1.0 / float(J[0] @ J[0]), r[0] * J[0]
+    return 1.0, np.linalg.lstsq(J, r, rcond=None)[0]
+
+
+def misses(slopes, n, targets) -> str:
+    """Each condition's n and its relative miss, for status lines."""
+    return "; ".join(f"S = {s:g}: n = {v:.5g} ({(v - t) / t:+.2%} from {t:.5g})"
+                     for s, v, t in zip(slopes, n, targets))
+
+
+def _condition_iterate(iteration, values, conds, targets, slopes, gradients, source,
+                       wall, runaway) -> Iterate:
+    """An ``Iterate`` of several conditions: the worst condition's fields (as ``combined``
+    gives) and each condition's in the ``condition_*`` fields."""
+    n = [c.manning_n for c in conds]
+    errors = [(v - t) / t for v, t in zip(n, targets)]
+    worst = int(np.argmax(np.abs(errors)))
+    m, g = conds[worst], (gradients[worst] if gradients else None)
+    return Iterate(
+        iteration=iteration, elevation=values["elevation"], spacing=values["spacing"],
+        manning_n=m.manning_n, relative_error=errors[worst], n_error=m.n_error,
+        uniform_n=m.uniform_n, bulk_velocity=m.bulk_velocity, depth=m.depth,
+        energy_slope=m.energy_slope, steady=all(c.steady for c in conds), runaway=runaway,
+        dn_de=g.get("elevation", math.nan) if g else math.nan,
+        dn_ds=g.get("spacing", math.nan) if g else math.nan,
+        gradient_source=source, wall_seconds=wall, simulated=max(c.simulated for c in conds),
+        cavity_regime=m.cavity_regime, cavity_exchange_rate=m.cavity_exchange_rate,
+        n_half_width=m.half_width, replica_n=tuple(m.replica_n),
+        replica_regimes=m.replica_regimes, regime_verdict=m.verdict,
+        condition_slope=tuple(float(s) for s in slopes),
+        condition_target_n=tuple(float(t) for t in targets), condition_n=tuple(n),
+        condition_error=tuple(errors),
+        condition_half_width=tuple(c.half_width for c in conds),
+        condition_bulk_velocity=tuple(c.bulk_velocity for c in conds),
+        condition_verdict=" | ".join(c.verdict or "-" for c in conds))
+
+
+class _Step(NamedTuple):
+    """A Gauss-Newton step of several conditions (``optimise_conditions``)."""
+
+    rate: float
+    direction: np.ndarray
+    predicted: np.ndarray   # the residuals the linear model predicts at the step's end
+    stalled: bool
+
+
+def iterate_line(it: Iterate) -> str:
+    """The log line of an iterate of several conditions: the layout, then each condition's
+    n +- its 95 % interval and its miss."""
+    parts = []
+    verdicts = it.condition_verdict.split(" | ") + [""] * len(it.condition_slope)
+    for s, n, err, half, verdict in zip(it.condition_slope, it.condition_n,
+                                        it.condition_error, it.condition_half_width, verdicts):
+        band = f" ± {half:.1%}" if math.isfinite(half) else ""
+        two = f", {verdict}" if verdict.startswith("ambiguous") else ""
+        parts.append(f"S = {s:g}: n = {n:.5f}{band} ({err:+.2%}{two})")
+    flow = " (runaway)" if it.runaway else "" if it.steady else " (drifting)"
+    return (f"iter {it.iteration:2d}  e = {it.elevation * 1e3:7.3f} mm  s = "
+            f"{it.spacing * 1e3:7.3f} mm  {';  '.join(parts)}{flow}  ({it.gradient_source})"
+            f"  [{it.wall_seconds:.0f} s]")
+
+
+def _gradients(evaluate, evaluate_many, settings, names, values, n, previous, gradients,
+               lo, span, slopes, log) -> tuple[list, str]:
+    """dn_c/dp per condition: Broyden's secant update of each condition's last gradient
+    (while no component flips sign), else central differences, every side measured at all
+    conditions at once (a side whose flow still speeds up while the other does not: that
+    condition's difference is one-sided, from the iterate)."""
+    if gradients is not None and previous is not None:
+        step = {p: values[p] - previous[0][p] for p in names}
+        size2 = sum(v * v for v in step.values())
+        if size2 > 0:
+            updated = []
+            for c, g in enumerate(gradients):
+                mismatch = (n[c] - previous[1][c]) - sum(g[p] * step[p] for p in names)
+                updated.append({p: g[p] + mismatch * step[p] / size2 for p in names})
+            if all(np.sign(u[p]) == np.sign(g[p]) for u, g in zip(updated, gradients)
+                   for p in names):
+                return updated, "secant"
+    steps = {}
+    for p in names:
+        delta = settings.fd_step * span[p]
+        steps[p] = (max(values[p] - delta, lo[p]), min(values[p] + delta, lo[p] + span[p]))
+    sides = [dict(values, **{p: v}) for p in names for v in steps[p]]
+    measured = (evaluate_many(sides, "difference") if evaluate_many is not None
+                else [evaluate(side, "difference") for side in sides])
+    per_side = [conditions_of(m) for m in measured]
+    gradients = [{} for _ in slopes]
+    for k, p in enumerate(names):
+        for c, s in enumerate(slopes):
+            (lo_value, hi_value) = steps[p]
+            m_lo, m_hi = per_side[2 * k][c], per_side[2 * k + 1][c]
+            n_lo, n_hi = m_lo.manning_n, m_hi.manning_n
+            if m_lo.accelerating != m_hi.accelerating:
+                if m_lo.accelerating:
+                    lo_value, n_lo = values[p], n[c]
+                else:
+                    hi_value, n_hi = values[p], n[c]
+            gradients[c][p] = (n_hi - n_lo) / (hi_value - lo_value)
+            log(f"  finite difference in {p} at S = {s:g}: n({steps[p][0]:.4g}) = "
+                f"{m_lo.manning_n:.5g}, n({steps[p][1]:.4g}) = {m_hi.manning_n:.5g} -> "
+                f"dn/d{p[0]} = {gradients[c][p]:.4g} per m")
+    return gradients, "finite_difference"
+
+
+def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, targets,
+                        slopes, *, evaluate_many: Callable | None = None,
+                        log: Callable[[str], None] = lambda line: None,
+                        on_iterate: Callable[[list], None] = lambda history: None) -> Outcome:
+    """``calibrator.optimise`` for several conditions (see the module docstring): the same
+    callbacks and purposes ("iterate", "settle", "bisect", "difference"), each answer a
+    ``Measured`` with one entry per condition in ``conditions`` (in the order of
+    ``slopes`` and ``targets``). A layout where a condition's flow still speeds up below
+    its target is settled once; if it still speeds up the loop stops (no bisection towards
+    the edge of uniform flow, as one condition's loop does). A layout whose replicas are
+    ambiguous at any condition never converges; the loop bisects back towards the last
+    layout without (as one condition's loop does)."""
+    names = settings.optimise
+    targets = np.asarray(targets, float)
+    lo = {p: settings.bounds(p)[0] for p in PARAMETERS}
+    span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in PARAMETERS}
+    resolution = 0.5 * settings.fd_step
+    tolerance = settings.tolerance
+    optimiser = optax.chain(optax.inject_hyperparams(optax.sgd)(learning_rate=1.0),
+                            optax.clip(settings.max_step))
+    values = {p: float(initial[p]) for p in PARAMETERS}
+    u = {p: jnp.asarray((values[p] - lo[p]) / span[p]) for p in names}
+    opt_state = optimiser.init(u)
+    history: list[Iterate] = []
+    gradients = None     # per condition: dn_c/dp (1/m)
+    previous = None      # (values, n per condition) of the previous iterate (secant)
+    purpose = "iterate"
+    single_at = ambiguous_at = None
+
+    def move_to(new_u):
+        nonlocal u
+        u = {p: jnp.asarray(new_u[p]) for p in names}
+        values.update({p: lo[p] + span[p] * float(u[p]) for p in names})
+
+    def model(gradients, n):
+        """The Gauss-Newton model at the current layout: the step's rate and direction,
+        the residuals it predicts at its (projected, unclipped) end, and whether it stalls
+        (that end closer than the resolution while a condition stays off by more than the
+        tolerance); None when the gradient vanished."""
+        n_step = np.maximum(n, STEP_MIN_N)
+        r = np.log(n_step / targets)
+        J = np.array([[gradients[c][p] * span[p] / n_step[c] for p in names]
+                      for c in range(len(targets))])
+        if not np.all(np.isfinite(J)) or not np.any(J != 0):
+            return None
+        rate, direction = gauss_newton_step(J, r)
+        full = {p: min(max(float(u[p]) - rate * direction[k], 0.0), 1.0)
+                for k, p in enumerate(names)}
+        predicted = r + J @ np.array([full[p] - float(u[p]) for p in names])
+        stalled = bool(_distance(full, u) < resolution
+                       and np.any(np.abs(np.expm1(predicted)) >= tolerance))
+        return _Step(rate, direction, predicted, stalled)
+
+    def where() -> str:
+        at = [f"{p} at its {'lower' if float(u[p]) <= 1e-9 else 'upper'} bound"
+              for p in names if float(u[p]) <= 1e-9 or float(u[p]) >= 1 - 1e-9]
+        return (f"e = {values['elevation'] * 1e3:.3g} mm, s = {values['spacing'] * 1e3:.4g} mm"
+                + (f" ({', '.join(at)})" if at else ""))
+
+    for iteration in range(settings.max_iterations):
+        t0 = wallclock.perf_counter()
+        measured = evaluate(dict(values), purpose)
+        settled = purpose == "settle"
+        conds = conditions_of(measured)
+        if len(conds) != len(targets):
+            raise ValueError(f"evaluate answered {len(conds)} conditions, not {len(targets)}")
+        n = np.array([c.manning_n for c in conds])
+        errors = (n - targets) / targets
+        ambiguous = any(c.ambiguous for c in conds)
+        converged = bool(np.all(np.abs(errors) < tolerance)) and not ambiguous
+        speeding = [not converged and c.accelerating and c.manning_n < t
+                    for c, t in zip(conds, targets)]
+        runaway = any(speeding) and (settled or not settings.settle_spin_up > 0)
+        action = ("done" if converged else "settle" if any(speeding) and not runaway
+                  else "stop" if runaway
+                  else "retreat" if ambiguous and single_at is not None else "step")
+        source = "none"
+        if action == "step":
+            if settled and gradients is not None:
+                source = "kept"
+            else:
+                gradients, source = _gradients(evaluate, evaluate_many, settings, names,
+                                               values, n, previous, gradients, lo, span,
+                                               slopes, log)
+            if source == "secant" and getattr(model(gradients, n), "stalled", False):
+                # a stop rests on measured differences, not on a secant estimate
+                log("  the secant gradients say no layout meets every condition: central "
+                    "differences again before stopping")
+                gradients, source = _gradients(evaluate, evaluate_many, settings, names,
+                                               values, n, None, None, lo, span, slopes, log)
+        history.append(_condition_iterate(iteration, values, conds, targets, slopes,
+                                          gradients, source, wallclock.perf_counter() - t0,
+                                          runaway))
+        log(iterate_line(history[-1]))
+        on_iterate(history)
+        if action == "retreat":
+            ambiguous_at = (dict(values), {p: float(u[p]) for p in names})
+            if _distance(single_at[1], ambiguous_at[1]) < resolution:
+                return Outcome(history, dict(single_at[0]), False, (
+                    f"stopped: the layouts between e = {single_at[0]['elevation'] * 1e3:.3g} "
+                    f"mm, s = {single_at[0]['spacing'] * 1e3:.4g} mm (one regime) and {where()}"
+                    f" (ambiguous) are closer than the bisection's resolution: "
+                    f"{misses(slopes, n, targets)}"), None)
+            log("  ambiguous at a condition: going half way back to the last single-regime "
+                "layout")
+            move_to({p: 0.5 * (single_at[1][p] + ambiguous_at[1][p]) for p in names})
+            purpose = "bisect"
+            continue
+        if not ambiguous:
+            single_at = (dict(values), {p: float(u[p]) for p in names})
+        if converged:
+            return Outcome(history, values, True, (
+                f"converged: every condition within {tolerance:.0%} (largest |n - target| / "
+                f"target = {np.max(np.abs(errors)):.2%}): {misses(slopes, n, targets)}"), None)
+        purpose = "iterate"
+        if action == "settle":
+            log(f"  still speeding up below the target at S = "
+                f"{', '.join(f'{s:g}' for s, v in zip(slopes, speeding) if v)}: settling this "
+                f"layout ({settings.settle_spin_up:g} s)")
+            purpose = "settle"
+            continue
+        if action == "stop":
+            which = ", ".join(f"{s:g}" for s, v in zip(slopes, speeding) if v)
+            return Outcome(history, values, False, (
+                f"stopped: no uniform flow at {where()} for S = {which} (still speeding up "
+                f"after settling); one layout cannot meet every condition here: "
+                f"{misses(slopes, n, targets)}"), None)
+        previous = (dict(values), n)
+        step = model(gradients, n)
+        if step is None:
+            return Outcome(history, values, False, "stopped: the gradient of n vanished", None)
+        rate, direction = step.rate, step.direction
+        if step.stalled:
+            best = targets * np.exp(step.predicted)
+            return Outcome(history, values, False, (
+                f"stopped: one layout cannot meet every condition: at {where()}: "
+                f"{misses(slopes, n, targets)}; the least-squares misfit is at its minimum "
+                f"within the bounds (the Gauss-Newton model's best: "
+                f"{misses(slopes, best, targets)})"), None)
+        opt_state[0].hyperparams["learning_rate"] = jnp.asarray(rate)
+        grads = {p: jnp.asarray(direction[k]) for k, p in enumerate(names)}
+        updates, opt_state = optimiser.update(grads, opt_state, u)
+        new_u = optax.projections.projection_box(
+            optax.apply_updates(u, updates), {p: 0.0 for p in names}, {p: 1.0 for p in names})
+        if ambiguous_at is not None and not ambiguous and _reaches(u, new_u, ambiguous_at[1]):
+            new_u = {p: 0.5 * (float(u[p]) + ambiguous_at[1][p]) for p in names}
+            log("  the step would reach a layout of two regimes: going half way")
+        move_to(new_u)
+    last = history[-1]
+    return Outcome(history, values, False, (
+        f"not converged after {settings.max_iterations} iterations: "
+        f"{misses(slopes, last.condition_n, last.condition_target_n)}"), None)

@@ -19,7 +19,7 @@ import numpy as np
 from ..io.atomic import replacing, write_text
 from ..io.calibration_report import IN_PROGRESS, write_report_file
 from ..io.paths import derived
-from .calibrator import Iterate, Result
+from .calibrator import Iterate, Result, confirmation_problems
 
 
 def report_paths(output: str, pdf: bool = False) -> list[str]:
@@ -79,12 +79,22 @@ def markdown(result: Result) -> str:
     if result.reachable is not None:
         lines.append(f"| reachable n within the bounds | {result.reachable[0]:.5f} .. "
                      f"{result.reachable[1]:.5f} |")
+    if result.conditions:
+        lines[lines.index(f"| target n | {s.target_n:.5f} |")] = (
+            f"| target n (every condition) | {s.target_n:.5f}"
+            f"{f' (ks = {s.target_ks:g} m, eq. 7)' if s.target_ks is not None else ''} |")
+        lines += ["", "## Conditions", "",
+                  "The confirmation rows above are the condition furthest from its target.", "",
+                  *_conditions_table(result)]
     law = "R^(2/3) S_f^(1/2) / V" if s.objective == "friction_n" else "R^(2/3) S^(1/2) / V"
     lines += ["", f"Bounds: e in [{s.elevation_bounds[0] * 1e3:g}, {s.elevation_bounds[1] * 1e3:g}]"
               f" mm, s in [{s.spacing_bounds[0] * 1e3:g}, {s.spacing_bounds[1] * 1e3:g}] mm; "
               f"optimised: {', '.join(s.optimise)}; gradient: {s.gradient}; tolerance "
               f"{s.tolerance:.0%}; iterates steer by {s.objective} ({law}).", "",
               "## History", "",
+              *(["Each row is the condition furthest from its target at that iterate; "
+                 "each condition's iterates follow the table.", ""]
+                if result.history and result.history[0].condition_slope else []),
               "| iter | e (mm) | s (mm) | n (steered) | ± (s.e.) | ± (95 %) | replicas' n "
               "| regimes | error | n (bed slope) | V (m/s) "
               "| H (m) | S_f | steady | cavities (exchange, 1/s) | dn/de (1/m) | dn/ds (1/m) "
@@ -101,7 +111,37 @@ def markdown(result: Result) -> str:
             f"{it.depth:.4f} | {it.energy_slope:.5f} | {'runaway' if it.runaway else it.steady}"
             f" | {it.cavity_regime or '-'} ({it.cavity_exchange_rate:.3g}) | {it.dn_de:.4g} | "
             f"{it.dn_ds:.4g} | {it.gradient_source} | {it.wall_seconds:.0f} |")
+    if result.history and result.history[0].condition_slope:
+        lines += ["", "### Each condition's iterates", "",
+                  "| iter | S | target n | n (steered) | ± (95 %) | error | V (m/s) | regimes |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for it in result.history:
+            verdicts = it.condition_verdict.split(" | ") + [""] * len(it.condition_slope)
+            for k, slope in enumerate(it.condition_slope):
+                lines.append(
+                    f"| {it.iteration} | {slope:g} | {it.condition_target_n[k]:.5f} | "
+                    f"{it.condition_n[k]:.5f} | {it.condition_half_width[k]:.1%} | "
+                    f"{it.condition_error[k]:+.2%} | {it.condition_bulk_velocity[k]:.4f} | "
+                    f"{verdicts[k] or '-'} |")
     return "\n".join(lines) + "\n"
+
+
+def _conditions_table(result: Result) -> list[str]:
+    """Each condition's last iterate and confirmation (n with its 95 % interval), and
+    whether it confirms, as markdown rows."""
+    last = result.history[-1] if result.history else None
+    rows = ["| S | target n | last iterate n | confirmed n (fresh starts) | 95 % interval "
+            "| from the target | replicas' n (regime) | verdict | confirms |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for k, c in enumerate(result.conditions):
+        problems = confirmation_problems(c, result.settings.tolerance)
+        iterate = (f"{last.condition_n[k]:.5f} ({last.condition_error[k]:+.2%})"
+                   if last is not None and len(last.condition_n) > k else "-")
+        rows.append(f"| {c['slope']:g} | {c['target_n']:.5f} | {iterate} | "
+                    f"{c['manning_n']:.5f} | {_interval_cell(c)} | {c['relative_error']:+.2%} | "
+                    f"{_replicas_cell(c)} | {c.get('regime_verdict', '-')} | "
+                    f"{'yes' if not problems else 'no: ' + '; '.join(problems)} |")
+    return rows
 
 
 def _interval_cell(c: dict) -> str:
@@ -146,7 +186,11 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     ax1.axhspan(target * (1 - tol), target * (1 + tol), color="tab:green", alpha=0.2,
                 label=f"target ± {tol:.0%}")
     ax1.axhline(target, color="tab:green", lw=1)
-    ax1.plot(it, n, "o-", color="k", label=f"iterate: {result.settings.objective} (steered)")
+    if result.history[0].condition_slope:
+        _plot_conditions(ax1, result, it)
+    else:
+        ax1.plot(it, n, "o-", color="k",
+                 label=f"iterate: {result.settings.objective} (steered)")
     if result.settings.objective != "manning_n":
         ax1.plot(it, [h.uniform_n for h in result.history], "x:", color="0.4",
                  label="iterate: n with the bed slope")
@@ -155,10 +199,10 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
         ax1.plot(it[runaway], n[runaway], "v", color="tab:orange", ms=9, ls="none",
                  label="no uniform flow (still speeding up)")
     half = np.array([h.n_half_width * h.manning_n for h in result.history])
-    if np.any(np.isfinite(half)):
+    if np.any(np.isfinite(half)) and not result.history[0].condition_slope:
         ax1.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="none",
                      ecolor="k", capsize=3, lw=0.8)
-    if result.confirmation:
+    if result.confirmation and not result.conditions:
         c = result.confirmation
         ax1.errorbar([it[-1] + 0.15], [c["manning_n"]], yerr=[np.nan_to_num(c.get("half_width", 0.0))],
                      fmt="s", color="tab:red", capsize=4,
@@ -169,6 +213,8 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     ax2.plot(it, [h.elevation * 1e3 for h in result.history], "o-", label="row elevation e")
     ax2.plot(it, [h.spacing * 1e3 for h in result.history], "s-", label="row spacing s")
     ax2.set_xlabel("iteration")
+    if result.conditions:   # room for each condition's confirmation beside the last
+        ax2.set_xlim(-0.5, it[-1] + 0.5 + 0.1 * len(result.conditions))
     ax2.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax2.set_ylabel("layout (mm)")
     ax2.legend(fontsize=8)
@@ -177,8 +223,32 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     plt.close(fig)
 
 
+def _plot_conditions(ax, result: Result, it) -> None:
+    """Each condition's iterates (n +- 95 %) and confirmation on ``ax``."""
+    colours = ["tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:cyan", "tab:olive"]
+    for k, slope in enumerate(result.history[0].condition_slope):
+        colour = colours[k % len(colours)]
+        n = np.array([h.condition_n[k] for h in result.history])
+        half = np.array([h.condition_half_width[k] for h in result.history]) * n
+        ax.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="o-",
+                    color=colour, capsize=3, lw=1, label=f"iterate at S = {slope:g}")
+        if len(result.conditions) > k:
+            c = result.conditions[k]
+            ax.errorbar([it[-1] + 0.15 + 0.1 * k], [c["manning_n"]],
+                        yerr=[np.nan_to_num(c.get("half_width", 0.0))], fmt="s",
+                        color=colour, capsize=4, mec="k",
+                        label=f"confirmation at S = {slope:g} (95 %)")
+
+
 def _history(history: list[Iterate]) -> dict:
-    return {name: [getattr(h, name) for h in history] for name in Iterate._fields}
+    """Field -> values of the iterates (the condition_* fields only with several
+    conditions, so that one condition's report is as it was)."""
+    return {name: [getattr(h, name) for h in history] for name in _fields(history)}
+
+
+def _fields(history: list[Iterate]) -> list[str]:
+    several = any(h.condition_slope for h in history)
+    return [name for name in Iterate._fields if several or not name.startswith("condition_")]
 
 
 def _provenance(settings, config_text: str, overrides, versions: dict | None) -> dict:
@@ -205,6 +275,8 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
     ``STEM_convergence.pdf``); returns their paths."""
     paths = report_paths(output, pdf)
     data = _clean(result.as_dict())
+    data["history"] = [{k: v for k, v in h.items() if k in _fields(result.history)}
+                       for h in data["history"]]
     attrs = dict(_provenance(result.settings, config_text, overrides, versions),
                  target_n=result.settings.target_n, achieved_n=result.achieved_n,
                  converged=result.converged, status=result.status,
@@ -218,8 +290,10 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
                      confirmed_half_width=c.get("half_width", float("nan")))
     confirmation = {k: ",".join(v) if isinstance(v, list) and v and isinstance(v[0], str)
                     else v for k, v in result.confirmation.items()}   # HDF5 attrs: no str lists
+    conditions = [{k: ",".join(v) if isinstance(v, list) and v and isinstance(v[0], str)
+                   else v for k, v in c.items()} for c in result.conditions]
     write_report_file(paths[0], attrs, _history(result.history),
-                      confirmation=confirmation,
+                      confirmation=confirmation, conditions=conditions,
                       final_state=None if result.flow is None else result.flow.state)
     write_text(paths[1], json.dumps(data, indent=2) + "\n")
     write_text(paths[2], markdown(result))
