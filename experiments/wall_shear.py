@@ -77,6 +77,10 @@ VARIANTS = {
                   "geometry.slope=0.005"],
     "_ml_S002": ["model.turbulence=mixing_length", "model.mixing_length_strain=layer",
                  "geometry.slope=0.02"],
+    "_ml_a01": ["model.turbulence=mixing_length", "model.mixing_length_strain=layer",
+                "model.viscosity=artificial+laminar", "physics.alpha=0.01"],
+    "_ml_a005": ["model.turbulence=mixing_length", "model.mixing_length_strain=layer",
+                 "model.viscosity=artificial+laminar", "physics.alpha=0.005"],
 }
 
 

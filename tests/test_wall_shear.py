@@ -24,7 +24,7 @@ from sphks.config import ConfigError, validate
 from sphks.driver import advance_fn
 from sphks.physics import wall_models
 from sphks.physics.kernels import kernel
-from sphks.physics.wall_models import LogLawShear
+from sphks.physics.wall_models import LogLawShear, NormalLennardJones
 from sphks.physics.wall_models.log_law import KAPPA, friction_velocity, wall_stress
 from sphks.step import make_simulation
 
@@ -103,15 +103,18 @@ def profile(z):
 
 @pytest.fixture(scope="module")
 def evaluations():
-    """The first evaluation (jitted, of a state) with the law alone, Lennard-Jones alone and
-    the two combined, on the film with the imposed shear u = 0.5 + 20 z (m/s)."""
+    """The first evaluation (jitted, of a state) with the law alone, Lennard-Jones alone, its
+    normal part alone and the law combined with that, on the film with the imposed shear
+    u = 0.5 + 20 z (m/s)."""
     registry = wall_models.REGISTRY
     registry.register("test_log_law_only", LogLawShear())
+    registry.register("test_normal_lj_only", NormalLennardJones())
     try:
         init = {wall: initialiser(film(wall, gravity=(0.0, -9.81), velocity=profile))
-                for wall in ("test_log_law_only", "lennard_jones", "lennard_jones+log_law")}
+                for wall in ("test_log_law_only", "lennard_jones", "test_normal_lj_only",
+                             "lennard_jones+log_law")}
     finally:
-        del registry["test_log_law_only"]
+        del registry["test_log_law_only"], registry["test_normal_lj_only"]
     return init, film("lennard_jones+log_law", gravity=(0.0, -9.81), velocity=profile)
 
 
@@ -141,7 +144,7 @@ def test_the_wall_force_on_an_imposed_shear_is_tau_w_times_the_bed_area(shear):
     assert force[0] == pytest.approx(expected, rel=1e-9)
     assert abs(force[1]) < 1e-12 * abs(expected)
     # the combined wall is the sum of its parts
-    lj = np.asarray(states["lennard_jones"].wall_acceleration)
+    lj = np.asarray(states["test_normal_lj_only"].wall_acceleration)
     both = np.asarray(states["lennard_jones+log_law"].wall_acceleration)
     np.testing.assert_allclose(both - lj, np.asarray(states["test_log_law_only"]
                                                      .wall_acceleration), rtol=0, atol=1e-12)
@@ -193,10 +196,25 @@ def test_the_lennard_jones_wall_is_untouched_by_the_roughness():
     assert np.array_equal(np.asarray(smooth.velocity), np.asarray(rough.velocity))
 
 
-def test_on_fluid_at_rest_the_combined_wall_is_the_lennard_jones_wall_bitwise(evaluations):
+def test_the_normal_repulsion_is_the_lennard_jones_force_without_its_part_along_the_bed(
+        evaluations):
+    # flat bed, normals (0, 1): the same vertical force bitwise, none along the bed, where
+    # the full force has one (the film moved by 0.3 bed spacings along the bed, off the
+    # symmetric spots, and 0.2 dx down, into the wall range r0 = dx)
+    init, case = evaluations
+    position = case.state.position.at[:, 0].add(0.3 * DP).at[:, 1].add(-0.2 * DX)
+    moved = case.state.set(position=position)
+    full = np.asarray(init["lennard_jones"](moved).wall_acceleration)
+    normal = np.asarray(init["test_normal_lj_only"](moved).wall_acceleration)
+    assert np.array_equal(normal[:, 1], full[:, 1])
+    assert np.all(normal[:, 0] == 0.0)
+    assert np.abs(full[:, 0]).max() > 1e-3 * np.abs(full[:, 1]).max()
+
+
+def test_on_fluid_at_rest_the_combined_wall_is_the_normal_repulsion_bitwise(evaluations):
     init, case = evaluations
     at_rest = case.state.set(velocity=jnp.zeros_like(case.state.velocity))
-    lj, both = init["lennard_jones"](at_rest), init["lennard_jones+log_law"](at_rest)
+    lj, both = init["test_normal_lj_only"](at_rest), init["lennard_jones+log_law"](at_rest)
     assert np.array_equal(np.asarray(lj.acceleration), np.asarray(both.acceleration))
     assert np.array_equal(np.asarray(lj.wall_acceleration), np.asarray(both.wall_acceleration))
 

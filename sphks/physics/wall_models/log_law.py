@@ -33,7 +33,9 @@ so the force is counted in ``State.wall_impulse`` (the analysis' wall drag). It 
 every boundary particle with fluid in reach (the bed, side walls in 3D and the roughness
 rows' particles alike), with the normal ``Boundary.normal`` each one carries. A model of
 its own adds no repulsion: it is meant to be combined with one
-(``combined(LennardJones(), LogLawShear())``, registered as "lennard_jones+log_law").
+(``combined(NormalLennardJones(), LogLawShear())``, registered as "lennard_jones+log_law":
+the repulsion along each wall particle's normal only, so that the law is the wall's only
+shear stress and n does not depend on the Lennard-Jones D).
 
 Params: wall_roughness k_s (m, differentiable), kinematic_viscosity nu (m^2/s),
 rest_density rho0 (kg/m^3), smoothing_length h (m), boundary_spacing dp (m).
