@@ -52,11 +52,13 @@ from .step import make_simulation
 
 class Member(NamedTuple):
     """One member of a sweep (SI units): bed slope S, row elevation e and spacing s (m;
-    s = 0: no rows, the smooth bed), Lennard-Jones D (m^2/s^2) and r0 (m), and the uniform
-    initial velocity of its fluid along x (m/s; NaN: the cell's own). The fields after the
-    layout are the swept physical parameters, ``geometry.common.SWEPT_PHYSICS`` (their
-    unit, range and sweep list are declared on ``PhysicsOptions``; a test holds the two
-    lists equal: a NamedTuple's fields are written out)."""
+    s = 0: no rows, the smooth bed), Lennard-Jones D (m^2/s^2) and r0 (m), the uniform
+    initial velocity of its fluid along x (m/s; NaN: the cell's own) and the log-law wall
+    roughness k_s (m; acts with wall = "lennard_jones+log_law"). The fields after the
+    layout but ``initial_velocity`` are the swept physical parameters,
+    ``geometry.common.SWEPT_PHYSICS`` (their unit, range and sweep list are declared on
+    ``PhysicsOptions``; a test holds the two lists equal: a NamedTuple's fields are written
+    out; k_s comes last, with a default, so that members written without it stay valid)."""
 
     slope: float
     elevation: float
@@ -64,6 +66,7 @@ class Member(NamedTuple):
     wall_strength: float
     wall_range: float
     initial_velocity: float = math.nan
+    wall_roughness: float = 0.0
 
 
 def member_layout(cell: LayoutCell, member: Member, elevation_fraction: float = 1.0
@@ -82,7 +85,7 @@ def member_layout(cell: LayoutCell, member: Member, elevation_fraction: float = 
 
 def member_params(cell: LayoutCell, member: Member, elevation_fraction: float = 1.0) -> Params:
     """A member's ``Params``: its layout (``member_layout``), tilted gravity and its values of
-    the swept physical parameters (``geometry.common.SWEPT_PHYSICS``: D and r0)."""
+    the swept physical parameters (``geometry.common.SWEPT_PHYSICS``: D, r0 and k_s)."""
     dtype = cell.case.dtype
     params = layout_params(cell, member_layout(cell, member, elevation_fraction))
     g = tilted_gravity(member.slope, params.gravity.shape[0])

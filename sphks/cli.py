@@ -477,6 +477,10 @@ def _sweep(args) -> int:
         if e > 0.5 * geo["depth"]:
             raise ConfigError("sweep.elevation", sw["elevation"], f"values <= depth / 2 = "
                               f"{0.5 * geo['depth']:g} m")
+    if sw["wall_roughness"] and cfg["model"]["wall"] != "lennard_jones+log_law":
+        raise ConfigError("sweep.wall_roughness", sw["wall_roughness"], "a sweep of the wall "
+                          "roughness needs model.wall = \"lennard_jones+log_law\" (it is "
+                          f"\"{cfg['model']['wall']}\")")
     cell = layout_cell(build_case(cfg, variable_box=True))
     members = members_of(cell, geo["slope"], layouts=sw["layout"],
                          **{k: sw[k] for k in SWEEP_KEYS if sw[k]})

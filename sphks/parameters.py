@@ -68,14 +68,16 @@ def subset(options: tuple) -> Rule:
                 "a non-empty list of " + ", ".join(map(repr, options)))
 
 
-def numbers(lo, hi, allowed: str) -> Rule:
-    """A non-empty list of finite numbers, each in the open interval (lo, hi)."""
-    return Rule(list, lambda v: list_of_numbers(v, lo, hi), allowed)
+def numbers(lo, hi, allowed: str, closed: bool = False) -> Rule:
+    """A non-empty list of finite numbers, each in the open interval (lo, hi) (``closed``:
+    in [lo, hi])."""
+    return Rule(list, lambda v: list_of_numbers(v, lo, hi, closed), allowed)
 
 
-def list_of_numbers(v, lo, hi) -> bool:
-    """``v`` is a non-empty list of finite numbers, each in (lo, hi)."""
-    return len(v) > 0 and all(_is_number(c) and lo < c < hi for c in v)
+def list_of_numbers(v, lo, hi, closed: bool = False) -> bool:
+    """``v`` is a non-empty list of finite numbers, each in (lo, hi) (``closed``: [lo, hi])."""
+    return len(v) > 0 and all(_is_number(c) and (lo <= c <= hi if closed else lo < c < hi)
+                              for c in v)
 
 
 def increasing_pair() -> Rule:

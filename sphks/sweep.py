@@ -1,8 +1,9 @@
 """Sweeps: a grid of members of one layout cell, run as one batch (``batch.BatchRunner``),
 tabulated (``analysis.analyze_channel`` per member) and written to STEM.h5 and STEM.csv.
 
-A sweep varies the slope, the roughness layout (e, s) and the Lennard-Jones D and r0
-(``SWEEP_KEYS``); ``members_of`` spans their Cartesian product or a list of layouts. A
+A sweep varies the slope, the roughness layout (e, s), the Lennard-Jones D and r0 and the
+log-law wall roughness k_s (``SWEEP_KEYS``); ``members_of`` spans their Cartesian product
+or a list of layouts. A
 sweep file can be read back (``read_sweep``) and continued (``resume_states``).
 """
 
@@ -36,7 +37,7 @@ SWEEP_KEYS = ("slope", "elevation", "spacing") + SWEPT_PHYSICS
 
 def members_of(cell: LayoutCell, base_slope: float, layouts=None, **lists) -> list[Member]:
     """The Cartesian product of the given lists (keys of ``SWEEP_KEYS``); missing keys take
-    the cell's value (the reference layout, its D and r0, ``base_slope``). ``layouts``: a
+    the cell's value (the reference layout, its D, r0 and k_s, ``base_slope``). ``layouts``: a
     list of (e, s) pairs (or preset names R1-R4, or "smooth") used instead of the product
     of elevation and spacing."""
     unknown = set(lists) - set(SWEEP_KEYS)
@@ -51,7 +52,8 @@ def members_of(cell: LayoutCell, base_slope: float, layouts=None, **lists) -> li
                  else tuple(item) for item in layouts]
     else:
         pairs = list(itertools.product(axes["elevation"], axes["spacing"]))
-    return [Member(float(slope), float(e), float(sp), *map(float, physics))
+    return [Member(float(slope), float(e), float(sp),
+                   **{name: float(v) for name, v in zip(SWEPT_PHYSICS, physics)})
             for slope, (e, sp), *physics in itertools.product(
                 axes["slope"], pairs, *(axes[name] for name in SWEPT_PHYSICS))]
 
@@ -150,8 +152,9 @@ class ResumeError(ValueError):
 def resume_states(path: str, cell: LayoutCell, members: list[Member]) -> State:
     """The stacked states to continue ``members`` from, read from the sweep file ``path``.
 
-    Each member is matched to the file's member with the same slope, elevation, spacing, D
-    and r0 (its initial velocity does not matter). Files with /final (this version on) give
+    Each member is matched to the file's member with the same slope, elevation, spacing, D,
+    r0 and k_s (its initial velocity does not matter; files without k_s hold 0). Files
+    with /final (this version on) give
     the exact final states. Older files kept only the last snapshot's positions and
     velocities: the densities are then rebuilt hydrostatically below each member's top fluid
     layer (z_top: 97th percentile of z), rho = rho0 (1 + rho0 g_n (z_top - z) / B)^(1/7)
@@ -171,7 +174,8 @@ def resume_states(path: str, cell: LayoutCell, members: list[Member]) -> State:
         if hit.size == 0:
             raise ResumeError("--resume", f"{path} has no member with slope {m.slope:g}, "
                               f"elevation {m.elevation:g} m, spacing {m.spacing:g} m, D "
-                              f"{m.wall_strength:g}, r0 {m.wall_range:g} (it has "
+                              f"{m.wall_strength:g}, r0 {m.wall_range:g}, k_s "
+                              f"{m.wall_roughness:g} m (it has "
                               f"{stored.tolist()})")
         index.append(int(hit[0]))
     if "final" in data:

@@ -44,13 +44,16 @@ def test_every_settings_field_has_exactly_one_calibration_key():
 
 
 def test_the_sweep_lists_come_from_the_swept_fields():
-    assert SWEPT_PHYSICS == ("wall_strength", "wall_range")
+    assert SWEPT_PHYSICS == ("wall_strength", "wall_range", "wall_roughness")
     for name in SWEPT_PHYSICS:
         d = declarations(PhysicsOptions)[name]
         assert SCHEMA["sweep"][name].allowed == d.sweep.allowed
         assert SCHEMA["sweep"][name].unit == d.unit
     # a member, the sweep file and the sweep's keys list the same varied quantities in order
-    assert Member._fields[:len(SWEEP_KEYS)] == SWEEP_KEYS == MEMBER_FIELDS
+    # (the member's initial velocity is no swept key; k_s follows it, with its default)
+    varied = tuple(name for name in Member._fields if name != "initial_velocity")
+    assert varied == SWEEP_KEYS == MEMBER_FIELDS
+    assert Member._fields[-1] == "wall_roughness" and Member._field_defaults["wall_roughness"] == 0
     assert SWEEP_KEYS[-len(SWEPT_PHYSICS):] == SWEPT_PHYSICS
     assert set(SWEEP_KEYS) <= set(SCHEMA["sweep"])
 

@@ -409,3 +409,46 @@ def test_an_unstable_sweep_keeps_its_last_good_states(quick_sweep, tmp_path, cap
     assert not out.exists()
     with h5py.File(tmp_path / "next.unstable.h5") as f:
         np.testing.assert_array_equal(f["final/position"][()], expected)
+
+
+@pytest.mark.parametrize("value", ["[-0.001]", "[0.0, 0.3]", "[nan]", "[]"])
+def test_a_bad_swept_wall_roughness_names_the_key_and_range(tmp_path, capsys, value):
+    from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
+
+    code = main(["sweep", QUICK_CONFIG, "-o", str(tmp_path / "sw.h5"),
+                 "--set", "model.wall=lennard_jones+log_law",
+                 "--set", f"sweep.wall_roughness={value}"])
+    assert code == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert err.startswith("sphks: config error: sweep.wall_roughness"), err
+    assert "a list of numbers in [0.0, 0.2]" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_sweep_over_the_wall_roughness_equals_its_members_one_by_one():
+    # the small cell with the log-law wall: two k_s, one vmapped batch, then one by one
+    case = channel(dimension=2, length=0.16, depth=0.05, slope=0.01, spacing=0.01,
+                   boundary_spacing=0.005, initial_velocity=0.5, expected_velocity=2.0,
+                   roughness=RoughnessLayout(jnp.asarray(0.004, jnp.float64),
+                                             jnp.asarray(0.04, jnp.float64)),
+                   model=Model(dimension=2, viscosity="laminar",
+                               wall="lennard_jones+log_law", turbulence="sps"),
+                   options=PhysicsOptions(alpha=0.0, wall_range=0.01, sound_speed=20.0),
+                   variable_box=True, dtype=jnp.float64)
+    cell = layout_cell(case)
+    members = members_of(cell, 0.01, wall_roughness=[0.0, 0.01])
+    assert [m.wall_roughness for m in members] == [0.0, 0.01]
+    runner = BatchRunner(cell, steps_per_chunk=CHUNK, devices=jax.devices()[:1])
+    result = runner.run(members, CHUNKS * CHUNK * float(case.params.dt) * 0.999)
+    sim = make_simulation(case)
+    for k, member in enumerate(members):
+        params = member_params(cell, member)
+        assert float(params.wall_roughness) == member.wall_roughness
+        start = member_state(cell, member)
+        nbrs = sim.allocate(start, params)
+        state, _, _ = run(case, CHUNKS, CHUNK, state=sim.init(start, nbrs, params),
+                          params=params, nbrs=nbrs, sim=sim)
+        np.testing.assert_allclose(result.final.velocity[k], state.velocity, atol=1e-10)
+        np.testing.assert_allclose(result.wall_impulse[-1, k], state.wall_impulse, rtol=1e-9)
+    # the rougher wall holds the fluid back
+    assert result.wall_impulse[-1, 1, 0] < result.wall_impulse[-1, 0, 0] < 0.0

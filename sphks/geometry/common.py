@@ -71,7 +71,9 @@ class PhysicsOptions:
         0.0, doc="equivalent sand roughness k_s of the log-law wall stress (wall = "
         "\"lennard_jones+log_law\"; 0: hydraulically smooth; the law saturates above about "
         "11 x the first fluid layers' height)", unit="m", rule=number_range(0.0, 0.2),
-        section="physics")
+        section="physics", sweep=numbers(0.0, 0.2, "a list of numbers in [0.0, 0.2]", closed=True),
+        sweep_doc="log-law wall roughness k_s values (default: physics.wall_roughness; "
+        "wall = \"lennard_jones+log_law\")")
     smagorinsky: float = parameter(0.12, doc="SPS Smagorinsky constant Cs",
                                    rule=number_range(0.0, 1.0), section="physics")
     blin: float = parameter(0.0066, doc="SPS isotropic constant C_I",

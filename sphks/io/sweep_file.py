@@ -23,7 +23,8 @@ from .table import write_csv
 
 FORMAT = "sphks-sweep"
 SWEEP_FILE = "an sphks sweep file (from sphks sweep)"
-MEMBER_FIELDS = ("slope", "elevation", "spacing", "wall_strength", "wall_range")
+MEMBER_FIELDS = ("slope", "elevation", "spacing", "wall_strength", "wall_range", "wall_roughness")
+"""The members' fields a resumed sweep matches on (files written before k_s hold 0 for it)."""
 SERIES = ("series/time", "series/bulk_velocity", "series/wall_impulse", "snapshots/time",
           "snapshots/position", "snapshots/velocity", "mass")
 
@@ -78,12 +79,14 @@ def read_analysis(path: str) -> dict:
 
 def read_resume_data(path: str, template_of, n_fluid: int) -> dict:
     """What continuing a sweep of ``n_fluid`` fluid particles per member needs: members
-    (B, 5) (``MEMBER_FIELDS``), the file's fluid count per member ("n_fluid"; when it
+    (B, 6) (``MEMBER_FIELDS``), the file's fluid count per member ("n_fluid"; when it
     differs from ``n_fluid`` nothing else is read) and either ``final`` (the stacked final states, shaped like
     ``template_of(B)``) or, for files written before /final existed, the last snapshot's
     positions, velocities and time, the wall impulse then, and the masses."""
     with reading(path, SWEEP_FILE, FORMAT, ("mass", "snapshots/position")) as f:
-        stored = np.stack([f[f"members/{k}"][()] for k in MEMBER_FIELDS], axis=1)
+        count = len(f["members/slope"])
+        stored = np.stack([f[f"members/{k}"][()] if f"members/{k}" in f else np.zeros(count)
+                           for k in MEMBER_FIELDS], axis=1)
         out = {"members": stored, "n_fluid": f["mass"].shape[1]}
         if out["n_fluid"] != n_fluid:
             return out
