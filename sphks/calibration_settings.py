@@ -14,6 +14,17 @@ from .parameters import choice, increasing_pair, integer, number_range, paramete
 CALIBRATION = "calibration"  # the config section of the settings
 
 PARAMETERS = ("elevation", "spacing")
+WALL_CONTROL = "wall_roughness"            # the log-law wall's k_s as the calibrated control
+MOVABLE = PARAMETERS + (WALL_CONTROL,)     # what the loop can move (Settings.moved)
+CONTROLS = ("auto", "rows", WALL_CONTROL)  # Settings.control
+LOG_LAW_WALL = "lennard_jones+log_law"     # the wall model whose k_s the wall control moves
+
+# The lowest n at which raised rows hold a uniform flow in the study's 2D cell at S = 0.01:
+# the calibrator to n = 0.012 stopped at its edge of uniform flow, n = 0.01336 at e = 1.25 mm
+# (smoother rows keep speeding up; experiments/README.md, 2026-12-21). The log-law wall alone
+# held uniform flow at n = 0.0089-0.029 in the same cell (docs/wall_shear.md). "auto" takes the
+# wall control below this n.
+ROWS_FLOOR_N = 0.0134
 GRADIENTS = ("finite_difference", "adjoint")  # Settings.gradient
 OBJECTIVES = ("friction_n", "manning_n")     # Settings.objective
 CLOSURES = ("manning", "measured")            # Settings.adjoint_closure
@@ -48,6 +59,10 @@ class Settings:
     (``SteadyFlow.dilation``). ``replicas``: every steady n is the mean of that many
     seeded replicas run as one batch (``calibration.ensemble``), with a 95 % interval from
     their spread; the confirmation is as many fresh starts; the adjoint needs 1.
+    ``control``: what the loop moves (``moved``): the rows' layout (``optimise``), or the
+    log-law wall's roughness k_s alone on the smooth bed (the config's rows parked below
+    the bed; wall = "lennard_jones+log_law"); "auto" takes the wall control with that wall
+    when the target is below ``ROWS_FLOOR_N``, the rows otherwise.
     """
 
     target_n: float = parameter(doc="target Manning n (sphks calibrate; --target-n overrides)",
@@ -127,6 +142,42 @@ class Settings:
     seed: int = parameter(0, doc="seed of the replicas' perturbations of the initial "
                           "positions and velocities (reproducible)", rule=integer(0),
                           section=CALIBRATION)
+    control: str = parameter(
+        "auto", doc="what the calibration moves: the rows (e, s as calibration.optimise), "
+        "the log-law wall roughness k_s alone on the smooth bed (the rows parked; needs "
+        "model.wall = \"lennard_jones+log_law\"), or auto: the wall roughness with that wall "
+        f"when the target is below the rows' edge of uniform flow (n = {ROWS_FLOOR_N:g}, the "
+        "study's 2D cell), the rows otherwise", rule=choice(CONTROLS), section=CALIBRATION)
+    wall_roughness_bounds: tuple[float, float] = parameter(
+        (0.0, 0.2), doc="[low, high] of the log-law wall roughness k_s (within [0, 0.2])",
+        unit="m", rule=increasing_pair(), section=CALIBRATION)
+
+    def moved(self, wall: str) -> tuple[str, ...]:
+        """The parameters the loop moves with wall model ``wall`` (``control`` resolved)."""
+        wall_law = wall == LOG_LAW_WALL
+        if self.control == WALL_CONTROL or (self.control == "auto" and wall_law
+                                              and self.target_n < ROWS_FLOOR_N):
+            return (WALL_CONTROL,)
+        return tuple(self.optimise)
+
+    def control_problem(self, wall: str, roughness: float) -> tuple[str, object, str] | None:
+        """What keeps the wall control from running with wall model ``wall`` and the
+        config's k_s ``roughness`` (m), as (key, value, what is allowed); None if nothing."""
+        if self.control == WALL_CONTROL and wall != LOG_LAW_WALL:
+            return ("calibration.control", self.control,
+                    f"the wall roughness needs model.wall = \"{LOG_LAW_WALL}\" (it is "
+                    f"\"{wall}\"); or \"rows\" / \"auto\"")
+        if self.moved(wall) != (WALL_CONTROL,):
+            return None
+        lo, hi = self.wall_roughness_bounds
+        if not 0.0 <= lo <= roughness <= hi <= 0.2:
+            return ("calibration.wall_roughness_bounds", [lo, hi],
+                    f"need 0 <= low <= the initial k_s physics.wall_roughness = {roughness:g} m "
+                    "<= high <= 0.2 m")
+        if self.gradient == "adjoint":
+            return ("calibration.gradient", self.gradient, "\"finite_difference\" with the "
+                    "wall roughness control (the adjoint differentiates the rows' layout)")
+        return None
 
     def bounds_problem(self, initial: tuple[float, float], depth: float,
                        boundary_spacing: float) -> tuple[str, list, str] | None:
@@ -149,4 +200,6 @@ class Settings:
         return None
 
     def bounds(self, name: str) -> tuple[float, float]:
+        if name == WALL_CONTROL:
+            return tuple(self.wall_roughness_bounds)
         return self.elevation_bounds if name == "elevation" else self.spacing_bounds

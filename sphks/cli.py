@@ -645,8 +645,11 @@ def _calibrate(args) -> int:
         return EXIT_UNSTABLE
     written = write_report(result, output, pdf=args.pdf, **provenance)
     c = result.confirmation
-    print(f"{result.status}\nlayout: e = {result.layout.elevation * 1e3:.3f} mm, s = "
-          f"{result.layout.spacing * 1e3:.3f} mm; n = {result.achieved_n:.5f} (target "
+    control = (f"wall roughness k_s = {result.wall_roughness * 1e3:.4g} mm on the smooth bed "
+               "(rows parked)" if result.control == "wall_roughness" else
+               f"layout: e = {result.layout.elevation * 1e3:.3f} mm, s = "
+               f"{result.layout.spacing * 1e3:.3f} mm")
+    print(f"{result.status}\n{control}; n = {result.achieved_n:.5f} (target "
           f"{settings.target_n:.5f}, last iterate); confirmation ({c['replicas']} fresh "
           f"start{'s' * (c['replicas'] > 1)}): n = {c['manning_n']:.5f} [{c['interval_low']:.5f}"
           f", {c['interval_high']:.5f}] ({c['relative_error']:+.2%}; "

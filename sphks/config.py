@@ -445,7 +445,8 @@ def calibration_settings(cfg: dict) -> Settings:
     s_bounds = tuple(cal["spacing_bounds"] or (0.75 * s0, 1.5 * s0))
     values = {name: cal[name] for name in keys_of(Settings, CALIBRATION)}
     values.update(elevation_bounds=e_bounds, spacing_bounds=s_bounds,
-                  optimise=tuple(cal["optimise"]), steps_per_chunk=cfg["run"]["steps_per_chunk"])
+                  optimise=tuple(cal["optimise"]), steps_per_chunk=cfg["run"]["steps_per_chunk"],
+                  wall_roughness_bounds=tuple(cal["wall_roughness_bounds"]))
     settings = Settings(**values)
     problem = settings.bounds_problem((e0, s0), geo["depth"],
                                       case["boundary_spacing"] or 0.5 * case["spacing"])

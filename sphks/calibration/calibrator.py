@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 import time as wallclock
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import NamedTuple
 
 import jax
@@ -47,7 +47,7 @@ import numpy as np
 import optax
 
 from ..batch import stack
-from ..calibration_settings import PARAMETERS, Settings
+from ..calibration_settings import MOVABLE, PARAMETERS, WALL_CONTROL, Settings  # noqa: F401
 from ..driver import Guards
 from ..geometry.cell import LayoutCell, moving_at
 from ..geometry.roughness import RoughnessLayout
@@ -100,6 +100,8 @@ class Iterate(NamedTuple):
     replica_n: tuple = ()                   # each replica's n (the steered one)
     replica_regimes: str = ""               # each replica's cavity regime, comma-separated
     regime_verdict: str = ""                # ensemble.regime_verdict: single or ambiguous: why
+    wall_roughness: float = 0.0             # m, the log-law wall's k_s (Settings.control)
+    dn_dks: float = math.nan                # 1/m, dn/dk_s when the wall control moves
 
 
 @dataclass
@@ -116,6 +118,8 @@ class Result:
     reachable: tuple[float, float] | None = None
     flow: SteadyFlow | None = None
     wall_seconds: float = 0.0
+    control: str = "rows"           # what moved: "rows" or "wall_roughness" (Settings.moved)
+    wall_roughness: float = 0.0     # m, the log-law wall's k_s of the result
 
     def as_dict(self) -> dict:
         """The result as plain data (the report's JSON): target, the confirmation
@@ -134,7 +138,8 @@ class Result:
                     achieved_n=self.achieved_n, converged=self.converged, status=self.status,
                     confirmation=self.confirmation,
                     reachable=None if self.reachable is None else list(self.reachable),
-                    wall_seconds=self.wall_seconds)
+                    wall_seconds=self.wall_seconds, control=self.control,
+                    wall_roughness=self.wall_roughness)
 
 
 class TargetUnreachable(RuntimeError):
@@ -184,6 +189,11 @@ def measured_flow(flow, *, objective: str, slope: float) -> Measured:
 def check_settings(settings: Settings, cell: LayoutCell) -> None:
     """Raise ValueError (naming the setting, value and what is allowed) for bad settings."""
     check_fields(settings)   # each setting's own rule, as the config checks it
+    problem = settings.control_problem(cell.case.model.wall,
+                                       float(cell.case.params.wall_roughness))
+    if problem is not None:
+        key, value, allowed = problem
+        raise ValueError(f"{key} = {value!r}: {allowed}")
     problem = settings.bounds_problem(
         (float(cell.reference.elevation), float(cell.reference.spacing)),
         float(cell.case.info.depth), float(cell.case.info.boundary_spacing))
@@ -208,8 +218,14 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
 
 
 def _layout(values: dict, dtype) -> RoughnessLayout:
+    return _layout_of(values, dtype)
+
+
+def _layout_of(values: dict, dtype, smooth: bool = False) -> RoughnessLayout:
+    """The layout of ``values``; ``smooth``: the cell as built with every row parked below
+    the bed (``geometry.cell.layout_params`` with rows = 0: the smooth bed)."""
     return RoughnessLayout(jnp.asarray(values["elevation"], dtype),
-                           jnp.asarray(values["spacing"], dtype))
+                           jnp.asarray(values["spacing"], dtype), rows=0 if smooth else None)
 
 
 class Measured(NamedTuple):
@@ -291,14 +307,14 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     finite-difference step.
     """
     names = settings.optimise
-    lo = {p: settings.bounds(p)[0] for p in PARAMETERS}
-    span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in PARAMETERS}
+    lo = {p: settings.bounds(p)[0] for p in MOVABLE}
+    span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in MOVABLE}
     target = settings.target_n
     resolution = 0.5 * settings.fd_step   # layouts closer than this (in u) are not told apart
     # optax: Gauss-Newton-scaled gradient descent, per-component clipping, box projection.
     optimiser = optax.chain(optax.inject_hyperparams(optax.sgd)(learning_rate=1.0),
                             optax.clip(settings.max_step))
-    values = {p: float(initial[p]) for p in PARAMETERS}
+    values = {p: float(initial.get(p, 0.0)) for p in MOVABLE}
     u = {p: jnp.asarray((values[p] - lo[p]) / span[p]) for p in names}
     opt_state = optimiser.init(u)
     history: list[Iterate] = []
@@ -368,7 +384,9 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
             simulated=measured.simulated, cavity_regime=measured.cavity_regime,
             cavity_exchange_rate=measured.cavity_exchange_rate,
             n_half_width=measured.half_width, replica_n=tuple(measured.replica_n),
-            replica_regimes=measured.replica_regimes, regime_verdict=measured.verdict))
+            replica_regimes=measured.replica_regimes, regime_verdict=measured.verdict,
+            wall_roughness=values[WALL_CONTROL],
+            dn_dks=gradient.get(WALL_CONTROL, math.nan) if gradient else math.nan))
         log(_iterate_line(history[-1], target))
         on_iterate(history)
         if action == "retreat":
@@ -487,12 +505,26 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     check_settings(settings, cell)
     started = wallclock.perf_counter()
     dtype = cell.case.dtype
+    moved = settings.moved(cell.case.model.wall)
+    wall_control = moved == (WALL_CONTROL,)
+    settings = replace(settings, optimise=moved)  # what the loop moves (and the report says)
+    what = "the wall roughness k_s alone, on the smooth bed" if wall_control else "the rows"
+    log(f"control: {what} (calibration.control = {settings.control}: target n = "
+        f"{settings.target_n:g}, wall {cell.case.model.wall})")
+
+    def _layout(values: dict, dtype) -> RoughnessLayout:   # noqa: F811 (the rows parked)
+        return _layout_of(values, dtype, smooth=wall_control)
     runner = SteadyRunner(cell, slope=slope, steps_per_chunk=settings.steps_per_chunk,
                           tolerance=settings.steady_tolerance,
                           n_samples=settings.gradient_windows, guards=guards or Guards(),
                           depth=settings.depth)
-    base = cell.case.params
-    max_jump = 0.2 * float(base.wall_range)
+    base_params = cell.case.params
+    max_jump = 0.2 * float(base_params.wall_range)
+
+    def base_of(values: dict):
+        """The cell's parameters with the wall's k_s of ``values`` (the layout is set apart)."""
+        return base_params.set(wall_roughness=jnp.asarray(values[WALL_CONTROL],
+                                                          base_params.wall_roughness.dtype))
 
     def move(values: dict, state, layout_from, nbrs):
         """Carry ``state`` to the layout ``values``: the cell is restretched at once, the rows
@@ -504,7 +536,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         state = cell.restretch(state, layout_from, layout)
         for k in range(1, stages):
             stage = dict(values, elevation=e_from + (values["elevation"] - e_from) * k / stages)
-            state, nbrs = runner.relax(state, cell.params(_layout(stage, dtype), base), nbrs)
+            state, nbrs = runner.relax(state, cell.params(_layout(stage, dtype), base_of(values)),
+                                       nbrs)
         return state, layout, nbrs
 
     replicas = settings.replicas
@@ -519,7 +552,7 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         for k in range(1, stages):
             stage = _layout(dict(values, elevation=e_from + (values["elevation"] - e_from)
                                  * k / stages), dtype)
-            states = runner.relax_batch(states, [stage] * replicas, base)
+            states = runner.relax_batch(states, [stage] * replicas, base_of(values))
         return states, layout
 
     def measure(values: dict, state, layout_from, nbrs, spin_up):
@@ -527,12 +560,12 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         ``EnsembleFlow`` of one batch), and its layout."""
         if replicas > 1:
             states, layout = move_batch(values, state, layout_from)
-            flows = runner.measure_batch(states, [layout] * replicas, base, spin_up=spin_up,
-                                         average=settings.average)
+            flows = runner.measure_batch(states, [layout] * replicas, base_of(values),
+                                         spin_up=spin_up, average=settings.average)
             return EnsembleFlow(tuple(flows)), layout
         state, layout, nbrs = move(values, state, layout_from, nbrs)
-        flow = runner.measure(state, cell.params(layout, base), nbrs, spin_up=spin_up,
-                              average=settings.average)
+        flow = runner.measure(state, cell.params(layout, base_of(values)), nbrs,
+                              spin_up=spin_up, average=settings.average)
         return flow, layout
 
     def fresh(state, first: int):
@@ -572,7 +605,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         more than ``max_jump``)."""
         flow, layout_from = current["flow"], current["layout"]
         e_from = float(layout_from.elevation)
-        if flow is None or any(abs(v["elevation"] - e_from) > max_jump for v in sides):
+        if flow is None or any(abs(v["elevation"] - e_from) > max_jump for v in sides) or len(
+                {v[WALL_CONTROL] for v in sides}) > 1:   # one k_s per batch: one by one
             return [evaluate(v, purpose) for v in sides]
         layouts = [_layout(v, dtype) for v in sides]
         if replicas == 1:
@@ -582,8 +616,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
                 jax.vmap(lambda s, lay=lay: cell.restretch(s, layout_from, lay))(flow.state)
                 for lay in layouts])
         members = [lay for lay in layouts for _ in range(replicas)]
-        flows = runner.measure_batch(states, members, base, spin_up=settings.spin_up,
-                                     average=settings.average)
+        flows = runner.measure_batch(states, members, base_of(sides[0]),
+                                     spin_up=settings.spin_up, average=settings.average)
         if replicas == 1:
             return [measured(f) for f in flows]
         return [measured(EnsembleFlow(tuple(flows[k * replicas:(k + 1) * replicas])))
@@ -597,7 +631,7 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
 
         def adjoint(values: dict, n: float) -> dict:
             flow, layout = current["flow"], current["layout"]
-            g = estimator(flow.samples, layout, cell.params(layout, base), n)
+            g = estimator(flow.samples, layout, cell.params(layout, base_params), n)
             return {"elevation": g.dn_de, "spacing": g.dn_ds}
 
     def restore_warm_start():
@@ -633,7 +667,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         return [Measured(*m) for m in answers]
 
     initial = {"elevation": float(cell.reference.elevation),
-               "spacing": float(cell.reference.spacing)}
+               "spacing": float(cell.reference.spacing),
+               WALL_CONTROL: float(base_params.wall_roughness)}
     outcome = optimise(
         replay.wrap("evaluate", evaluate, lambda m: Measured(*m)), settings, initial,
         adjoint=None if adjoint is None else replay.wrap("adjoint", adjoint), log=log,
@@ -649,22 +684,28 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         layout = RoughnessLayout(outcome.values["elevation"], outcome.values["spacing"])
         achieved = outcome.reachable[0]
     result = Result(settings, outcome.history, layout, achieved, outcome.converged,
-                    outcome.status, reachable=outcome.reachable, flow=current["flow"])
+                    outcome.status, reachable=outcome.reachable, flow=current["flow"],
+                    control="wall_roughness" if wall_control else "rows",
+                    wall_roughness=(outcome.values[WALL_CONTROL] if outcome.edge
+                                    else last.wall_roughness))
     if outcome.reachable is not None:
         result.wall_seconds = wallclock.perf_counter() - started
         low, high = outcome.reachable
         why = (outcome.status.removeprefix("unreachable: ") if outcome.edge else
                "measured at the bounds' corners")
+        allowed = (f"the wall roughness k_s in {list(settings.wall_roughness_bounds)} m gives"
+                   if wall_control else "the layouts allowed give")
         raise TargetUnreachable(
-            f"target n = {settings.target_n:g} is not reachable within the bounds: the layouts "
-            f"allowed give n from {low:.4g} to {high:.4g} ({why})", result)
+            f"target n = {settings.target_n:g} is not reachable within the bounds: {allowed} "
+            f"n from {low:.4g} to {high:.4g} ({why})", result)
     # The confirmation: an ensemble of fresh starts from the cell's initial particles
     # (nothing carried over from the iterates; replicas B .. 2B - 1, none of the first
     # iterate's), its fluid set moving at the last iterate's bulk velocity, close to the
     # uniform flow (as study runs start), run until steady.
     log(f"confirming with {replicas} independent forward run{'s' * (replicas > 1)} from the "
         f"initial state at V0 = {last.bulk_velocity:.3f} m/s ...")
-    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing},
+    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing,
+                          WALL_CONTROL: last.wall_roughness},
                          fresh(moving_at(cell.case.state, last.bulk_velocity), replicas),
                          cell.reference, None, settings.confirm_spin_up)
     result.confirmation = confirmation_summary(confirm, settings.target_n)
@@ -806,15 +847,18 @@ def _opposite_corner(values, names, gradient, r, lo, span) -> dict:
 
 
 def _iterate_line(it: Iterate, target: float) -> str:
-    parts = [f"dn/d{p} = {v:.3g}/m" for p, v in (("e", it.dn_de), ("s", it.dn_ds))
+    parts = [f"dn/d{p} = {v:.3g}/m" for p, v in (("e", it.dn_de), ("s", it.dn_ds),
+                                                 ("k_s", it.dn_dks))
              if not math.isnan(v)]
     grad = f"  {'  '.join(parts)} ({it.gradient_source})" if parts else ""
     count = len(it.replica_n)
     ensemble = (f"± {it.n_half_width:.1%} (95 %, {count} replicas: "
                 f"{' '.join(f'{v:.4f}' for v in it.replica_n)}; {_regimes(it)})"
                 if count > 1 else f"± {it.n_error:.1%}")
+    wall = f"  k_s = {it.wall_roughness * 1e3:.4g} mm" if it.wall_roughness or not math.isnan(
+        it.dn_dks) else ""
     return (f"iter {it.iteration:2d}  e = {it.elevation * 1e3:7.3f} mm  s = {it.spacing * 1e3:7.3f}"
-            f" mm  n = {it.manning_n:.5f} {ensemble} (target {target:.5f}, "
+            f" mm{wall}  n = {it.manning_n:.5f} {ensemble} (target {target:.5f}, "
             f"{it.relative_error:+.2%})  "
             f"V = {it.bulk_velocity:.3f} m/s{_flow_word(it)}{grad}  "
             f"[{it.wall_seconds:.0f} s]")

@@ -1,0 +1,100 @@
+"""The log-law wall roughness k_s as the calibrated control (calibration.control).
+
+``optimise`` on a synthetic n(k_s) in place of the steady SPH flow: the loop moves k_s
+alone and converges on the target; a target below the smooth wall's n stops as
+unreachable with the range the bounds give. The automatic choice, and bad control values
+(config errors, exit 2, no files).
+"""
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from sphks.calibration import Measured, Settings, optimise
+from sphks.calibration_settings import LOG_LAW_WALL, ROWS_FLOOR_N
+from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
+
+SMOOTH_N = 0.0089   # n of the smooth log-law wall in the study cell (docs/wall_shear.md)
+
+
+def law(values):
+    """A Strickler-like n(k_s): n0 (1 + k_s / 1 mm)^(1/6), rising and concave."""
+    return SMOOTH_N * (1.0 + values["wall_roughness"] / 1e-3) ** (1.0 / 6.0)
+
+
+class Recorder:
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, values, purpose):
+        self.calls.append((dict(values), purpose))
+        return Measured(law(values))
+
+
+def wall_settings(target):
+    s = Settings(target_n=target, elevation_bounds=(0.0, 0.012), spacing_bounds=(0.03, 0.06),
+                 control="wall_roughness")
+    return replace(s, optimise=s.moved(LOG_LAW_WALL))
+
+
+START = {"elevation": 0.008, "spacing": 0.04, "wall_roughness": 0.0}
+
+
+@pytest.mark.parametrize("target", [0.010, 0.012, 0.014])
+def test_the_loop_moves_the_wall_roughness_alone_and_converges(target):
+    evaluate = Recorder()
+    out = optimise(evaluate, wall_settings(target), START)
+    assert out.converged, out.status
+    assert abs(law(out.values) - target) / target < 0.01
+    # the rows stay where they were; k_s within its bounds [0, 0.2] m
+    for values, _ in evaluate.calls:
+        assert values["elevation"] == 0.008 and values["spacing"] == 0.04
+        assert 0.0 <= values["wall_roughness"] <= 0.2
+    last = out.history[-1]
+    assert last.wall_roughness == out.values["wall_roughness"] > 0.0
+    # the exact k_s of the target: n0 (1 + k / 1 mm)^(1/6) = target
+    exact = 1e-3 * ((target / SMOOTH_N) ** 6 - 1.0)
+    assert out.values["wall_roughness"] == pytest.approx(exact, rel=0.07)
+    assert any(not math.isnan(it.dn_dks) for it in out.history)
+
+
+def test_a_target_below_the_smooth_wall_is_unreachable_with_the_range():
+    out = optimise(Recorder(), wall_settings(0.006), START)
+    assert not out.converged and out.status == "unreachable"
+    low, high = out.reachable
+    assert low == pytest.approx(SMOOTH_N) and high == pytest.approx(law({"wall_roughness": 0.2}))
+
+
+def test_auto_takes_the_wall_control_below_the_rows_floor_with_the_log_law_wall():
+    below, above = 0.9 * ROWS_FLOOR_N, 1.1 * ROWS_FLOOR_N
+
+    def moved(target, wall=LOG_LAW_WALL, control="auto"):
+        return Settings(target_n=target, elevation_bounds=(0.0, 0.012),
+                        spacing_bounds=(0.03, 0.06), control=control).moved(wall)
+
+    assert moved(below) == ("wall_roughness",)
+    assert moved(above) == ("elevation", "spacing")
+    assert moved(below, wall="lennard_jones") == ("elevation", "spacing")
+    assert moved(above, control="wall_roughness") == ("wall_roughness",)
+    assert moved(below, control="rows") == ("elevation", "spacing")
+
+
+@pytest.mark.parametrize("sets, key", [
+    (["calibration.control=\"walls\""], "calibration.control"),
+    (["calibration.control=\"wall_roughness\""], "calibration.control"),   # LJ wall
+    (["calibration.control=\"wall_roughness\"", "model.wall=\"lennard_jones+log_law\"",
+      "calibration.wall_roughness_bounds=[0.0, 0.3]"], "calibration.wall_roughness_bounds"),
+    (["calibration.wall_roughness_bounds=[0.1, 0.05]"], "calibration.wall_roughness_bounds"),
+])
+def test_a_bad_control_exits_2_and_writes_nothing(tmp_path, monkeypatch, capsys, sets, key):
+    monkeypatch.chdir(tmp_path)
+    argv = ["calibrate", QUICK_CONFIG, "--target-n", "0.012", "-o", str(tmp_path / "cal.h5")]
+    for s in sets:
+        argv += ["--set", s]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == EXIT_CONFIG, err
+    assert err.startswith(f"sphks: config error: {key}"), err
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
