@@ -187,6 +187,9 @@ class State:
         values of repulsive walls.
       time: s.
       step: number of steps taken.
+      shear_force: (d,) N, the part of the walls' force a wall-shear law exerts (the
+        log-law wall's, ``WallModel.shear_acceleration``; zero without one).
+      shear_impulse: (d,) N s, shear_force integrated like ``wall_impulse`` (its share of it).
     """
 
     position: Any
@@ -199,6 +202,8 @@ class State:
     wall_impulse: Any
     time: Any
     step: Any
+    shear_force: Any = 0.0     # (d,) once the integrator's init has run (a default for
+    shear_impulse: Any = 0.0   # states built without them)
 
 
 @dataclasses.dataclass

@@ -4,7 +4,8 @@ v_half = v + dt/2 a; x' = x + dt v_half; rho' = rho + dt drho/dt(x', v_half, rho
 a' = a(x', v_half, rho'); v' = v_half + dt/2 a'. Density is updated with the positions
 (drift), so the acoustic (rho, v) pair is integrated symplectically. Positions stay
 wrapped in the periodic box. The walls' force on the fluid is integrated alongside
-(``State.wall_impulse``, trapezoidal like the velocity update).
+(``State.wall_impulse``, trapezoidal like the velocity update), and a wall-shear law's
+part of it on its own (``State.shear_impulse``).
 """
 
 from __future__ import annotations
@@ -32,6 +33,11 @@ class Leapfrog(NamedTuple):
     kick: Callable
 
 
+def shear_force(mass, d):
+    """The wall-shear law's force on the fluid (N; per unit depth in 2D), sum m a_shear."""
+    return jnp.sum(mass[:, None] * d.shear_acceleration, axis=0)
+
+
 def leapfrog(derivatives: Callable, shift: Callable, update: Callable,
              variable_box: bool) -> Leapfrog:
     """The leapfrog of a right-hand side.
@@ -45,8 +51,10 @@ def leapfrog(derivatives: Callable, shift: Callable, update: Callable,
 
     def init_fn(state: State, nbrs, params: Params) -> State:
         d = derivatives(state.position, state.velocity, state.density, state.mass, nbrs, params)
+        force = shear_force(state.mass, d)   # (d,): shapes static from here on
         return state.set(acceleration=d.acceleration, density_rate=d.density_rate,
-                         wall_acceleration=d.wall_acceleration, density=d.density)
+                         wall_acceleration=d.wall_acceleration, density=d.density,
+                         shear_force=force, shear_impulse=state.shear_impulse + 0 * force)
 
     def drift(state: State, params: Params):
         """The first half kick and the drift: (v_half, x')."""
@@ -59,6 +67,7 @@ def leapfrog(derivatives: Callable, shift: Callable, update: Callable,
         """Derivatives at (x', v_half) with an up-to-date list, and the second half kick."""
         dt = params.dt
         d = derivatives(position, velocity_half, state.density, state.mass, nbrs, params, dt)
+        force = shear_force(state.mass, d)
         return state.set(
             position=position,
             velocity=velocity_half + 0.5 * dt * d.acceleration,
@@ -68,6 +77,8 @@ def leapfrog(derivatives: Callable, shift: Callable, update: Callable,
             wall_acceleration=d.wall_acceleration,
             wall_impulse=state.wall_impulse + 0.5 * dt * jnp.sum(
                 state.mass[:, None] * (state.wall_acceleration + d.wall_acceleration), axis=0),
+            shear_force=force,
+            shear_impulse=state.shear_impulse + 0.5 * dt * (state.shear_force + force),
             time=state.time + dt,
             step=state.step + 1,
         )

@@ -178,6 +178,9 @@ def test_the_momentum_it_removes_is_the_wall_impulse_it_reports():
     assert -0.02 < impulse[0] < -0.01
     np.testing.assert_allclose(gained, impulse + body, rtol=0,
                                atol=1e-10 * abs(impulse[0]))
+    # the law alone: all of the walls' impulse is the law's, recorded apart too
+    np.testing.assert_allclose(np.asarray(state.shear_impulse), impulse, rtol=1e-12,
+                               atol=1e-15)
 
 
 def test_the_lennard_jones_wall_is_untouched_by_the_roughness():
@@ -194,6 +197,21 @@ def test_the_lennard_jones_wall_is_untouched_by_the_roughness():
     smooth, rough = run(0.0), run(0.05)
     assert np.array_equal(np.asarray(smooth.position), np.asarray(rough.position))
     assert np.array_equal(np.asarray(smooth.velocity), np.asarray(rough.velocity))
+    # no wall-shear law: nothing recorded as its share
+    assert np.all(np.asarray(rough.shear_impulse) == 0.0)
+    assert np.abs(np.asarray(rough.wall_impulse)).max() > 0.0
+
+
+def test_on_a_flat_bed_the_combined_walls_drag_is_the_laws():
+    # the normal repulsion has no part along the bed: the walls' impulse along the flow is
+    # the law's (recorded apart), the vertical one the repulsion's alone
+    case = film("lennard_jones+log_law", gravity=(0.5, -9.81), velocity=lambda z: 1.0 + 0 * z,
+                viscosity="laminar")
+    state = _advance(case, 50)
+    wall, law = np.asarray(state.wall_impulse), np.asarray(state.shear_impulse)
+    assert wall[0] < 0.0 and wall[1] > 0.0
+    assert law[0] == pytest.approx(wall[0], rel=1e-12)
+    assert abs(law[1]) < 1e-12 * wall[1]
 
 
 def test_the_normal_repulsion_is_the_lennard_jones_force_without_its_part_along_the_bed(

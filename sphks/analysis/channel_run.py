@@ -124,13 +124,17 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
                     wall_impulse=None, depth="surface", fit_from=0.0,
                     kinematic_viscosity=WATER_VISCOSITY, blocks=TIME_BLOCKS,
                     level=LEVEL, bed_offset=0.0, bed_origin="origin at the bed surface",
-                    rows=None, cavity_top=None) -> dict:
+                    rows=None, cavity_top=None, shear_impulse=None) -> dict:
     """The study's quantities from snapshots of a channel run (see module docstring).
 
     time (T,), position/velocity (T, N, d) physical frame, mass (N,), wall_force (T, d).
     wall_impulse (T, d), if given, is the integrated wall force: the bed shear then comes
     from its change over the window (the exact time average) instead of the mean of the
-    instantaneous snapshot forces.
+    instantaneous snapshot forces. ``shear_impulse`` (T, d), if given, is the part of it a
+    wall-shear law exerted (the log-law wall's, ``State.shear_impulse``): the table then
+    splits ``bed_shear_stress`` into ``wall_law_shear_stress`` (the law's, Pa) and
+    ``rows_and_repulsion_shear_stress`` (the rest: the rows' drag and the repulsion's, Pa),
+    which add up to it; both are None without it.
     ``window`` (s): average over the last ``window`` seconds (default: the last half).
     ``band`` = (z_min, z_max) of the log-law and parabola fits (default: from ``fit_from``,
     the top of the roughness layer in m above the bed, to 0.9 H: the log law holds above
@@ -200,6 +204,10 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     else:
         mean_force = f[:, 0].mean()
     shear = float(-mean_force / (length * wetted))              # Pa (N/m^2)
+    law_shear = None
+    if shear_impulse is not None and wall_impulse is not None:
+        law = np.asarray(shear_impulse)[late]
+        law_shear = float(-(law[-1, 0] - law[0, 0]) / (t[-1] - t[0]) / (length * wetted))
     friction_slope = float(energy_slope(-mean_force, mass.sum() * GRAVITY * slope, slope))
     n = float(manning_n(hydraulic_radius, slope, v))
     mask = control_volume_mask(x, length, breadth)
@@ -235,6 +243,8 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
         unit_discharge=v * h_vol, discharge=v * h_vol * width, froude=froude,
         regime=flow_regime(froude), friction_velocity=u_star,
         friction_velocity_source=source, bed_shear_stress=shear,
+        wall_law_shear_stress=law_shear,
+        rows_and_repulsion_shear_stress=None if law_shear is None else shear - law_shear,
         energy_slope=friction_slope, bed_slope=slope, manning_n=n,
         ks_loglaw_from_n=float(ks_from_n_loglaw(n, hydraulic_radius)),
         ks_strickler_from_n=float(ks_from_n_strickler(n)),

@@ -72,7 +72,8 @@ def analyze_run(path: str, window: float | None = None, band=None, tolerance: fl
             spacing=channel.spacing, breadth=channel.breadth or None, window=window, band=band,
             tolerance=tolerance, wall_impulse=data.get("wall_impulse"), depth=depth,
             fit_from=roughness_top(channel, data["attrs"]), kinematic_viscosity=viscosity,
-            bed_offset=bed_offset, bed_origin=bed_origin, rows=rows)
+            bed_offset=bed_offset, bed_origin=bed_origin, rows=rows,
+            shear_impulse=data.get("shear_impulse"))
     except ValueError as err:
         flag, value = ("--band", band) if band is not None and "band" in str(err) else (
             "--window", window)

@@ -266,6 +266,7 @@ def assemble_case(
         position=cast(fluid_position), velocity=cast(velocity), density=cast(density),
         mass=cast(mass), acceleration=cast(np.zeros((n, dim))), density_rate=cast(np.zeros(n)),
         wall_acceleration=cast(np.zeros((n, dim))), wall_impulse=cast(np.zeros(dim)),
+        shear_force=cast(np.zeros(dim)), shear_impulse=cast(np.zeros(dim)),
         time=cast(0.0),
         step=jnp.asarray(0, dtype=jnp.int32),
     )

@@ -24,6 +24,9 @@ Schema (all SI units; N fluid particles, Nb boundary particles, d axes, T snapsh
     /snapshots/wall_force   (T, d) N      force of the walls on the fluid, sum m a_wall
                                           (instantaneous; N/m in 2D)
     /snapshots/wall_impulse (T, d) N s    that force integrated since t = 0 (time averages)
+    /snapshots/shear_impulse (T, d) N s   the part of it a wall-shear law exerted (the
+                                          log-law wall's; zero without one; files before
+                                          it lack it)
     /state/...              the final State, one dataset per field (restart)
     /params/...             the Params used, one dataset per leaf (restart)
     /analysis               attrs: the channel table of ``sphks analyze``; profile datasets
@@ -132,7 +135,8 @@ class RunWriter:
         s = f.create_group("snapshots")
         dtype = np.dtype(str(case.dtype))
         for name, shape in (("position", (n, d)), ("velocity", (n, d)), ("density", (n,)),
-                            ("pressure", (n,)), ("wall_force", (d,)), ("wall_impulse", (d,))):
+                            ("pressure", (n,)), ("wall_force", (d,)), ("wall_impulse", (d,)),
+                            ("shear_impulse", (d,))):
             s.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype,
                              chunks=(1,) + shape)
         s.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8")
@@ -145,7 +149,7 @@ class RunWriter:
         wall_force = (state.mass[:, None] * state.wall_acceleration).sum(axis=0)
         values = dict(position=state.position, velocity=state.velocity, density=state.density,
                       pressure=pressure, wall_force=wall_force, wall_impulse=state.wall_impulse,
-                      time=state.time, step=state.step)
+                      shear_impulse=state.shear_impulse, time=state.time, step=state.step)
         for name, value in values.items():
             ds = s[name]
             ds.resize(ds.shape[0] + 1, axis=0)

@@ -41,13 +41,16 @@ class Derivatives(NamedTuple):
 
     acceleration (N, d) m/s^2; density_rate (N,) kg/m^3/s; wall_acceleration (N, d) m/s^2
     (the part due to boundary particles); density (N,) kg/m^3 (the density used, which
-    differs from the input only with density summation).
+    differs from the input only with density summation); shear_acceleration (N, d) m/s^2:
+    the part of wall_acceleration a wall-shear law exerts (``WallModel.shear_acceleration``;
+    zero without one).
     """
 
     acceleration: jax.Array
     density_rate: jax.Array
     wall_acceleration: jax.Array
     density: jax.Array
+    shear_acceleration: jax.Array | None = None
 
 
 def make_derivatives(case, displacement: Callable, wall, closure,
@@ -197,9 +200,13 @@ def make_derivatives(case, displacement: Callable, wall, closure,
                          wall.pair_acceleration(wall_pairs, params)):
                 if term is not None:
                     pair_acc = pair_acc + term
-            return pair_acc, jnp.where(p.from_wall, pair_acc, 0.0)
+            shear = wall.shear_acceleration(wall_pairs, params)
+            return (pair_acc, jnp.where(p.from_wall, pair_acc, 0.0)) + (
+                () if shear is None else (jnp.where(p.from_wall, shear, 0.0),))
 
-        acceleration, wall_acc = sums(acceleration_terms, fluid_rows, n_total)
-        return Derivatives(acceleration.T + params.gravity, density_rate, wall_acc.T, new_density)
+        acceleration, wall_acc, *shear = sums(acceleration_terms, fluid_rows, n_total)
+        shear_acc = shear[0].T if shear else jnp.zeros_like(wall_acc.T)
+        return Derivatives(acceleration.T + params.gravity, density_rate, wall_acc.T, new_density,
+                           shear_acc)
 
     return derivatives

@@ -75,6 +75,21 @@ def test_bed_shear_comes_from_the_impulse_when_given():
     assert r["energy_slope"] == pytest.approx(S, rel=1e-9)
 
 
+def test_the_wall_laws_share_of_the_bed_shear_is_reported_beside_the_rest():
+    time, position, velocity, mass, wall_force, _ = synthetic_run()
+    impulse = np.outer(time - time[0], wall_force[0])
+    r = analyze_channel(time, position, velocity, mass, wall_force, slope=S, length=LENGTH,
+                        spacing=DX, window=1.0, wall_impulse=impulse,
+                        shear_impulse=0.25 * impulse + 1.0)   # the law: a quarter of it
+    assert r["wall_law_shear_stress"] == pytest.approx(0.25 * r["bed_shear_stress"], rel=1e-9)
+    assert (r["wall_law_shear_stress"] + r["rows_and_repulsion_shear_stress"]
+            == pytest.approx(r["bed_shear_stress"], rel=1e-12))
+    alone = analyze_channel(time, position, velocity, mass, wall_force, slope=S,
+                            length=LENGTH, spacing=DX, window=1.0, wall_impulse=impulse)
+    assert alone["wall_law_shear_stress"] is None
+    assert alone["rows_and_repulsion_shear_stress"] is None
+
+
 def test_volume_depth_mode_uses_the_depth_the_mass_fills():
     time, position, velocity, mass, wall_force, _ = synthetic_run()
     surface = analyze_channel(time, position, velocity, mass, wall_force, slope=S,

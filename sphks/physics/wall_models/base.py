@@ -18,7 +18,10 @@ registry, ``wall_models.REGISTRY``); the step never asks which one it has. Its h
   neighbours in the acceleration pass (zero on fluid neighbours).
 - ``relative_velocity(pairs)``: the v_i - v_j the viscous terms see (m/s).
 - ``pair_acceleration(pairs, params)``: the wall's acceleration on i from j (m/s^2,
-  (d, c, n), zero where j is no wall particle), or None for none. ``pairs.theirs`` holds
+  (d, c, n), zero where j is no wall particle), or None for none.
+- ``shear_acceleration(pairs, params)``: the part of ``pair_acceleration`` that a
+  wall-shear law exerts (same shape), recorded apart (``State.shear_impulse``), or None
+  for a wall without one. ``pairs.theirs`` holds
   the model's own ``WallState.data`` gathered from j, under its own names.
 - ``prepared(case)``: the model for a case (static sizes read from it); itself by default.
 """
@@ -60,4 +63,7 @@ class WallModel:
         return pairs.v_ij
 
     def pair_acceleration(self, pairs, params):
+        return None
+
+    def shear_acceleration(self, pairs, params):
         return None

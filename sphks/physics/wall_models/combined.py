@@ -44,9 +44,15 @@ class Combined(WallModel):
         return v_ij
 
     def pair_acceleration(self, pairs, params):
+        return self._sum("pair_acceleration", pairs, params)
+
+    def shear_acceleration(self, pairs, params):
+        return self._sum("shear_acceleration", pairs, params)
+
+    def _sum(self, hook, pairs, params):
         total = None
         for k, part in enumerate(self.parts):
-            term = part.pair_acceleration(pairs._replace(theirs=pairs.theirs[k]), params)
+            term = getattr(part, hook)(pairs._replace(theirs=pairs.theirs[k]), params)
             if term is not None:
                 total = term if total is None else total + term
         return total

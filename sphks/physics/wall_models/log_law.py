@@ -29,7 +29,8 @@ gives tau_w at (y_w, |u_w|); the wall particle stands for an area dA = dp^(d-1) 
 whose mass-weighted sum over the fluid is exactly that force. tau_w / |u_w| =
 rho0 max(kappa^2 |u_w| / ln(y_w / z0)^2, nu / y_w) is formed without dividing by |u_w|,
 so a fluid at rest feels none and the gradient stays finite. Its pairs are wall pairs,
-so the force is counted in ``State.wall_impulse`` (the analysis' wall drag). It acts on
+so the force is counted in ``State.wall_impulse`` (the analysis' wall drag), and once more
+on its own in ``State.shear_impulse`` (the law's share of it). It acts on
 every boundary particle with fluid in reach (the bed, side walls in 3D and the roughness
 rows' particles alike), with the normal ``Boundary.normal`` each one carries. A model of
 its own adds no repulsion: it is meant to be combined with one
@@ -144,3 +145,7 @@ class LogLawShear(WallModel):
         tangential = v_i - dot(v_i, n_j) * n_j
         w = make_kernel(self.kernel, self.dimension).value(pairs.dist, params.smoothing_length)
         return jnp.where(pairs.from_wall, -pairs.theirs["coefficient"] * w * tangential, 0.0)
+
+    def shear_acceleration(self, pairs, params):
+        """All of it (recorded apart: ``State.shear_impulse``)."""
+        return self.pair_acceleration(pairs, params)
