@@ -6,6 +6,7 @@ not import the calibration package (nor it the config)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from .analysis.channel_run import DEPTHS
@@ -25,6 +26,23 @@ LOG_LAW_WALL = "lennard_jones+log_law"     # the wall model whose k_s the wall c
 # held uniform flow at n = 0.0089-0.029 in the same cell (docs/wall_shear.md). "auto" takes the
 # wall control below this n.
 ROWS_FLOOR_N = 0.0134
+
+ROUGHNESS_SCALE = 1e-5
+"""m: the loop moves the wall control as w = ln(1 + k_s / ROUGHNESS_SCALE) (``log_roughness``),
+so that its steps and differences are relative ones (n grows about with ln k_s) and k_s = 0
+stays reachable; below this k_s the study cell's wall is hydraulically smooth
+(k_s u* / nu < 2 at u* = 0.17 m/s). With k_s itself, a step of 1e-4 of the [0, 0.2] m bounds
+is 0.02 mm: the loop took k_s = 0.07 mm, 1.2 % from n = 0.010, for stuck on the bounds."""
+
+
+def log_roughness(k_s: float) -> float:
+    """w = ln(1 + k_s / ROUGHNESS_SCALE), the wall control as the loop moves it (k_s in m)."""
+    return math.log1p(k_s / ROUGHNESS_SCALE)
+
+
+def roughness_of(w: float) -> float:
+    """k_s (m) of the loop's wall control w (``log_roughness``'s inverse)."""
+    return ROUGHNESS_SCALE * math.expm1(w)
 GRADIENTS = ("finite_difference", "adjoint")  # Settings.gradient
 OBJECTIVES = ("friction_n", "manning_n")     # Settings.objective
 CLOSURES = ("manning", "measured")            # Settings.adjoint_closure
@@ -200,6 +218,6 @@ class Settings:
         return None
 
     def bounds(self, name: str) -> tuple[float, float]:
-        if name == WALL_CONTROL:
-            return tuple(self.wall_roughness_bounds)
+        if name == WALL_CONTROL:   # in the loop's variable w (``log_roughness``)
+            return tuple(log_roughness(k) for k in self.wall_roughness_bounds)
         return self.elevation_bounds if name == "elevation" else self.spacing_bounds

@@ -47,7 +47,8 @@ import numpy as np
 import optax
 
 from ..batch import stack
-from ..calibration_settings import MOVABLE, PARAMETERS, WALL_CONTROL, Settings  # noqa: F401
+from ..calibration_settings import (MOVABLE, PARAMETERS, ROUGHNESS_SCALE,  # noqa: F401
+                                    WALL_CONTROL, Settings, log_roughness, roughness_of)
 from ..driver import Guards
 from ..geometry.cell import LayoutCell, moving_at
 from ..geometry.roughness import RoughnessLayout
@@ -385,8 +386,10 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
             cavity_exchange_rate=measured.cavity_exchange_rate,
             n_half_width=measured.half_width, replica_n=tuple(measured.replica_n),
             replica_regimes=measured.replica_regimes, regime_verdict=measured.verdict,
-            wall_roughness=values[WALL_CONTROL],
-            dn_dks=gradient.get(WALL_CONTROL, math.nan) if gradient else math.nan))
+            wall_roughness=roughness_of(values[WALL_CONTROL]),   # the loop moves w = ln(1 + k/K)
+            dn_dks=(gradient.get(WALL_CONTROL, math.nan)   # dn/dw dw/dk_s, dw/dk = 1/(K + k)
+                    / (ROUGHNESS_SCALE + roughness_of(values[WALL_CONTROL]))
+                    if gradient else math.nan)))
         log(_iterate_line(history[-1], target))
         on_iterate(history)
         if action == "retreat":
@@ -523,8 +526,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
 
     def base_of(values: dict):
         """The cell's parameters with the wall's k_s of ``values`` (the layout is set apart)."""
-        return base_params.set(wall_roughness=jnp.asarray(values[WALL_CONTROL],
-                                                          base_params.wall_roughness.dtype))
+        return base_params.set(wall_roughness=jnp.asarray(
+            roughness_of(values[WALL_CONTROL]), base_params.wall_roughness.dtype))
 
     def move(values: dict, state, layout_from, nbrs):
         """Carry ``state`` to the layout ``values``: the cell is restretched at once, the rows
@@ -668,7 +671,7 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
 
     initial = {"elevation": float(cell.reference.elevation),
                "spacing": float(cell.reference.spacing),
-               WALL_CONTROL: float(base_params.wall_roughness)}
+               WALL_CONTROL: log_roughness(float(base_params.wall_roughness))}
     outcome = optimise(
         replay.wrap("evaluate", evaluate, lambda m: Measured(*m)), settings, initial,
         adjoint=None if adjoint is None else replay.wrap("adjoint", adjoint), log=log,
@@ -686,7 +689,7 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     result = Result(settings, outcome.history, layout, achieved, outcome.converged,
                     outcome.status, reachable=outcome.reachable, flow=current["flow"],
                     control="wall_roughness" if wall_control else "rows",
-                    wall_roughness=(outcome.values[WALL_CONTROL] if outcome.edge
+                    wall_roughness=(roughness_of(outcome.values[WALL_CONTROL]) if outcome.edge
                                     else last.wall_roughness))
     if outcome.reachable is not None:
         result.wall_seconds = wallclock.perf_counter() - started
@@ -705,7 +708,7 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     log(f"confirming with {replicas} independent forward run{'s' * (replicas > 1)} from the "
         f"initial state at V0 = {last.bulk_velocity:.3f} m/s ...")
     confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing,
-                          WALL_CONTROL: last.wall_roughness},
+                          WALL_CONTROL: log_roughness(last.wall_roughness)},
                          fresh(moving_at(cell.case.state, last.bulk_velocity), replicas),
                          cell.reference, None, settings.confirm_spin_up)
     result.confirmation = confirmation_summary(confirm, settings.target_n)

@@ -12,15 +12,20 @@ from dataclasses import replace
 import pytest
 
 from sphks.calibration import Measured, Settings, optimise
-from sphks.calibration_settings import LOG_LAW_WALL, ROWS_FLOOR_N
+from sphks.calibration_settings import LOG_LAW_WALL, ROWS_FLOOR_N, log_roughness, roughness_of
 from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
 
 SMOOTH_N = 0.0089   # n of the smooth log-law wall in the study cell (docs/wall_shear.md)
 
 
+def n_of(k_s):
+    """A Strickler-like n(k_s): n0 (1 + k_s / 1 mm)^(1/6), rising and concave (k_s in m)."""
+    return SMOOTH_N * (1.0 + k_s / 1e-3) ** (1.0 / 6.0)
+
+
 def law(values):
-    """A Strickler-like n(k_s): n0 (1 + k_s / 1 mm)^(1/6), rising and concave."""
-    return SMOOTH_N * (1.0 + values["wall_roughness"] / 1e-3) ** (1.0 / 6.0)
+    """n of the loop's values: it moves w = ln(1 + k_s / K) (``log_roughness``)."""
+    return n_of(roughness_of(values["wall_roughness"]))
 
 
 class Recorder:
@@ -38,7 +43,7 @@ def wall_settings(target):
     return replace(s, optimise=s.moved(LOG_LAW_WALL))
 
 
-START = {"elevation": 0.008, "spacing": 0.04, "wall_roughness": 0.0}
+START = {"elevation": 0.008, "spacing": 0.04, "wall_roughness": log_roughness(0.0)}
 
 
 @pytest.mark.parametrize("target", [0.010, 0.012, 0.014])
@@ -50,20 +55,22 @@ def test_the_loop_moves_the_wall_roughness_alone_and_converges(target):
     # the rows stay where they were; k_s within its bounds [0, 0.2] m
     for values, _ in evaluate.calls:
         assert values["elevation"] == 0.008 and values["spacing"] == 0.04
-        assert 0.0 <= values["wall_roughness"] <= 0.2
+        assert 0.0 <= roughness_of(values["wall_roughness"]) <= 0.2 * (1 + 1e-12)
     last = out.history[-1]
-    assert last.wall_roughness == out.values["wall_roughness"] > 0.0
+    assert last.wall_roughness == pytest.approx(roughness_of(out.values["wall_roughness"]))
     # the exact k_s of the target: n0 (1 + k / 1 mm)^(1/6) = target
     exact = 1e-3 * ((target / SMOOTH_N) ** 6 - 1.0)
-    assert out.values["wall_roughness"] == pytest.approx(exact, rel=0.07)
-    assert any(not math.isnan(it.dn_dks) for it in out.history)
+    assert last.wall_roughness == pytest.approx(exact, rel=0.07)
+    # dn/dk_s reported in 1/m (from differences in w: a chord, so only its sign is exact)
+    slopes = [it.dn_dks for it in out.history if not math.isnan(it.dn_dks)]
+    assert slopes and all(0.0 < g < math.inf for g in slopes)
 
 
 def test_a_target_below_the_smooth_wall_is_unreachable_with_the_range():
     out = optimise(Recorder(), wall_settings(0.006), START)
     assert not out.converged and out.status == "unreachable"
     low, high = out.reachable
-    assert low == pytest.approx(SMOOTH_N) and high == pytest.approx(law({"wall_roughness": 0.2}))
+    assert low == pytest.approx(SMOOTH_N) and high == pytest.approx(n_of(0.2))
 
 
 def test_auto_takes_the_wall_control_below_the_rows_floor_with_the_log_law_wall():
