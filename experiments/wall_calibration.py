@@ -11,10 +11,11 @@ model.wall = "lennard_jones+log_law", the mixing-length closure on the layer-mea
 repulsion, docs/wall_shear.md),
 starting from k_s where the log law itself gives the target (3 % low: the measured n was
 2-6 % below the law's, docs/wall_shear.md), the fluid at the law's depth-averaged velocity
-and c0 = max(10 V0, 10 sqrt(g H)), 6 s spin-ups of the first iterate and of the
-confirmation (both start from a plug at V0; with the default 3 s and 5 s the first iterate
-read n = 0.01211 and the confirmation 0.01229 at the same k_s: the plug's profile was still
-developing). Reports (STEM.md, .json, _convergence.png) and the
+and c0 = max(10 V0, 10 sqrt(g H)), spin-ups of 6 s for the first iterate and 15 s for
+the confirmation, both from a plug at V0 (the iterates steer by n_f, which settles first;
+the confirmation judges the bed-slope n, which needs V uniform: after 6 s it still read
+n = 0.01225 with n_f = 0.01194 at the k_s whose first iterate read n_f = 0.01194).
+Reports (STEM.md, .json, _convergence.png) and the
 command's output go to experiments/results/wall_calibration/.
 """
 
@@ -58,7 +59,7 @@ def command(name: str) -> list[str]:
             f"geometry.initial_velocity={v0:.4f}", f"geometry.expected_velocity={v0:.4f}",
             f"physics.sound_speed={c0:.4f}", "run.steps_per_chunk=500",
             "physics.wall_strength=40.0", "calibration.initial_spin_up=6.0",
-            "calibration.confirm_spin_up=6.0"]
+            "calibration.confirm_spin_up=15.0"]
     argv = [sys.executable, "-c", "import sys; from sphks.cli import main; "
             "sys.exit(main(sys.argv[1:]))", "calibrate", config, "--target-n", str(target),
             "-o", os.path.join(RESULTS, f"{name}.h5"), "--overwrite"]
