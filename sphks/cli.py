@@ -299,7 +299,8 @@ def _check_duration(key: str, end_time: float, case) -> None:
 TABLE_KEYS = ("depth", "bed_offset", "bed_origin", "volume_depth", "dilation", "reference_depth",
               "hydraulic_radius", "bulk_velocity", "unit_discharge", "froude", "regime",
               "friction_velocity",
-              "friction_velocity_source", "bed_shear_stress", "energy_slope", "bed_slope",
+              "friction_velocity_source", "bed_shear_stress", "wall_law_shear_stress",
+              "rows_and_repulsion_shear_stress", "energy_slope", "bed_slope",
               "manning_n", "manning_n_volume", "manning_n_surface", "ks_fit",
               "zero_plane_displacement", "ks_loglaw_from_n", "ks_strickler_from_n", "ks_plus",
               "laminar_viscosity", "loglaw_r_squared", "parabola_r_squared", "loglaw_aic",
@@ -520,6 +521,10 @@ def _sweep(args) -> int:
         if e > 0.5 * geo["depth"]:
             raise ConfigError("sweep.elevation", sw["elevation"], f"values <= depth / 2 = "
                               f"{0.5 * geo['depth']:g} m")
+    if sw["wall_roughness"] and cfg["model"]["wall"] != "lennard_jones+log_law":
+        raise ConfigError("sweep.wall_roughness", sw["wall_roughness"], "a sweep of the wall "
+                          "roughness needs model.wall = \"lennard_jones+log_law\" (it is "
+                          f"\"{cfg['model']['wall']}\")")
     cell = layout_cell(build_case(cfg, variable_box=True))
     members = members_of(cell, geo["slope"], layouts=sw["layout"],
                          **{k: sw[k] for k in SWEEP_KEYS if sw[k]})
@@ -709,8 +714,11 @@ def _calibrate(args) -> int:
         _print_conditions(result)
         print("\n".join(written))
         return 0 if result.converged else EXIT_NOT_CONVERGED
-    print(f"{result.status}\nlayout: e = {result.layout.elevation * 1e3:.3f} mm, s = "
-          f"{result.layout.spacing * 1e3:.3f} mm; n = {result.achieved_n:.5f} (target "
+    control = (f"wall roughness k_s = {result.wall_roughness * 1e3:.4g} mm on the smooth bed "
+               "(rows parked)" if result.control == "wall_roughness" else
+               f"layout: e = {result.layout.elevation * 1e3:.3f} mm, s = "
+               f"{result.layout.spacing * 1e3:.3f} mm")
+    print(f"{result.status}\n{control}; n = {result.achieved_n:.5f} (target "
           f"{settings.target_n:.5f}, last iterate); confirmation ({c['replicas']} fresh "
           f"start{'s' * (c['replicas'] > 1)}): n = {c['manning_n']:.5f} [{c['interval_low']:.5f}"
           f", {c['interval_high']:.5f}] ({c['relative_error']:+.2%}; "

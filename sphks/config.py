@@ -458,7 +458,8 @@ def calibration_settings(cfg: dict) -> Settings:
     values = {name: cal[name] for name in keys_of(Settings, CALIBRATION)}
     values.update(elevation_bounds=e_bounds, spacing_bounds=s_bounds,
                   optimise=tuple(cal["optimise"]), steps_per_chunk=cfg["run"]["steps_per_chunk"],
-                  slopes=None if cal["slopes"] is None else tuple(float(v) for v in cal["slopes"]))
+                  slopes=None if cal["slopes"] is None else tuple(float(v) for v in cal["slopes"]),
+                  wall_roughness_bounds=tuple(cal["wall_roughness_bounds"]))
     settings = Settings(**values)
     problem = settings.bounds_problem((e0, s0), geo["depth"],
                                       case["boundary_spacing"] or 0.5 * case["spacing"])

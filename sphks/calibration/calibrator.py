@@ -42,7 +42,7 @@ from __future__ import annotations
 import math
 import time as wallclock
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import NamedTuple
 
 import jax
@@ -51,7 +51,8 @@ import numpy as np
 import optax
 
 from ..batch import stack
-from ..calibration_settings import PARAMETERS, Settings
+from ..calibration_settings import (MOVABLE, PARAMETERS, ROUGHNESS_SCALE,  # noqa: F401
+                                    WALL_CONTROL, Settings, log_roughness, roughness_of)
 from ..driver import Guards
 from ..geometry.cell import LayoutCell, moving_at
 from ..geometry.roughness import RoughnessLayout
@@ -113,6 +114,8 @@ class Iterate(NamedTuple):
     condition_half_width: tuple = ()        # its 95 % half-width / n
     condition_bulk_velocity: tuple = ()     # its V, m/s
     condition_verdict: str = ""             # each condition's regime verdict, " | "-separated
+    wall_roughness: float = 0.0             # m, the log-law wall's k_s (Settings.control)
+    dn_dks: float = math.nan                # 1/m, dn/dk_s when the wall control moves
 
 
 @dataclass
@@ -132,6 +135,8 @@ class Result:
     conditions: list = field(default_factory=list)   # several conditions: each one's
     # confirmation (``confirmation_summary`` with its slope and target_n); ``confirmation``
     # is then the condition furthest from its target
+    control: str = "rows"           # what moved: "rows" or "wall_roughness" (Settings.moved)
+    wall_roughness: float = 0.0     # m, the log-law wall's k_s of the result
 
     def as_dict(self) -> dict:
         """The result as plain data (the report's JSON): target, the confirmation
@@ -158,7 +163,8 @@ class Result:
                     achieved_n=self.achieved_n, converged=self.converged, status=self.status,
                     confirmation=self.confirmation,
                     reachable=None if self.reachable is None else list(self.reachable),
-                    wall_seconds=self.wall_seconds)
+                    wall_seconds=self.wall_seconds, control=self.control,
+                    wall_roughness=self.wall_roughness)
 
 
 class TargetUnreachable(RuntimeError):
@@ -208,6 +214,11 @@ def measured_flow(flow, *, objective: str, slope: float) -> Measured:
 def check_settings(settings: Settings, cell: LayoutCell) -> None:
     """Raise ValueError (naming the setting, value and what is allowed) for bad settings."""
     check_fields(settings)   # each setting's own rule, as the config checks it
+    problem = settings.control_problem(cell.case.model.wall,
+                                       float(cell.case.params.wall_roughness))
+    if problem is not None:
+        key, value, allowed = problem
+        raise ValueError(f"{key} = {value!r}: {allowed}")
     problem = settings.bounds_problem(
         (float(cell.reference.elevation), float(cell.reference.spacing)),
         float(cell.case.info.depth), float(cell.case.info.boundary_spacing))
@@ -236,8 +247,14 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
 
 
 def _layout(values: dict, dtype) -> RoughnessLayout:
+    return _layout_of(values, dtype)
+
+
+def _layout_of(values: dict, dtype, smooth: bool = False) -> RoughnessLayout:
+    """The layout of ``values``; ``smooth``: the cell as built with every row parked below
+    the bed (``geometry.cell.layout_params`` with rows = 0: the smooth bed)."""
     return RoughnessLayout(jnp.asarray(values["elevation"], dtype),
-                           jnp.asarray(values["spacing"], dtype))
+                           jnp.asarray(values["spacing"], dtype), rows=0 if smooth else None)
 
 
 class Measured(NamedTuple):
@@ -328,14 +345,14 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
         return optimise_conditions(evaluate, settings, initial, targets, slopes,
                                    evaluate_many=evaluate_many, log=log, on_iterate=on_iterate)
     names = settings.optimise
-    lo = {p: settings.bounds(p)[0] for p in PARAMETERS}
-    span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in PARAMETERS}
+    lo = {p: settings.bounds(p)[0] for p in MOVABLE}
+    span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in MOVABLE}
     target = settings.target_n
     resolution = 0.5 * settings.fd_step   # layouts closer than this (in u) are not told apart
     # optax: Gauss-Newton-scaled gradient descent, per-component clipping, box projection.
     optimiser = optax.chain(optax.inject_hyperparams(optax.sgd)(learning_rate=1.0),
                             optax.clip(settings.max_step))
-    values = {p: float(initial[p]) for p in PARAMETERS}
+    values = {p: float(initial.get(p, 0.0)) for p in MOVABLE}
     u = {p: jnp.asarray((values[p] - lo[p]) / span[p]) for p in names}
     opt_state = optimiser.init(u)
     history: list[Iterate] = []
@@ -405,7 +422,11 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
             simulated=measured.simulated, cavity_regime=measured.cavity_regime,
             cavity_exchange_rate=measured.cavity_exchange_rate,
             n_half_width=measured.half_width, replica_n=tuple(measured.replica_n),
-            replica_regimes=measured.replica_regimes, regime_verdict=measured.verdict))
+            replica_regimes=measured.replica_regimes, regime_verdict=measured.verdict,
+            wall_roughness=roughness_of(values[WALL_CONTROL]),   # the loop moves w = ln(1 + k/K)
+            dn_dks=(gradient.get(WALL_CONTROL, math.nan)   # dn/dw dw/dk_s, dw/dk = 1/(K + k)
+                    / (ROUGHNESS_SCALE + roughness_of(values[WALL_CONTROL]))
+                    if gradient else math.nan)))
         log(_iterate_line(history[-1], target))
         on_iterate(history)
         if action == "retreat":
@@ -524,12 +545,26 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     check_settings(settings, cell)
     started = wallclock.perf_counter()
     dtype = cell.case.dtype
+    moved = settings.moved(cell.case.model.wall)
+    wall_control = moved == (WALL_CONTROL,)
+    settings = replace(settings, optimise=moved)  # what the loop moves (and the report says)
+    what = "the wall roughness k_s alone, on the smooth bed" if wall_control else "the rows"
+    log(f"control: {what} (calibration.control = {settings.control}: target n = "
+        f"{settings.target_n:g}, wall {cell.case.model.wall})")
+
+    def _layout(values: dict, dtype) -> RoughnessLayout:   # noqa: F811 (the rows parked)
+        return _layout_of(values, dtype, smooth=wall_control)
     runner = SteadyRunner(cell, slope=slope, steps_per_chunk=settings.steps_per_chunk,
                           tolerance=settings.steady_tolerance,
                           n_samples=settings.gradient_windows, guards=guards or Guards(),
                           depth=settings.depth)
-    base = cell.case.params
-    max_jump = 0.2 * float(base.wall_range)
+    base_params = cell.case.params
+    max_jump = 0.2 * float(base_params.wall_range)
+
+    def base_of(values: dict):
+        """The cell's parameters with the wall's k_s of ``values`` (the layout is set apart)."""
+        return base_params.set(wall_roughness=jnp.asarray(
+            roughness_of(values[WALL_CONTROL]), base_params.wall_roughness.dtype))
 
     def move(values: dict, state, layout_from, nbrs):
         """Carry ``state`` to the layout ``values``: the cell is restretched at once, the rows
@@ -541,7 +576,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         state = cell.restretch(state, layout_from, layout)
         for k in range(1, stages):
             stage = dict(values, elevation=e_from + (values["elevation"] - e_from) * k / stages)
-            state, nbrs = runner.relax(state, cell.params(_layout(stage, dtype), base), nbrs)
+            state, nbrs = runner.relax(state, cell.params(_layout(stage, dtype), base_of(values)),
+                                       nbrs)
         return state, layout, nbrs
 
     replicas = settings.replicas
@@ -563,7 +599,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         for k in range(1, stages):
             stage = _layout(dict(values, elevation=e_from + (values["elevation"] - e_from)
                                  * k / stages), dtype)
-            states = runner.relax_batch(states, [stage] * group, base, slopes=member_slopes)
+            states = runner.relax_batch(states, [stage] * group, base_of(values),
+                                        slopes=member_slopes)
         return states, layout
 
     def measure(values: dict, state, layout_from, nbrs, spin_up):
@@ -571,12 +608,13 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         with several conditions: an ``EnsembleFlow`` of one batch), and its layout."""
         if group > 1:
             states, layout = move_batch(values, state, layout_from)
-            flows = runner.measure_batch(states, [layout] * group, base, spin_up=spin_up,
-                                         average=settings.average, slopes=member_slopes)
+            flows = runner.measure_batch(states, [layout] * group, base_of(values),
+                                         spin_up=spin_up, average=settings.average,
+                                         slopes=member_slopes)
             return EnsembleFlow(tuple(flows)), layout
         state, layout, nbrs = move(values, state, layout_from, nbrs)
-        flow = runner.measure(state, cell.params(layout, base), nbrs, spin_up=spin_up,
-                              average=settings.average)
+        flow = runner.measure(state, cell.params(layout, base_of(values)), nbrs,
+                              spin_up=spin_up, average=settings.average)
         return flow, layout
 
     def fresh(state, first: int):
@@ -636,7 +674,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         more than ``max_jump``)."""
         flow, layout_from = current["flow"], current["layout"]
         e_from = float(layout_from.elevation)
-        if flow is None or any(abs(v["elevation"] - e_from) > max_jump for v in sides):
+        if flow is None or any(abs(v["elevation"] - e_from) > max_jump for v in sides) or len(
+                {v[WALL_CONTROL] for v in sides}) > 1:   # one k_s per batch: one by one
             return [evaluate(v, purpose) for v in sides]
         layouts = [_layout(v, dtype) for v in sides]
         if group == 1:
@@ -646,7 +685,7 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
                 jax.vmap(lambda s, lay=lay: cell.restretch(s, layout_from, lay))(flow.state)
                 for lay in layouts])
         members = [lay for lay in layouts for _ in range(group)]
-        flows = runner.measure_batch(states, members, base, spin_up=settings.spin_up,
+        flows = runner.measure_batch(states, members, base_of(sides[0]), spin_up=settings.spin_up,
                                      average=settings.average,
                                      slopes=member_slopes * len(sides) if several else None)
         if group == 1:
@@ -662,7 +701,7 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
 
         def adjoint(values: dict, n: float) -> dict:
             flow, layout = current["flow"], current["layout"]
-            g = estimator(flow.samples, layout, cell.params(layout, base), n)
+            g = estimator(flow.samples, layout, cell.params(layout, base_params), n)
             return {"elevation": g.dn_de, "spacing": g.dn_ds}
 
     def restore_warm_start():
@@ -698,7 +737,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         return [Measured(*m) for m in answers]
 
     initial = {"elevation": float(cell.reference.elevation),
-               "spacing": float(cell.reference.spacing)}
+               "spacing": float(cell.reference.spacing),
+               WALL_CONTROL: log_roughness(float(base_params.wall_roughness))}
     outcome = optimise(
         replay.wrap("evaluate", evaluate, lambda m: Measured(*m)), settings, initial,
         adjoint=None if adjoint is None else replay.wrap("adjoint", adjoint), log=log,
@@ -714,15 +754,20 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         layout = RoughnessLayout(outcome.values["elevation"], outcome.values["spacing"])
         achieved = outcome.reachable[0]
     result = Result(settings, outcome.history, layout, achieved, outcome.converged,
-                    outcome.status, reachable=outcome.reachable, flow=current["flow"])
+                    outcome.status, reachable=outcome.reachable, flow=current["flow"],
+                    control="wall_roughness" if wall_control else "rows",
+                    wall_roughness=(roughness_of(outcome.values[WALL_CONTROL]) if outcome.edge
+                                    else last.wall_roughness))
     if outcome.reachable is not None:
         result.wall_seconds = wallclock.perf_counter() - started
         low, high = outcome.reachable
         why = (outcome.status.removeprefix("unreachable: ") if outcome.edge else
                "measured at the bounds' corners")
+        allowed = (f"the wall roughness k_s in {list(settings.wall_roughness_bounds)} m gives"
+                   if wall_control else "the layouts allowed give")
         raise TargetUnreachable(
-            f"target n = {settings.target_n:g} is not reachable within the bounds: the layouts "
-            f"allowed give n from {low:.4g} to {high:.4g} ({why})", result)
+            f"target n = {settings.target_n:g} is not reachable within the bounds: {allowed} "
+            f"n from {low:.4g} to {high:.4g} ({why})", result)
     # The confirmation: an ensemble of fresh starts from the cell's initial particles
     # (nothing carried over from the iterates; replicas B .. 2B - 1, none of the first
     # iterate's), its fluid set moving at the last iterate's bulk velocity, close to the
@@ -733,7 +778,8 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
             cell.reference))
     log(f"confirming with {replicas} independent forward run{'s' * (replicas > 1)} from the "
         f"initial state at V0 = {last.bulk_velocity:.3f} m/s ...")
-    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing},
+    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing,
+                          WALL_CONTROL: log_roughness(last.wall_roughness)},
                          fresh(moving_at(cell.case.state, last.bulk_velocity), replicas),
                          cell.reference, None, settings.confirm_spin_up)
     result.confirmation = confirmation_summary(confirm, settings.target_n)
@@ -928,15 +974,18 @@ def _opposite_corner(values, names, gradient, r, lo, span) -> dict:
 
 
 def _iterate_line(it: Iterate, target: float) -> str:
-    parts = [f"dn/d{p} = {v:.3g}/m" for p, v in (("e", it.dn_de), ("s", it.dn_ds))
+    parts = [f"dn/d{p} = {v:.3g}/m" for p, v in (("e", it.dn_de), ("s", it.dn_ds),
+                                                 ("k_s", it.dn_dks))
              if not math.isnan(v)]
     grad = f"  {'  '.join(parts)} ({it.gradient_source})" if parts else ""
     count = len(it.replica_n)
     ensemble = (f"± {it.n_half_width:.1%} (95 %, {count} replicas: "
                 f"{' '.join(f'{v:.4f}' for v in it.replica_n)}; {_regimes(it)})"
                 if count > 1 else f"± {it.n_error:.1%}")
+    wall = f"  k_s = {it.wall_roughness * 1e3:.4g} mm" if it.wall_roughness or not math.isnan(
+        it.dn_dks) else ""
     return (f"iter {it.iteration:2d}  e = {it.elevation * 1e3:7.3f} mm  s = {it.spacing * 1e3:7.3f}"
-            f" mm  n = {it.manning_n:.5f} {ensemble} (target {target:.5f}, "
+            f" mm{wall}  n = {it.manning_n:.5f} {ensemble} (target {target:.5f}, "
             f"{it.relative_error:+.2%})  "
             f"V = {it.bulk_velocity:.3f} m/s{_flow_word(it)}{grad}  "
             f"[{it.wall_seconds:.0f} s]")

@@ -244,7 +244,8 @@ class SteadyRunner:
         if self._batch is None:   # compiled on first use: the vmapped chunk
             self._batch = BatchRunner(self.cell, self.steps_per_chunk)
         return [Member(slope, float(lay.elevation), float(lay.spacing),
-                       float(base.wall_strength), float(base.wall_range))
+                       float(base.wall_strength), float(base.wall_range),
+                       wall_roughness=float(base.wall_roughness))
                 for slope, lay in zip(self._slopes(layouts, slopes), layouts)]
 
     def relax_batch(self, states: State, layouts: list, base: Params, chunks: int = 1,
