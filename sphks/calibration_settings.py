@@ -44,7 +44,7 @@ def log_roughness(k_s: float) -> float:
 def roughness_of(w: float) -> float:
     """k_s (m) of the loop's wall control w (``log_roughness``'s inverse)."""
     return ROUGHNESS_SCALE * math.expm1(w)
-GRADIENTS = ("finite_difference", "adjoint")  # Settings.gradient
+GRADIENTS = ("finite_difference", "adjoint", "log_law")  # Settings.gradient
 OBJECTIVES = ("friction_n", "manning_n")     # Settings.objective
 CLOSURES = ("manning", "measured")            # Settings.adjoint_closure
 BATCHING = ("auto", "always", "never")        # Settings.batch_differences
@@ -113,7 +113,10 @@ class Settings:
         "speeding up below the target, measured again before the target is judged unreachable "
         "or the layout runaway (0: never)", unit="s", rule=number_range(0.0, 1e4),
         section=CALIBRATION)
-    gradient: str = parameter("finite_difference", doc="how dn/d(e, s) is obtained",
+    gradient: str = parameter("finite_difference", doc="how dn/d(e, s) is obtained; "
+                              "\"log_law\" (the wall roughness control only): dn/dk_s = n d ln "
+                              "n / d k_s of the log law's uniform flow at the iterate's k_s, "
+                              "depth and slope, no extra runs",
                               rule=choice(GRADIENTS), section=CALIBRATION)
     fd_step: float = parameter(0.15, doc="finite-difference step, fraction of each bound range",
                                rule=number_range(0.0, 0.5, lo_open=True), section=CALIBRATION)
@@ -198,6 +201,10 @@ class Settings:
                     f"the wall roughness needs model.wall = \"{LOG_LAW_WALL}\" (it is "
                     f"\"{wall}\"); or \"rows\" / \"auto\"")
         if self.moved(wall) != (WALL_CONTROL,):
+            if self.gradient == "log_law":
+                return ("calibration.gradient", self.gradient, "\"finite_difference\" or "
+                        "\"adjoint\" when the rows move (\"log_law\" is the wall roughness "
+                        "control's)")
             return None
         lo, hi = self.wall_roughness_bounds
         if not 0.0 <= lo <= roughness <= hi <= 0.2:
@@ -205,8 +212,9 @@ class Settings:
                     f"need 0 <= low <= the initial k_s physics.wall_roughness = {roughness:g} m "
                     "<= high <= 0.2 m")
         if self.gradient == "adjoint":
-            return ("calibration.gradient", self.gradient, "\"finite_difference\" with the "
-                    "wall roughness control (the adjoint differentiates the rows' layout)")
+            return ("calibration.gradient", self.gradient, "\"finite_difference\" or "
+                    "\"log_law\" with the wall roughness control (the adjoint differentiates "
+                    "the rows' layout)")
         return None
 
     def bounds_problem(self, initial: tuple[float, float], depth: float,

@@ -302,3 +302,26 @@ def test_a_bad_roughness_exits_2_and_writes_nothing(tmp_path, capsys, monkeypatc
     assert "physics.wall_roughness = -0.001" in err and "[0.0, 0.2]" in err, err
     assert "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
+
+
+def test_the_law_uniform_flow_velocity_is_the_depth_mean_of_its_profile_and_its_elasticity():
+    # U = (1/H) int_{z0}^{H} (u*/kappa) ln(z/z0) dz (+ the film below z0, O(z0/H)), by
+    # quadrature; d ln n / d k_s against central differences of ln U (float64: conftest)
+    from sphks.physics.wall_models.log_law import (KAPPA, NIKURADSE, SMOOTH_E,
+                                                   roughness_elasticity, uniform_flow_velocity)
+
+    depth, slope, nu, g = 0.1, 0.01, 1e-6, 9.81
+    for k_s in (1e-4, 5e-3, 2e-2):
+        u_star = np.sqrt(g * depth * slope)
+        z0 = k_s / NIKURADSE + nu / (SMOOTH_E * u_star)
+        z = np.geomspace(z0, depth, 200001)
+        profile = u_star / KAPPA * np.log(z / z0)
+        mean = np.trapezoid(profile, z) / depth
+        assert float(uniform_flow_velocity(k_s, depth, slope, nu)) == pytest.approx(
+            mean, rel=2 * z0 / depth + 1e-6)
+        h = 1e-6 * k_s
+        log_u = [np.log(float(uniform_flow_velocity(k, depth, slope, nu)))
+                 for k in (k_s - h, k_s + h)]
+        fd = -(log_u[1] - log_u[0]) / (2 * h)
+        assert float(roughness_elasticity(k_s, depth, slope, nu)) == pytest.approx(
+            fd, rel=1e-6)

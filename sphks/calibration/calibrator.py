@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from ..analysis.channel_run import volume_depth
 from ..batch import stack
 from ..calibration_settings import (MOVABLE, PARAMETERS, ROUGHNESS_SCALE,  # noqa: F401
                                     WALL_CONTROL, Settings, log_roughness, roughness_of)
@@ -57,6 +58,7 @@ from ..driver import Guards
 from ..geometry.cell import LayoutCell, moving_at
 from ..geometry.roughness import RoughnessLayout
 from ..parameters import check_fields
+from ..physics.wall_models.log_law import roughness_elasticity
 from .ensemble import EnsembleFlow, regime_verdict, summarise
 from .ensemble import replicas as stacked_replicas
 from .gradient import GradientEstimator
@@ -225,6 +227,10 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
     if problem is not None:
         key, value, allowed = problem
         raise ValueError(f"{key} = {value!r}: {allowed}")
+    if settings.gradient == "log_law" and settings.slopes:
+        raise ValueError(f"calibration.gradient = \"log_law\": one slope at a time (it is "
+                         f"the law's dn/dk_s at one flow); calibration.slopes = "
+                         f"{list(settings.slopes)}: use \"finite_difference\"")
     if settings.gradient == "adjoint" and settings.slopes:
         raise ValueError(f"calibration.slopes = {list(settings.slopes)}: the adjoint gradient "
                          "follows one trajectory at one slope; use calibration.gradient = "
@@ -328,7 +334,7 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     from its last flow that was not speeding up), "difference" (a finite-difference side)
     or "corner" (a bound corner, for the reachable range); "iterate", "settle" and
     "bisect" calls move the warm start. ``adjoint(values, n)`` returns dn/dp when
-    ``settings.gradient == "adjoint"``. ``evaluate_many(list_of_values, "difference")``, if
+    ``settings.gradient`` is "adjoint" (or "log_law": the law's own dn/dk_s). ``evaluate_many(list_of_values, "difference")``, if
     given, measures all the sides of the central differences at once (a batched run) and
     returns their ``Measured`` in order. ``on_iterate(history)`` runs after every finished
     iterate (the report is saved there). See the module docstring for the method.
@@ -403,8 +409,8 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
         if action == "step":
             if settled and gradient is not None:
                 source = "kept"   # same layout: the gradient stays
-            elif settings.gradient == "adjoint":
-                gradient, source = adjoint(dict(values), n), "adjoint"
+            elif settings.gradient in ("adjoint", "log_law"):
+                gradient, source = adjoint(dict(values), n), settings.gradient
             else:
                 gradient, source = _difference_gradient(
                     evaluate, settings, names, values, n, previous, gradient, lo, span, log,
@@ -703,6 +709,19 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
             flow, layout = current["flow"], current["layout"]
             g = estimator(flow.samples, layout, cell.params(layout, base_params), n)
             return {"elevation": g.dn_de, "spacing": g.dn_ds}
+
+    if settings.gradient == "log_law":
+        # dn/dw from the law's own uniform flow (w = ln(1 + k_s / K), dk_s/dw = k_s + K), at
+        # the measured n: a Newton step on ln n with the law's elasticity
+        law_depth = volume_depth(np.asarray(cell.case.state.mass), float(cell.reference_length),
+                                 float(cell.case.info.breadth) or None,
+                                 float(base_params.rest_density))
+        nu = float(base_params.kinematic_viscosity)
+
+        def adjoint(values: dict, n: float) -> dict:   # noqa: F811 (the law's, not reverse mode)
+            k_s = roughness_of(values[WALL_CONTROL])
+            elasticity = float(roughness_elasticity(k_s, law_depth, slope, nu))
+            return {WALL_CONTROL: n * elasticity * (k_s + ROUGHNESS_SCALE)}
 
     def restore_warm_start():
         """The saved warm start of the last finished iterate, once the replay reaches it."""

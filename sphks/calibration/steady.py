@@ -243,7 +243,9 @@ class SteadyRunner:
     def _members(self, layouts: list, base: Params, slopes=None) -> list:
         if self._batch is None:   # compiled on first use: the vmapped chunk
             self._batch = BatchRunner(self.cell, self.steps_per_chunk)
-        return [Member(slope, float(lay.elevation), float(lay.spacing),
+        # a layout with every row parked (rows = 0: the smooth bed) is the member of
+        # spacing 0; the member carries the base's k_s (the log-law wall's control)
+        return [Member(slope, float(lay.elevation), 0.0 if lay.rows == 0 else float(lay.spacing),
                        float(base.wall_strength), float(base.wall_range),
                        wall_roughness=float(base.wall_roughness))
                 for slope, lay in zip(self._slopes(layouts, slopes), layouts)]

@@ -12,7 +12,8 @@ from dataclasses import replace
 import pytest
 
 from sphks.calibration import Measured, Settings, optimise
-from sphks.calibration_settings import LOG_LAW_WALL, ROWS_FLOOR_N, log_roughness, roughness_of
+from sphks.calibration_settings import (LOG_LAW_WALL, ROUGHNESS_SCALE, ROWS_FLOOR_N,
+                                        log_roughness, roughness_of)
 from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
 
 SMOOTH_N = 0.0089   # n of the smooth log-law wall in the study cell (docs/wall_shear.md)
@@ -93,6 +94,7 @@ def test_auto_takes_the_wall_control_below_the_rows_floor_with_the_log_law_wall(
     (["calibration.control=\"wall_roughness\"", "model.wall=\"lennard_jones+log_law\"",
       "calibration.wall_roughness_bounds=[0.0, 0.3]"], "calibration.wall_roughness_bounds"),
     (["calibration.wall_roughness_bounds=[0.1, 0.05]"], "calibration.wall_roughness_bounds"),
+    (["calibration.gradient=\"log_law\""], "calibration.gradient"),   # the rows move
 ])
 def test_a_bad_control_exits_2_and_writes_nothing(tmp_path, monkeypatch, capsys, sets, key):
     monkeypatch.chdir(tmp_path)
@@ -105,3 +107,32 @@ def test_a_bad_control_exits_2_and_writes_nothing(tmp_path, monkeypatch, capsys,
     assert err.startswith(f"sphks: config error: {key}"), err
     assert "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_law_gradient_steps_without_difference_runs():
+    # the SPH flow's n 4 % below the law's (docs/wall_shear.md: 2-6 %): Newton steps with the
+    # law's elasticity at the measured n converge in a few iterates, no difference sides
+    from sphks.physics.wall_models.log_law import roughness_elasticity, uniform_flow_velocity
+
+    depth, slope, nu = 0.095, 0.01, 1e-6
+    def n_law(k_s):
+        return depth ** (2 / 3) * slope ** 0.5 / float(
+            uniform_flow_velocity(k_s, depth, slope, nu))
+
+    def evaluate(values, purpose):
+        calls.append(purpose)
+        return Measured(0.96 * n_law(roughness_of(values["wall_roughness"])))
+
+    def gradient(values, n):
+        k_s = roughness_of(values["wall_roughness"])
+        return {"wall_roughness": n * float(roughness_elasticity(k_s, depth, slope, nu))
+                * (k_s + ROUGHNESS_SCALE)}
+
+    calls = []
+    settings = replace(wall_settings(0.020), gradient="log_law")
+    start = dict(START, wall_roughness=log_roughness(0.01))
+    out = optimise(evaluate, settings, start, adjoint=gradient)
+    assert out.converged, out.status
+    assert "difference" not in calls and len(calls) <= 4
+    assert out.history[0].gradient_source == "log_law"
+    assert abs(out.history[-1].manning_n - 0.020) / 0.020 < settings.tolerance

@@ -93,6 +93,25 @@ def wall_stress(speed, height, roughness, nu, rho):
     return stress_per_speed(speed, height, roughness, nu, rho) * speed
 
 
+def uniform_flow_velocity(roughness, depth, slope, nu, gravity=9.81):
+    """The depth-averaged velocity (m/s) of uniform flow of depth ``depth`` (m) on slope
+    ``slope`` over a wide channel whose profile is this law all the way up: u* = sqrt(g H S),
+    U = (u* / kappa) (ln(H / z0) - 1), z0 = k_s / 30 + nu / (9 u*) (k_s ``roughness`` m,
+    ``nu`` m^2/s). The n it implies is H^(2/3) S^(1/2) / U; the SPH flow on this wall
+    measured 2-6 % below that n (docs/wall_shear.md)."""
+    u_star = jnp.sqrt(gravity * depth * slope)
+    z0 = roughness / NIKURADSE + nu / (SMOOTH_E * u_star)
+    return u_star * (jnp.log(depth / z0) - 1.0) / KAPPA
+
+
+def roughness_elasticity(roughness, depth, slope, nu, gravity=9.81):
+    """d ln n / d k_s (1/m) of the law's uniform flow (``uniform_flow_velocity``):
+    1 / (30 z0 (ln(H / z0) - 1)), n = H^(2/3) S^(1/2) / U."""
+    u_star = jnp.sqrt(gravity * depth * slope)
+    z0 = roughness / NIKURADSE + nu / (SMOOTH_E * u_star)
+    return 1.0 / (NIKURADSE * z0 * (jnp.log(depth / z0) - 1.0))
+
+
 @dataclasses.dataclass(frozen=True)
 class LogLawShear(WallModel):
     """The log-law wall stress of roughness ``Params.wall_roughness`` (see the module).
