@@ -568,7 +568,10 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     max_jump = 0.2 * float(base_params.wall_range)
 
     def base_of(values: dict):
-        """The cell's parameters with the wall's k_s of ``values`` (the layout is set apart)."""
+        """The cell's parameters with the wall's k_s of ``values`` (the layout is set apart;
+        values without one, as the loop of several conditions passes: the cell's own k_s)."""
+        if WALL_CONTROL not in values:
+            return base_params
         return base_params.set(wall_roughness=jnp.asarray(
             roughness_of(values[WALL_CONTROL]), base_params.wall_roughness.dtype))
 
