@@ -50,7 +50,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import sphks
-from sphks.physics.wall_models.log_law import KAPPA, NIKURADSE, SMOOTH_E
+from sphks.physics.wall_models.log_law import (KAPPA, NIKURADSE, SMOOTH_E,
+                                               uniform_flow_velocity)
 
 from _tables import commit_label, write_tables
 
@@ -102,9 +103,7 @@ def parse(name: str) -> tuple[float, str]:
 
 def predicted_velocity(ks: float, slope: float = SLOPE) -> float:
     """The depth-averaged log-law velocity of uniform flow over roughness ks (m/s)."""
-    u_star = math.sqrt(G * DEPTH * slope)
-    z0 = ks / NIKURADSE + NU / (SMOOTH_E * u_star)
-    return u_star * (math.log(DEPTH / z0) - 1.0) / KAPPA
+    return float(uniform_flow_velocity(ks, DEPTH, slope, NU, G))
 
 
 def overrides(name: str) -> tuple[list[str], float, float]:

@@ -52,8 +52,8 @@ import optax
 
 from ..analysis.channel_run import volume_depth
 from ..batch import stack
-from ..calibration_settings import (MOVABLE, PARAMETERS, ROUGHNESS_SCALE,  # noqa: F401
-                                    WALL_CONTROL, Settings, log_roughness, roughness_of)
+from ..calibration_settings import (MOVABLE, ROUGHNESS_SCALE, WALL_CONTROL, Settings,
+                                    log_roughness, roughness_of)
 from ..driver import Guards
 from ..geometry.cell import LayoutCell, moving_at
 from ..geometry.roughness import RoughnessLayout
@@ -568,10 +568,7 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     max_jump = 0.2 * float(base_params.wall_range)
 
     def base_of(values: dict):
-        """The cell's parameters with the wall's k_s of ``values`` (the layout is set apart;
-        values without one, as the loop of several conditions passes: the cell's own k_s)."""
-        if WALL_CONTROL not in values:
-            return base_params
+        """The cell's parameters with the wall's k_s of ``values`` (the layout is set apart)."""
         return base_params.set(wall_roughness=jnp.asarray(
             roughness_of(values[WALL_CONTROL]), base_params.wall_roughness.dtype))
 
@@ -829,7 +826,8 @@ def _confirm_conditions(result: Result, last: Iterate, measure, fresh_condition,
     states = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs),
                                     *[fresh_condition(v) for v in velocities])
     settings = result.settings
-    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing}, states,
+    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing,
+                          WALL_CONTROL: log_roughness(last.wall_roughness)}, states,
                          reference, None, settings.confirm_spin_up)
     result.conditions = [dict(confirmation_summary(f, t), slope=float(s), target_n=float(t))
                          for f, s, t in zip(split(confirm), slopes, targets)]
@@ -1114,7 +1112,8 @@ def _condition_iterate(iteration, values, conds, targets, slopes, gradients, sou
         condition_error=tuple(errors),
         condition_half_width=tuple(c.half_width for c in conds),
         condition_bulk_velocity=tuple(c.bulk_velocity for c in conds),
-        condition_verdict=" | ".join(c.verdict or "-" for c in conds))
+        condition_verdict=" | ".join(c.verdict or "-" for c in conds),
+        wall_roughness=roughness_of(values[WALL_CONTROL]))
 
 
 class _Step(NamedTuple):
@@ -1199,13 +1198,13 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
     layout without (as one condition's loop does)."""
     names = settings.optimise
     targets = np.asarray(targets, float)
-    lo = {p: settings.bounds(p)[0] for p in PARAMETERS}
-    span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in PARAMETERS}
+    lo = {p: settings.bounds(p)[0] for p in MOVABLE}
+    span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in MOVABLE}
     resolution = 0.5 * settings.fd_step
     tolerance = settings.tolerance
     optimiser = optax.chain(optax.inject_hyperparams(optax.sgd)(learning_rate=1.0),
                             optax.clip(settings.max_step))
-    values = {p: float(initial[p]) for p in PARAMETERS}
+    values = {p: float(initial.get(p, 0.0)) for p in MOVABLE}
     u = {p: jnp.asarray((values[p] - lo[p]) / span[p]) for p in names}
     opt_state = optimiser.init(u)
     history: list[Iterate] = []
