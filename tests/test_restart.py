@@ -30,9 +30,12 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path):
 
     out = tmp_path / "run.h5"
     checkpoint = tmp_path / "run.ckpt.h5"
+    # the child with float64 enabled, as this process (conftest): it then compiles the same
+    # programs as the reference run above and finds them in the test run's compilation cache
     child = subprocess.Popen([sys.executable, "-m", "sphks.cli", "run", CONFIG,
                               *args("-o", str(out), "--quiet")],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             env=dict(os.environ, JAX_ENABLE_X64="1"))
     deadline = time.time() + 240
     while time.time() < deadline and child.poll() is None:
         if checkpoint.exists():

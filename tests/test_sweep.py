@@ -48,15 +48,29 @@ def test_members_are_the_cartesian_product(batch):
     assert result.positions.shape[1] == 8 and result.bulk_velocity.shape == (CHUNKS, 8)
 
 
+def one_by_one(cell, members, n_chunks=CHUNKS, steps=CHUNK):
+    """Each member of ``members`` run alone through ``driver.run``: one compiled chunk for
+    all (a list allocated once with room to spare, brought up to date for each member)."""
+    from sphks.driver import advance_fn
+
+    sim = make_simulation(cell.case)
+    advance, init = jax.jit(advance_fn(sim, steps)), jax.jit(sim.init)
+    room = sim.allocate(member_state(cell, members[0]), member_params(cell, members[0]),
+                        extra_capacity=8)
+    finals = []
+    for member in members:
+        params, start = member_params(cell, member), member_state(cell, member)
+        nbrs = sim.update(start.position, room, params)
+        assert not bool(nbrs.did_buffer_overflow)
+        state, _, _ = run(cell.case, n_chunks, steps, state=init(start, nbrs, params),
+                          params=params, nbrs=nbrs, sim=sim, advance=advance)
+        finals.append(state)
+    return finals
+
+
 def test_batched_run_equals_members_one_by_one(batch):
     cell, members, result = batch
-    sim = make_simulation(cell.case)
-    for k, member in enumerate(members):
-        params = member_params(cell, member)
-        start = member_state(cell, member)
-        nbrs = sim.allocate(start, params)
-        state, _, _ = run(cell.case, CHUNKS, CHUNK, state=sim.init(start, nbrs, params),
-                          params=params, nbrs=nbrs, sim=sim)
+    for k, state in enumerate(one_by_one(cell, members)):
         np.testing.assert_allclose(result.final.position[k], state.position, atol=1e-10)
         np.testing.assert_allclose(result.final.velocity[k], state.velocity, atol=1e-8)
         np.testing.assert_allclose(result.wall_impulse[-1, k], state.wall_impulse, rtol=1e-9)
@@ -260,35 +274,6 @@ def test_presets_share_one_cell_with_padding():
         assert float(params.box[0]) == pytest.approx(0.32)   # one cell, no stretch
 
 
-def test_vmapped_gradient_equals_members_one_by_one():
-    # jax.grad of a window's wall drag, vmapped over members (slope and D differ).
-    from sphks.calibration import bed_drag_fn
-    from sphks.calibration.gradient import controls_at
-    from sphks.sweep import Member, stack
-
-    cell = small_cell()
-    sim = make_simulation(cell.case)
-    members = [Member(0.01, 0.004, 0.04, 10.0, 0.01), Member(0.02, 0.004, 0.04, 6.0, 0.01)]
-    params = [member_params(cell, m) for m in members]
-    nbrs = [sim.allocate(cell.case.state, p, extra_capacity=4) for p in params]
-    states = [sim.init(cell.case.state, nb, p) for nb, p in zip(nbrs, params)]
-    drag = bed_drag_fn(sim, cell, 20, 10)
-
-    def value_and_grad(state, nb, p):
-        (f, _), g = jax.value_and_grad(
-            lambda c: drag(c, state, cell.reference, nb, p), has_aux=True)(controls_at(cell.reference, p))
-        return f, g
-
-    batched = jax.jit(jax.vmap(value_and_grad))(stack(states), stack(nbrs), stack(params))
-    for k in range(2):
-        f, g = jax.jit(value_and_grad)(states[k], nbrs[k], params[k])
-        assert float(batched[0][k]) == pytest.approx(float(f), rel=1e-10)
-        for name in ("elevation", "spacing", "wall_strength", "velocity_scale"):
-            assert float(getattr(batched[1], name)[k]) == pytest.approx(
-                float(getattr(g, name)), rel=1e-8, abs=1e-10)
-    assert abs(float(batched[0][0]) - float(batched[0][1])) > 1e-6   # members differ
-
-
 @pytest.fixture(scope="module")
 def resumed(batch, tmp_path_factory):
     """The batch's members run one chunk, written, and continued from the file for one more."""
@@ -456,14 +441,8 @@ def test_a_sweep_over_the_wall_roughness_equals_its_members_one_by_one():
     assert [m.wall_roughness for m in members] == [0.0, 0.01]
     runner = BatchRunner(cell, steps_per_chunk=CHUNK, devices=jax.devices()[:1])
     result = runner.run(members, CHUNKS * CHUNK * float(case.params.dt) * 0.999)
-    sim = make_simulation(case)
-    for k, member in enumerate(members):
-        params = member_params(cell, member)
-        assert float(params.wall_roughness) == member.wall_roughness
-        start = member_state(cell, member)
-        nbrs = sim.allocate(start, params)
-        state, _, _ = run(case, CHUNKS, CHUNK, state=sim.init(start, nbrs, params),
-                          params=params, nbrs=nbrs, sim=sim)
+    for k, (member, state) in enumerate(zip(members, one_by_one(cell, members))):
+        assert float(member_params(cell, member).wall_roughness) == member.wall_roughness
         np.testing.assert_allclose(result.final.velocity[k], state.velocity, atol=1e-10)
         np.testing.assert_allclose(result.wall_impulse[-1, k], state.wall_impulse, rtol=1e-9)
     # the rougher wall holds the fluid back

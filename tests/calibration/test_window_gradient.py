@@ -36,12 +36,19 @@ def window():
     state, nbrs = jax.jit(advance_fn(sim, 600))(state, nbrs, case.params)
     drag = bed_drag_fn(sim, cell, STEPS, CHECKPOINT)
     f = jax.jit(lambda c: drag(c, state, cell.reference, nbrs, case.params)[0])
-    (value, out), grads = jax.jit(jax.value_and_grad(
-        lambda c: drag(c, state, cell.reference, nbrs, case.params), has_aux=True))(
-        controls_at(cell.reference, case.params))
+
+    def value_and_grad(controls, state, nbrs, params):
+        """((f, nbrs), df/d(controls)) of the window from ``state`` with ``params``."""
+        return jax.value_and_grad(lambda c: drag(c, state, cell.reference, nbrs, params),
+                                  has_aux=True)(controls)
+
+    value_and_grad = jax.jit(value_and_grad)
+    (value, out), grads = value_and_grad(controls_at(cell.reference, case.params), state, nbrs,
+                                         case.params)
     assert not bool(out.did_buffer_overflow)
     return dict(f=f, value=value, grads=grads, controls=controls_at(cell.reference, case.params),
-                sim=sim, state=state, nbrs=nbrs, case=case)
+                sim=sim, state=state, nbrs=nbrs, case=case, cell=cell,
+                value_and_grad=value_and_grad)
 
 
 @pytest.mark.parametrize("name,eps", [("elevation", 1e-7), ("spacing", 1e-7),
@@ -76,3 +83,25 @@ def test_window_drag_is_the_momentum_balance(window):
     weight = float(jnp.sum(state.mass)) * float(params.gravity[0])
     drag = (weight * duration - (momentum(end) - momentum(start))) / (duration * float(params.box[0]))
     assert float(window["value"]) == pytest.approx(drag, rel=1e-9)
+
+
+def test_vmapped_gradient_equals_members_one_by_one(window):
+    # The window's value and gradient vmapped over two members whose slope and D differ (as
+    # a batch of sweep members or replicas runs) equal each member's alone.
+    from sphks.sweep import Member, member_params, stack
+
+    cell, state, nbrs = window["cell"], window["state"], window["nbrs"]
+    e, s = float(cell.reference.elevation), float(cell.reference.spacing)
+    members = [Member(0.01, e, s, 10.0, 0.01), Member(0.02, e, s, 6.0, 0.01)]
+    params = [member_params(cell, m) for m in members]
+    controls = [controls_at(cell.reference, p) for p in params]
+    vg = window["value_and_grad"]
+    batched = jax.jit(jax.vmap(vg.__wrapped__))(stack(controls), stack([state, state]),
+                                                stack([nbrs, nbrs]), stack(params))
+    for k in range(2):
+        (f, _), g = vg(controls[k], state, nbrs, params[k])
+        assert float(batched[0][0][k]) == pytest.approx(float(f), rel=1e-10)
+        for name in ("elevation", "spacing", "wall_strength", "velocity_scale"):
+            assert float(getattr(batched[1], name)[k]) == pytest.approx(
+                float(getattr(g, name)), rel=1e-8, abs=1e-10)
+    assert abs(float(batched[0][0][0]) - float(batched[0][0][1])) > 1e-6   # members differ
