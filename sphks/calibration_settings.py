@@ -237,6 +237,14 @@ class Settings:
                     f"s0 = {s0:g} m <= high <= 2 s0 = {2 * s0:g} m (the cell stretches from s0)")
         return None
 
+    def bounds_text(self, control: str) -> str:
+        """The bounds of what moves, in mm, for a person: k_s's when ``control`` (as
+        ``Result.control``: "rows" or "wall_roughness") is the wall roughness, else e's and s's."""
+        mm = lambda pair: f"[{pair[0] * 1e3:g}, {pair[1] * 1e3:g}] mm"   # noqa: E731
+        if control == WALL_CONTROL:
+            return f"k_s in {mm(self.wall_roughness_bounds)}"
+        return f"e in {mm(self.elevation_bounds)}, s in {mm(self.spacing_bounds)}"
+
     def bounds(self, name: str) -> tuple[float, float]:
         if name == WALL_CONTROL:   # in the loop's variable w (``log_roughness``)
             return tuple(log_roughness(k) for k in self.wall_roughness_bounds)

@@ -614,7 +614,8 @@ def _calibrate(args) -> int:
     import jax
 
     from .calibration import TargetUnreachable, calibrate, check_settings, layout_cell
-    from .calibration.report import report_paths, write_progress, write_report
+    from .calibration.report import control_text, report_paths, write_progress, write_report
+    from .calibration_settings import WALL_CONTROL
     from .batch import set_cores
     from .calibration.resume import ResumeMismatch
     from .config import build_case, calibration_settings
@@ -674,13 +675,14 @@ def _calibrate(args) -> int:
     log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr,
                                                                       flush=True))
     slopes = ", ".join(f"{v:g}" for v in settings.slopes or (cfg["geometry"]["slope"],))
+    moved = WALL_CONTROL if settings.moved(case.model.wall) == (WALL_CONTROL,) else "rows"
     ks = (f" (ks = {settings.target_ks:g} m by eq. 7)" if settings.target_ks is not None
           else "")
     log(f"sphks calibrate: target n = {settings.target_n:.5g}{ks}, slope"
         f"{'s' * (conditions > 1)} {slopes}, "
         f"depth {cfg['geometry']['depth']:g} m; {case.n_fluid} fluid + {case.n_boundary} boundary"
-        f" particles, dt = {float(case.params.dt):.3e} s; e in {list(settings.elevation_bounds)} "
-        f"m, s in {list(settings.spacing_bounds)} m")
+        f" particles, dt = {float(case.params.dt):.3e} s; "
+        f"{settings.bounds_text(moved)}")
     log(f"  each finished iterate is saved to {paths[0]}; after an interruption continue "
         f"with --resume {paths[0]}")
     versions = package_versions()
@@ -714,10 +716,7 @@ def _calibrate(args) -> int:
         _print_conditions(result)
         print("\n".join(written))
         return 0 if result.converged else EXIT_NOT_CONVERGED
-    control = (f"wall roughness k_s = {result.wall_roughness * 1e3:.4g} mm on the smooth bed "
-               "(rows parked)" if result.control == "wall_roughness" else
-               f"layout: e = {result.layout.elevation * 1e3:.3f} mm, s = "
-               f"{result.layout.spacing * 1e3:.3f} mm")
+    control = control_text(result)
     print(f"{result.status}\n{control}; n = {result.achieved_n:.5f} (target "
           f"{settings.target_n:.5f}, last iterate); confirmation ({c['replicas']} fresh "
           f"start{'s' * (c['replicas'] > 1)}): n = {c['manning_n']:.5f} [{c['interval_low']:.5f}"
@@ -732,10 +731,10 @@ def _print_conditions(result) -> None:
     """The final lines of a calibration of several conditions: the status, the layout, and
     each condition's last iterate and confirmation (n with its 95 % interval)."""
     from .calibration.calibrator import confirmation_problems
+    from .calibration.report import control_text
 
     last = result.history[-1]
-    print(f"{result.status}\nlayout: e = {result.layout.elevation * 1e3:.3f} mm, s = "
-          f"{result.layout.spacing * 1e3:.3f} mm")
+    print(f"{result.status}\n{control_text(result)}")
     for k, n in zip(result.conditions, last.condition_n):
         problems = confirmation_problems(k, result.settings.tolerance)
         state = ("confirmed" if result.converged else "not confirmed" if problems else

@@ -433,7 +433,7 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
             dn_dks=(gradient.get(WALL_CONTROL, math.nan)   # dn/dw dw/dk_s, dw/dk = 1/(K + k)
                     / (ROUGHNESS_SCALE + roughness_of(values[WALL_CONTROL]))
                     if gradient else math.nan)))
-        log(_iterate_line(history[-1], target))
+        log(_iterate_line(history[-1], target, wall=tuple(names) == (WALL_CONTROL,)))
         on_iterate(history)
         if action == "retreat":
             # The replicas of this layout settle in different regimes (or two modes of n):
@@ -993,20 +993,26 @@ def _opposite_corner(values, names, gradient, r, lo, span) -> dict:
     return corner
 
 
-def _iterate_line(it: Iterate, target: float) -> str:
-    parts = [f"dn/d{p} = {v:.3g}/m" for p, v in (("e", it.dn_de), ("s", it.dn_ds),
-                                                 ("k_s", it.dn_dks))
-             if not math.isnan(v)]
+def _iterate_line(it: Iterate, target: float, wall: bool = False) -> str:
+    """The progress line of one iterate: where it stands (k_s alone when ``wall``, the wall
+    roughness being the control and the rows parked; else e and s, and k_s if not 0), its n,
+    V and gradient."""
+    moved = (("k_s", it.dn_dks),) if wall else (("e", it.dn_de), ("s", it.dn_ds),
+                                                ("k_s", it.dn_dks))
+    parts = [f"dn/d{p} = {v:.3g}/m" for p, v in moved if not math.isnan(v)]
     grad = f"  {'  '.join(parts)} ({it.gradient_source})" if parts else ""
     count = len(it.replica_n)
     ensemble = (f"± {it.n_half_width:.1%} (95 %, {count} replicas: "
                 f"{' '.join(f'{v:.4f}' for v in it.replica_n)}; {_regimes(it)})"
                 if count > 1 else f"± {it.n_error:.1%}")
-    wall = f"  k_s = {it.wall_roughness * 1e3:.4g} mm" if it.wall_roughness or not math.isnan(
-        it.dn_dks) else ""
-    return (f"iter {it.iteration:2d}  e = {it.elevation * 1e3:7.3f} mm  s = {it.spacing * 1e3:7.3f}"
-            f" mm{wall}  n = {it.manning_n:.5f} {ensemble} (target {target:.5f}, "
-            f"{it.relative_error:+.2%})  "
+    if wall:
+        at = f"k_s = {it.wall_roughness * 1e3:7.4g} mm"
+    else:
+        at = (f"e = {it.elevation * 1e3:7.3f} mm  s = {it.spacing * 1e3:7.3f} mm" +
+              (f"  k_s = {it.wall_roughness * 1e3:.4g} mm" if it.wall_roughness
+               or not math.isnan(it.dn_dks) else ""))
+    return (f"iter {it.iteration:2d}  {at}  n = {it.manning_n:.5f} {ensemble} (target "
+            f"{target:.5f}, {it.relative_error:+.2%})  "
             f"V = {it.bulk_velocity:.3f} m/s{_flow_word(it)}{grad}  "
             f"[{it.wall_seconds:.0f} s]")
 

@@ -4,8 +4,8 @@ convergence plot, each written atomically (``io.atomic``).
 ``STEM.h5`` holds the numbers, the history and, while the calibration runs, what
 ``--resume`` continues from (it is rewritten after every finished iterate);
 ``STEM.json`` (the same numbers), ``STEM.md`` (a table a person reads),
-``STEM_convergence.png`` (n against iteration with the target band, and e, s) are
-written at the end.
+``STEM_convergence.png`` (n against iteration with the target band, and what moved: e
+and s, or the wall roughness k_s when it is the control) are written at the end.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from ..calibration_settings import WALL_CONTROL
 from ..io.atomic import replacing, write_text
 from ..io.calibration_report import IN_PROGRESS, write_report_file
 from ..io.paths import derived
@@ -42,17 +43,45 @@ def _clean(value):
     return value
 
 
+def moved_wall(result: Result) -> bool:
+    """Whether the calibration moved the log-law wall's k_s (the rows parked), not the rows."""
+    return result.control == WALL_CONTROL
+
+
+def control_text(result: Result) -> str:
+    """What the calibration found, in a line: k_s with the wall control, else e and s."""
+    if moved_wall(result):
+        return (f"wall roughness k_s = {result.wall_roughness * 1e3:.4g} mm on the smooth bed "
+                "(rows parked)")
+    return (f"layout: e = {result.layout.elevation * 1e3:.3f} mm, s = "
+            f"{result.layout.spacing * 1e3:.3f} mm")
+
+
+def control_series(result: Result) -> tuple[str, list[tuple[str, str, list[float]]]]:
+    """The convergence plot's lower panel: its y label and (label, marker, values in mm)
+    per iterate of what moved (k_s with the wall control, else e and s)."""
+    if moved_wall(result):
+        return "wall roughness (mm)", [("wall roughness k_s", "o-",
+                                        [h.wall_roughness * 1e3 for h in result.history])]
+    return "layout (mm)", [("row elevation e", "o-", [h.elevation * 1e3 for h in result.history]),
+                           ("row spacing s", "s-", [h.spacing * 1e3 for h in result.history])]
+
+
 def markdown(result: Result) -> str:
-    """The report as markdown."""
+    """The report as markdown (what moved: k_s with the wall control, else e and s)."""
     s = result.settings
+    wall = moved_wall(result)
+    found = ([f"| wall roughness k_s (log-law wall, rows parked) | "
+              f"{result.wall_roughness * 1e3:.4g} mm |"] if wall else
+             [f"| row elevation e | {result.layout.elevation * 1e3:.3f} mm |",
+              f"| row spacing s | {result.layout.spacing * 1e3:.3f} mm |"])
     lines = [
         "# Roughness calibration", "",
         f"Status: **{result.status}**", "",
         "| quantity | value |", "|---|---|",
         f"| target n | {s.target_n:.5f} |",
         f"| achieved n (last iterate) | {result.achieved_n:.5f} |",
-        f"| row elevation e | {result.layout.elevation * 1e3:.3f} mm |",
-        f"| row spacing s | {result.layout.spacing * 1e3:.3f} mm |",
+        *found,
         f"| iterations | {len(result.history)} |",
         f"| wall time | {result.wall_seconds:.0f} s |",
     ]
@@ -87,30 +116,34 @@ def markdown(result: Result) -> str:
                   "The confirmation rows above are the condition furthest from its target.", "",
                   *_conditions_table(result)]
     law = "R^(2/3) S_f^(1/2) / V" if s.objective == "friction_n" else "R^(2/3) S^(1/2) / V"
-    lines += ["", f"Bounds: e in [{s.elevation_bounds[0] * 1e3:g}, {s.elevation_bounds[1] * 1e3:g}]"
-              f" mm, s in [{s.spacing_bounds[0] * 1e3:g}, {s.spacing_bounds[1] * 1e3:g}] mm; "
+    moved = "| k_s (mm) |" if wall else "| e (mm) | s (mm) |"
+    slopes = "| dn/dk_s (1/m) |" if wall else "| dn/de (1/m) | dn/ds (1/m) |"
+    lines += ["", f"Bounds: {s.bounds_text(result.control)}; "
               f"optimised: {', '.join(s.optimise)}; gradient: {s.gradient}; tolerance "
               f"{s.tolerance:.0%}; iterates steer by {s.objective} ({law}).", "",
               "## History", "",
               *(["Each row is the condition furthest from its target at that iterate; "
                  "each condition's iterates follow the table.", ""]
                 if result.history and result.history[0].condition_slope else []),
-              "| iter | e (mm) | s (mm) | n (steered) | ± (s.e.) | ± (95 %) | replicas' n "
+              f"| iter {moved} n (steered) | ± (s.e.) | ± (95 %) | replicas' n "
               "| regimes | error | n (bed slope) | V (m/s) "
-              "| H (m) | S_f | steady | cavities (exchange, 1/s) | dn/de (1/m) | dn/ds (1/m) "
-              "| gradient | wall (s) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              f"| H (m) | S_f | steady | cavities (exchange, 1/s) {slopes} gradient | wall (s) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+              + "---|" * (1 if wall else 3)]
     for it in result.history:
+        at = (f"{it.wall_roughness * 1e3:.4g}" if wall else
+              f"{it.elevation * 1e3:.3f} | {it.spacing * 1e3:.3f}")
+        slope = f"{it.dn_dks:.4g}" if wall else f"{it.dn_de:.4g} | {it.dn_ds:.4g}"
         lines.append(
-            f"| {it.iteration} | {it.elevation * 1e3:.3f} | {it.spacing * 1e3:.3f} | "
+            f"| {it.iteration} | {at} | "
             f"{it.manning_n:.5f} | {it.n_error:.1%} | {it.n_half_width:.1%} | "
             f"{' '.join(f'{v:.4f}' for v in it.replica_n) or '-'} | "
             f"{it.regime_verdict or '-'} | {it.relative_error:+.2%} | "
             f"{it.uniform_n:.5f} | "
             f"{it.bulk_velocity:.4f} | "
             f"{it.depth:.4f} | {it.energy_slope:.5f} | {'runaway' if it.runaway else it.steady}"
-            f" | {it.cavity_regime or '-'} ({it.cavity_exchange_rate:.3g}) | {it.dn_de:.4g} | "
-            f"{it.dn_ds:.4g} | {it.gradient_source} | {it.wall_seconds:.0f} |")
+            f" | {it.cavity_regime or '-'} ({it.cavity_exchange_rate:.3g}) | {slope} | "
+            f"{it.gradient_source} | {it.wall_seconds:.0f} |")
     if result.history and result.history[0].condition_slope:
         lines += ["", "### Each condition's iterates", "",
                   "| iter | S | target n | n (steered) | ± (95 %) | error | V (m/s) | regimes |",
@@ -172,7 +205,8 @@ def _cavity_cell(c: dict) -> str:
 
 
 def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
-    """n per iteration with the target and its tolerance band; e and s on a second panel."""
+    """n per iteration with the target and its tolerance band; what moved (e and s, or k_s
+    with the wall control, ``control_series``) on a second panel."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -210,13 +244,14 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     ax1.set_ylabel("Manning n (s/m$^{1/3}$)")
     ax1.legend(fontsize=8)
     ax1.set_title("Roughness calibration")
-    ax2.plot(it, [h.elevation * 1e3 for h in result.history], "o-", label="row elevation e")
-    ax2.plot(it, [h.spacing * 1e3 for h in result.history], "s-", label="row spacing s")
+    ylabel, series = control_series(result)
+    for label, marker, values in series:
+        ax2.plot(it, values, marker, label=label)
     ax2.set_xlabel("iteration")
     if result.conditions:   # room for each condition's confirmation beside the last
         ax2.set_xlim(-0.5, it[-1] + 0.5 + 0.1 * len(result.conditions))
     ax2.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax2.set_ylabel("layout (mm)")
+    ax2.set_ylabel(ylabel)
     ax2.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, format=fmt, dpi=120)
@@ -281,6 +316,7 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
                  target_n=result.settings.target_n, achieved_n=result.achieved_n,
                  converged=result.converged, status=result.status,
                  elevation=result.layout.elevation, spacing=result.layout.spacing,
+                 control=result.control, wall_roughness=result.wall_roughness,
                  wall_seconds=result.wall_seconds)
     if result.reachable is not None:
         attrs.update(reachable_low=result.reachable[0], reachable_high=result.reachable[1])

@@ -136,3 +136,41 @@ def test_the_law_gradient_steps_without_difference_runs():
     assert "difference" not in calls and len(calls) <= 4
     assert out.history[0].gradient_source == "log_law"
     assert abs(out.history[-1].manning_n - 0.020) / 0.020 < settings.tolerance
+
+
+def test_the_report_and_progress_lines_show_k_s_when_the_wall_moves(tmp_path):
+    # a synthetic calibration of the wall control (the loop on n(k_s) above): the report's
+    # table, bounds, history, plot panel and iterate lines give k_s, not the parked rows
+    from sphks.calibration.calibrator import Result, _iterate_line
+    from sphks.calibration.report import control_series, control_text, markdown
+    from sphks.geometry.roughness import RoughnessLayout
+
+    settings = replace(wall_settings(0.012), wall_roughness_bounds=(0.0, 0.05))
+    out = optimise(Recorder(), settings, START)
+    last = out.history[-1]
+    result = Result(settings, out.history, RoughnessLayout(0.008, 0.04), last.manning_n,
+                    out.converged, out.status, control="wall_roughness",
+                    wall_roughness=last.wall_roughness)
+    k_mm = [h.wall_roughness * 1e3 for h in out.history]
+    text = markdown(result)
+    assert f"| wall roughness k_s (log-law wall, rows parked) | {k_mm[-1]:.4g} mm |" in text
+    assert "row elevation" not in text and "| e (mm) |" not in text
+    assert "Bounds: k_s in [0, 50] mm;" in text
+    header = next(line for line in text.splitlines() if line.startswith("| iter |"))
+    assert "| k_s (mm) |" in header and "| dn/dk_s (1/m) |" in header
+    rows = [line for line in text.splitlines() if line[:4] in {f"| {h.iteration} " for h in
+                                                               out.history}]
+    assert [row.split(" | ")[1] for row in rows] == [f"{k:.4g}" for k in k_mm]
+    assert all(len(row.split("|")) == len(header.split("|")) for row in rows)
+    assert control_series(result) == ("wall roughness (mm)", [("wall roughness k_s", "o-", k_mm)])
+    assert control_text(result).startswith(f"wall roughness k_s = {k_mm[-1]:.4g} mm")
+    line = _iterate_line(last, 0.012, wall=True)
+    assert f"k_s = {k_mm[-1]:7.4g} mm" in line and "e = " not in line and "dn/de" not in line
+    # the rows' report as before
+    rows_result = Result(settings, out.history, RoughnessLayout(0.008, 0.04), last.manning_n,
+                         out.converged, out.status)
+    assert "| row elevation e | 8.000 mm |" in markdown(rows_result)
+    assert "Bounds: e in [0, 12] mm, s in [30, 60] mm;" in markdown(rows_result)
+    assert [label for label, _, _ in control_series(rows_result)[1]] == [
+        "row elevation e", "row spacing s"]
+    assert "e =   8.000 mm" in _iterate_line(last, 0.012)
