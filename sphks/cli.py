@@ -18,7 +18,7 @@ from .analysis.cavity import CAVITY_COLUMNS
 from .analysis.channel_run import DEPTHS, INTERVAL_COLUMNS
 from .analysis.run_file import analyze_run
 from .config import ConfigError, PhysicsWarning
-from .io.checks import BadFile
+from .io.checks import BadFile, FileNote
 from .io.paths import OutputError, check_output, check_outputs, derived
 from .process import setup_process
 
@@ -264,9 +264,12 @@ _SHOW_WARNING = warnings.showwarning
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):
     """sphks's own warnings (``PhysicsWarning``) as one line on stderr, ``sphks: warning:
-    ...``; any other warning as Python shows it."""
+    ...``, its notes on input files (``io.checks.FileNote``) as ``sphks: note: ...``; any
+    other warning as Python shows it."""
     if issubclass(category, PhysicsWarning):
         print(f"sphks: warning: {message}", file=sys.stderr)
+    elif issubclass(category, FileNote):
+        print(f"sphks: note: {message}", file=sys.stderr)
     else:
         _SHOW_WARNING(message, category, filename, lineno, file, line)
 
@@ -456,7 +459,7 @@ def _run(args) -> int:
             raise ConfigError("--resume", args.resume, f"no checkpoint {checkpoint} to resume "
                               "from")
         try:
-            check_checkpoint(checkpoint, text, args.overrides)
+            check_checkpoint(checkpoint, text, args.overrides, wall=cfg["model"]["wall"])
         except CheckpointMismatch as err:
             raise ConfigError("--resume", args.resume, str(err)) from None
     else:

@@ -282,7 +282,7 @@ def simulate(case: Case, end_time: float, *, steps_per_chunk: int = 100, output:
 
         start = dict(state=None, nbrs=None, first_chunk=0)
         if resume:
-            check_checkpoint(checkpoint, config_text, overrides)
+            check_checkpoint(checkpoint, config_text, overrides, wall=case.model.wall)
             start = load_checkpoint(checkpoint, case, sim, writer)
         elif writer is not None:
             init_nbrs = sim.allocate(case.state, case.params)

@@ -162,7 +162,7 @@ def resume_states(path: str, cell: LayoutCell, members: list[Member]) -> State:
     over B), the derivatives are recomputed, and the wall impulse and time carried over.
     """
     data = read_resume_data(path, lambda count: stack([cell.case.state] * count),
-                            cell.case.n_fluid)
+                            cell.case.n_fluid, wall=cell.case.model.wall)
     stored = data["members"]
     if data["n_fluid"] != cell.case.n_fluid:
         raise ResumeError("--resume", f"{path} holds {data['n_fluid']} fluid particles per "

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import h5py
+import pytest
 import numpy as np
 
 from sphks.cli import main
@@ -61,3 +62,49 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path):
 def test_resume_without_a_checkpoint_is_a_clear_error(tmp_path, capsys):
     assert main(["run", CONFIG, *args("--resume", str(tmp_path / "none.h5"), "--quiet")]) == 2
     assert "no checkpoint" in capsys.readouterr().err
+
+
+
+def test_a_checkpoint_without_the_shear_accumulators_resumes_at_zero_or_is_refused(
+        tmp_path, capsys):
+    # a checkpoint as sphks wrote them before State had shear_force and shear_impulse
+    from sphks import config
+    from sphks.cli import _one_line_warning
+    from sphks.io import BadFile
+    from sphks.io.checkpoint import check_checkpoint, load_checkpoint
+    from sphks.io.checks import FileNote
+    from sphks.io.run_file import RunWriter
+    from sphks.step import make_simulation
+
+    sets = SETS[1::2][:4]
+    cfg, text = config.load(CONFIG, sets)
+    case = config.build_case(cfg)
+    sim = make_simulation(case)
+    nbrs = sim.allocate(case.state, case.params)
+    checkpoint = str(tmp_path / "old.ckpt.h5")
+    with RunWriter(str(tmp_path / "old.h5"), case, text, overrides=tuple(sets)) as writer:
+        writer.snapshot(case.state, case.params)
+        writer.checkpoint(checkpoint, case.state, case.params, nbrs, 3)
+    with h5py.File(checkpoint, "a") as f:
+        for name in ("state/shear_force", "state/shear_impulse", "snapshots/shear_impulse"):
+            del f[name]
+    # the Lennard-Jones wall has no shear law: its accumulators are zero, the resume exact,
+    # and one line says so
+    check_checkpoint(checkpoint, text, sets, wall="lennard_jones")
+    with RunWriter(str(tmp_path / "new.h5"), case, text, overrides=tuple(sets)) as writer:
+        with pytest.warns(FileNote, match="at zero") as notes:
+            start = load_checkpoint(checkpoint, case, sim, writer)
+        assert len(notes) == 1 and checkpoint in str(notes[0].message)
+        assert start["first_chunk"] == 3
+        np.testing.assert_array_equal(start["state"].position, case.state.position)
+        assert not np.asarray(start["state"].shear_impulse).any()
+        writer.snapshot(start["state"], case.params)     # the series gains its zero column
+    with h5py.File(tmp_path / "new.h5", "r") as f:
+        assert f["snapshots/shear_impulse"][()].tolist() == [[0.0, 0.0], [0.0, 0.0]]
+    _one_line_warning(notes[0].message, FileNote, "", 0)
+    assert capsys.readouterr().err == f"sphks: note: {notes[0].message}\n"
+    # a wall with a shear law: its impulse before the checkpoint is lost: refused by name
+    with pytest.raises(BadFile, match=r"lacks /state/shear_force, /state/shear_impulse .*"
+                                      r"start the run afresh") as err:
+        check_checkpoint(checkpoint, text, sets, wall="lennard_jones+log_law")
+    assert err.value.path == checkpoint

@@ -353,6 +353,36 @@ def test_resume_from_a_file_without_final_states_rebuilds_hydrostatic_densities(
     assert np.asarray(rebuilt.acceleration).any()   # derivatives recomputed
 
 
+def test_a_sweep_file_without_the_shear_accumulators_resumes_at_zero_or_is_refused(
+        batch, resumed, tmp_path):
+    # /final as sweeps wrote it before State had shear_force and shear_impulse
+    import shutil
+
+    import h5py
+
+    from sphks.io import BadFile
+    from sphks.io.checks import FileNote
+    from sphks.io.sweep_file import read_resume_data
+    from sphks.sweep import resume_states
+
+    cell, members, _ = batch
+    path, first, _, _ = resumed
+    old = str(tmp_path / "old.h5")
+    shutil.copy(path, old)
+    with h5py.File(old, "a") as f:
+        del f["final/shear_force"], f["final/shear_impulse"]
+    with pytest.warns(FileNote, match="at zero, exact for the \"lennard_jones\" wall"):
+        state = resume_states(old, cell, members)    # no shear law: exact
+    np.testing.assert_array_equal(state.position, first.final.position)
+    np.testing.assert_array_equal(state.wall_impulse, first.final.wall_impulse)
+    assert state.shear_impulse.shape == first.final.shear_impulse.shape
+    assert not np.asarray(state.shear_impulse).any()
+    with pytest.raises(BadFile, match="lacks /final/shear_force, /final/shear_impulse .*"
+                                      "run the sweep afresh"):
+        read_resume_data(old, lambda count: first.final, cell.case.n_fluid,
+                         wall="lennard_jones+log_law")
+
+
 def test_resume_of_a_member_the_file_does_not_hold_is_a_config_error(resumed, tmp_path, capsys):
     from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
 

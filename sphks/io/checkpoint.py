@@ -3,11 +3,13 @@ the parameters, the neighbour list and the chunk reached."""
 
 from __future__ import annotations
 
+import warnings
+
 import h5py
 import numpy as np
 
 from .atomic import replacing
-from .checks import BadFile, reading
+from .checks import BadFile, FileNote, absent_accumulators, absent_note, reading
 from .pytree import load_neighbors, load_pytree, save_neighbors, save_pytree
 
 CHECKPOINT = "an sphks checkpoint (STEM.ckpt.h5, from sphks run)"
@@ -31,12 +33,19 @@ def write_checkpoint(path: str, run_file: h5py.File, state, params, nbrs, chunk:
         out.attrs["chunk"] = chunk
 
 
-def check_checkpoint(path: str, config_text: str, overrides) -> None:
-    """Before a resume: ``checks.BadFile`` unless ``path`` is a readable checkpoint,
+RESTART_AFRESH = "start the run afresh (without --resume, with --overwrite)"
+
+
+def check_checkpoint(path: str, config_text: str, overrides, wall: str | None = None) -> None:
+    """Before a resume: ``checks.BadFile`` unless ``path`` is a readable checkpoint (with
+    the wall model ``wall``, when given: of a version that recorded the shear accumulators,
+    or of a wall without a shear law, ``checks.absent_accumulators``),
     ``CheckpointMismatch`` unless it was written with this config text and overrides."""
     with reading(path, CHECKPOINT, "sphks-run", ("state", "neighbors", "snapshots")) as f:
         if "chunk" not in f.attrs:
             raise BadFile(path, f"has no chunk attribute (expected {CHECKPOINT})")
+        if wall is not None:
+            absent_accumulators(path, f["state"], wall, RESTART_AFRESH)
         stored = {key: np.asarray(f.attrs[key]) for key in ("config", "overrides")
                   if key in f.attrs}
     given = {"config": np.asarray(config_text), "overrides": np.asarray(list(overrides),
@@ -50,11 +59,16 @@ def check_checkpoint(path: str, config_text: str, overrides) -> None:
 def load_checkpoint(path: str, case, sim, writer) -> dict:
     """Restore a checkpoint (``check_checkpoint`` first) into ``writer`` and return run()'s
     restart arguments; a file that is not a readable checkpoint of this case raises
-    ``checks.BadFile``."""
+    ``checks.BadFile``. A checkpoint written before ``State`` had the shear accumulators
+    resumes with them at zero (a ``checks.FileNote`` says so) when the case's wall has no
+    shear law, and is refused (``BadFile``) when it has one (``checks.absent_accumulators``)."""
     with reading(path, CHECKPOINT, "sphks-run", ("state", "neighbors", "snapshots")) as f:
-        state = load_pytree(f["state"], case.state)
+        absent = absent_accumulators(path, f["state"], case.model.wall, RESTART_AFRESH)
+        state = load_pytree(f["state"], case.state, absent_ok=absent)
         nbrs = load_neighbors(f["neighbors"], sim.allocate(state, case.params))
         chunk = int(f.attrs["chunk"])
         if writer is not None:
             writer.restore_snapshots(f)
+    if absent:
+        warnings.warn(absent_note(path, absent, case.model.wall), FileNote, stacklevel=2)
     return dict(state=state, nbrs=nbrs, first_chunk=chunk)

@@ -8,10 +8,21 @@ import os
 
 import h5py
 
+from ..physics.wall_models import wall_model
+
 
 DAMAGE = (OSError, KeyError, RuntimeError, TypeError, ValueError)
 """What h5py raises on a damaged file: a truncated dataset, a broken heap, a datatype
 where a dataset should be, a missing key."""
+
+
+SHEAR_ACCUMULATORS = ("shear_force", "shear_impulse")
+"""The ``State`` leaves that record a wall-shear law's force (added 2026-12-21): checkpoints
+and sweep files written before lack them."""
+
+
+class FileNote(UserWarning):
+    """How an input file was used, in one line the user should see (``sphks: note: ...``)."""
 
 
 class BadFile(ValueError):
@@ -63,6 +74,29 @@ def reading(path: str, what: str, format_name: str | None = None,
         raise
     except DAMAGE as err:
         raise BadFile(path, f"cannot be read as {what} ({_short(err)})") from None
+
+
+def absent_accumulators(path: str, state: h5py.Group, wall: str, remedy: str) -> tuple[str, ...]:
+    """The ``SHEAR_ACCUMULATORS`` the stored ``State`` group ``state`` of ``path`` lacks
+    (written before ``State`` had them; () when it has them), to be resumed at zero: exact
+    for a wall model ``wall`` without a shear law, whose accumulators are zero at every step.
+    ``BadFile`` (saying ``remedy``) for a wall with one: its shear impulse up to the time the
+    file was written is lost, and ``sphks analyze`` takes the law's stress from the impulse's
+    change over a window, wrong for a window reaching back before the resume."""
+    absent = tuple(name for name in SHEAR_ACCUMULATORS if name not in state)
+    if absent and wall_model(wall).shear_law:
+        names = ", ".join(f"{state.name}/{name}" for name in absent)
+        raise BadFile(path, f"lacks {names} (written before sphks recorded a wall-shear law's "
+                      f"force): the \"{wall}\" wall's shear impulse up to then is lost, and "
+                      "sphks analyze would misreport wall_law_shear_stress over a window "
+                      f"reaching back before it; {remedy}")
+    return absent
+
+
+def absent_note(path: str, absent: tuple[str, ...], wall: str) -> str:
+    """The one-line note of a resume with ``absent`` accumulators at zero."""
+    return (f"{path} predates State.{' and State.'.join(absent)}: resumed with them at zero, "
+            f"exact for the \"{wall}\" wall (it has no shear law)")
 
 
 def _short(err: BaseException) -> str:

@@ -29,11 +29,15 @@ def save_pytree(group: h5py.Group, tree) -> None:
         group.create_dataset(name, data=np.asarray(leaf))
 
 
-def load_pytree(group: h5py.Group, template):
-    """A pytree shaped like ``template`` with the leaves stored in ``group``."""
+def load_pytree(group: h5py.Group, template, absent_ok=()):
+    """A pytree shaped like ``template`` with the leaves stored in ``group``; a leaf named in
+    ``absent_ok`` that ``group`` lacks keeps the template's value."""
     names, leaves, treedef = _leaves_with_names(template)
     loaded = []
     for name, leaf in zip(names, leaves):
+        if name not in group and name in absent_ok:
+            loaded.append(jax.numpy.asarray(leaf))
+            continue
         if name not in group:
             raise KeyError(f"{group.name}/{name} missing from {group.file.filename}")
         data = group[name][()]

@@ -137,8 +137,7 @@ class RunWriter:
         for name, shape in (("position", (n, d)), ("velocity", (n, d)), ("density", (n,)),
                             ("pressure", (n,)), ("wall_force", (d,)), ("wall_impulse", (d,)),
                             ("shear_impulse", (d,))):
-            s.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype,
-                             chunks=(1,) + shape)
+            _series(s, name, shape, dtype)
         s.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8")
         s.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8")
 
@@ -161,9 +160,16 @@ class RunWriter:
         write_checkpoint(path, self.file, state, params, nbrs, chunk)
 
     def restore_snapshots(self, source: h5py.File) -> None:
-        """Replace this file's snapshots by ``source``'s (resuming from a checkpoint)."""
+        """Replace this file's snapshots by ``source``'s (resuming from a checkpoint); a
+        checkpoint written before /snapshots/shear_impulse gets it as zeros (it is resumed
+        only for a wall without a shear law, ``checks.absent_accumulators``, whose shear
+        impulse is zero)."""
         del self.file["snapshots"]
         source.copy(source["snapshots"], self.file, name="snapshots")
+        s = self.file["snapshots"]
+        if "shear_impulse" not in s:
+            d = self.case.model.dimension
+            _series(s, "shear_impulse", (d,), s["wall_impulse"].dtype, rows=len(s["time"]))
 
     def final(self, state, params) -> None:
         """Store the final state and parameters (for restart and analysis)."""
@@ -171,6 +177,13 @@ class RunWriter:
             if name in self.file:
                 del self.file[name]
             save_pytree(self.file.create_group(name), tree)
+
+
+def _series(group: h5py.Group, name: str, shape: tuple, dtype, rows: int = 0) -> None:
+    """A snapshot series ``name`` of (T,) + ``shape`` in ``group``, growable along T, with
+    ``rows`` rows of zeros (the fill value)."""
+    group.create_dataset(name, shape=(rows,) + shape, maxshape=(None,) + shape, dtype=dtype,
+                         chunks=(1,) + shape, fillvalue=0)
 
 
 def read_snapshots(path: str) -> dict:

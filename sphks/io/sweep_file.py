@@ -12,12 +12,13 @@ STEM.csv: the analysis table.
 from __future__ import annotations
 
 import json
+import warnings
 
 import h5py
 import numpy as np
 
 from .atomic import replacing
-from .checks import open_hdf5, reading
+from .checks import FileNote, absent_accumulators, absent_note, open_hdf5, reading
 from .pytree import load_pytree, save_pytree
 from .table import write_csv
 
@@ -77,12 +78,15 @@ def read_analysis(path: str) -> dict:
         return {k: f["analysis"][k][()] for k in f["analysis"]}
 
 
-def read_resume_data(path: str, template_of, n_fluid: int) -> dict:
+def read_resume_data(path: str, template_of, n_fluid: int, wall: str | None = None) -> dict:
     """What continuing a sweep of ``n_fluid`` fluid particles per member needs: members
     (B, 6) (``MEMBER_FIELDS``), the file's fluid count per member ("n_fluid"; when it
     differs from ``n_fluid`` nothing else is read) and either ``final`` (the stacked final states, shaped like
     ``template_of(B)``) or, for files written before /final existed, the last snapshot's
-    positions, velocities and time, the wall impulse then, and the masses."""
+    positions, velocities and time, the wall impulse then, and the masses. With the wall
+    model ``wall``, a /final written before ``State`` had the shear accumulators is read
+    with them at zero (a ``checks.FileNote`` says so) for a wall without a shear law, and
+    refused (``checks.BadFile``) for a wall with one (``checks.absent_accumulators``)."""
     with reading(path, SWEEP_FILE, FORMAT, ("mass", "snapshots/position")) as f:
         count = len(f["members/slope"])
         stored = np.stack([f[f"members/{k}"][()] if f"members/{k}" in f else np.zeros(count)
@@ -91,7 +95,11 @@ def read_resume_data(path: str, template_of, n_fluid: int) -> dict:
         if out["n_fluid"] != n_fluid:
             return out
         if "final" in f:
-            out["final"] = load_pytree(f["final"], template_of(len(stored)))
+            absent = () if wall is None else absent_accumulators(
+                path, f["final"], wall, "run the sweep afresh (without --resume)")
+            out["final"] = load_pytree(f["final"], template_of(len(stored)), absent_ok=absent)
+            if absent:
+                warnings.warn(absent_note(path, absent, wall), FileNote, stacklevel=2)
             return out
         time = float(f["snapshots/time"][-1])
         series_time = f["series/time"][()]

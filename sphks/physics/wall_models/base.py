@@ -23,6 +23,8 @@ registry, ``wall_models.REGISTRY``); the step never asks which one it has. Its h
   wall-shear law exerts (same shape), recorded apart (``State.shear_impulse``), or None
   for a wall without one. ``pairs.theirs`` holds
   the model's own ``WallState.data`` gathered from j, under its own names.
+- ``shear_law``: whether ``shear_acceleration`` can be non-zero (False: the wall's
+  ``State.shear_force`` and ``shear_impulse`` stay exactly zero).
 - ``prepared(case)``: the model for a case (static sizes read from it); itself by default.
 """
 
@@ -48,6 +50,7 @@ class WallModel:
 
     walls_are_sph = False
     keeps_wall_rows = False
+    shear_law = False
 
     def prepared(self, case) -> WallModel:
         return self

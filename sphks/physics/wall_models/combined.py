@@ -27,6 +27,10 @@ class Combined(WallModel):
     def keeps_wall_rows(self):
         return any(part.keeps_wall_rows for part in self.parts)
 
+    @property
+    def shear_law(self):
+        return any(part.shear_law for part in self.parts)
+
     def prepared(self, case) -> WallModel:
         return Combined(tuple(part.prepared(case) for part in self.parts))
 

@@ -120,6 +120,7 @@ class LogLawShear(WallModel):
     """
 
     keeps_wall_rows = True
+    shear_law = True
     kernel: str = "wendland_c2"
     dimension: int = 2
 
