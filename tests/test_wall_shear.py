@@ -2,7 +2,8 @@
 
 A small periodic film (8 x 5 fluid particles, dx = 0.01 m) over a flat bed row: the law
 against its implicit formula solved independently (scipy's brentq), the force it exerts
-on an imposed shear against tau_w x bed length summed in numpy, the fluid's momentum
+on an imposed shear against tau_w x bed length summed in numpy (and in 3D, periodic in x
+and y, against tau_w x bed area along the mean velocity), the fluid's momentum
 change against the wall impulse it reports, the Lennard-Jones wall untouched, the
 gradient with respect to k_s against central differences (float64), vmap over k_s, and
 bad config values.
@@ -325,3 +326,51 @@ def test_the_law_uniform_flow_velocity_is_the_depth_mean_of_its_profile_and_its_
         fd = -(log_u[1] - log_u[0]) / (2 * h)
         assert float(roughness_elasticity(k_s, depth, slope, nu)) == pytest.approx(
             fd, rel=1e-6)
+
+
+def test_in_3d_the_wall_force_on_an_imposed_shear_is_tau_w_times_the_bed_area_along_u():
+    # a 3D film periodic in x and y (8 x 8 x 5 fluid particles) over a bed plane of
+    # particles DP apart, each standing for DP^2 of bed; the imposed shear has parts along x
+    # and y, so each bed particle's force -tau_w DP^2 u_mean / |u_mean| tests the direction
+    # in the plane too (one evaluation, no time stepping)
+    side = LENGTH
+    g = DX * (np.arange(side / DX) + 0.5)
+    fluid = np.stack(np.meshgrid(g, g, DX * (np.arange(LAYERS) + 1.0), indexing="ij"),
+                     axis=-1).reshape(-1, 3)
+    b = DP * np.arange(side / DP)
+    bed = np.stack(np.meshgrid(b, b, [0.0], indexing="ij"), axis=-1).reshape(-1, 3)
+    z = fluid[:, 2]
+    velocity = np.stack([0.5 + 20.0 * z, -0.2 + 8.0 * z, np.zeros_like(z)], axis=1)
+    wall_models.REGISTRY.register("test_log_law_only_3d", LogLawShear())
+    try:
+        case = assemble_case(
+            model=Model(dimension=3, wall="test_log_law_only_3d", viscosity="none"),
+            options=PhysicsOptions(wall_range=DX, sound_speed=10.0, dt=2e-4,
+                                   kinematic_viscosity=NU, wall_roughness=KS),
+            fluid_position=fluid, boundary_position=bed,
+            boundary_normal=np.tile([0.0, 0.0, 1.0], (len(bed), 1)), spacing=DX,
+            boundary_spacing=DP, periodic=(True, True, False), periodic_length=(side, side, 0.0),
+            gravity=(0.0, 0.0, -9.81), expected_velocity=1.0, depth=LAYERS * DX,
+            fluid_velocity=velocity, dtype=jnp.float64)
+        assert 2 * case.cutoff < side   # the minimum image holds
+        state = initialiser(case)(case.state)
+    finally:
+        del wall_models.REGISTRY["test_log_law_only_3d"]
+    position = np.asarray(case.state.position)
+    mass = np.asarray(case.state.mass)
+    h = float(case.params.smoothing_length)
+    w_of = kernel("wendland_c2", 3)
+    d = position[None] - np.asarray(case.params.boundary.position)[:, None]   # (bed, fluid, 3)
+    d[..., :2] = (d[..., :2] + side / 2) % side - side / 2
+    w = mass * np.asarray(w_of.value(jnp.asarray(np.linalg.norm(d, axis=-1)), h))
+    y_mean = (w * d[..., 2]).sum(axis=1) / w.sum(axis=1)
+    u_mean = (w @ velocity[:, :2]) / w.sum(axis=1)[:, None]
+    expected = np.zeros(2)
+    for y, u in zip(y_mean, u_mean):
+        speed = np.hypot(*u)
+        tau = RHO * max(law_root(speed, y, KS, NU) ** 2, NU * speed / y)
+        expected -= tau * DP**2 * u / speed
+    force = mass @ np.asarray(state.wall_acceleration)
+    np.testing.assert_allclose(force[:2], expected, rtol=1e-9)
+    assert abs(force[2]) < 1e-12 * np.abs(expected).max()
+    np.testing.assert_allclose(np.asarray(state.shear_force), force, rtol=1e-12, atol=1e-15)
