@@ -164,6 +164,10 @@ def test_the_report_and_progress_lines_show_k_s_when_the_wall_moves(tmp_path):
     assert all(len(row.split("|")) == len(header.split("|")) for row in rows)
     assert control_series(result) == ("wall roughness (mm)", [("wall roughness k_s", "o-", k_mm)])
     assert control_text(result).startswith(f"wall roughness k_s = {k_mm[-1]:.4g} mm")
+    data = result.as_dict()   # the JSON: what moved, k_s of the result and of each iterate
+    assert data["control"] == "wall_roughness" and data["wall_roughness"] == last.wall_roughness
+    assert [h["wall_roughness"] for h in data["history"]] == [
+        h.wall_roughness for h in out.history]
     line = _iterate_line(last, 0.012, wall=True)
     assert f"k_s = {k_mm[-1]:7.4g} mm" in line and "e = " not in line and "dn/de" not in line
     # the rows' report as before
