@@ -106,6 +106,8 @@ def simulate_pair(args) -> dict:
     """Run the 2D and the 3D cell (unless their files exist); {name: wall seconds}."""
     import time
 
+    import h5py
+
     from sphks import config
     from sphks.driver import simulate
 
@@ -129,6 +131,8 @@ def simulate_pair(args) -> dict:
                  config_text=text, overrides=tuple(sets))
         seconds[name] = time.perf_counter() - started
         print(f"{name}: {seconds[name]:.0f} s", flush=True)
+        with h5py.File(run_file(name), "a") as f:
+            f.attrs["wall_seconds"] = seconds[name]   # for --analyse-only
     return seconds
 
 
@@ -146,6 +150,7 @@ def analyse(name: str, ks: float, window: float, seconds: float) -> tuple[dict, 
         dim, n_boundary = int(f.attrs["dimension"]), int(f.attrs["n_boundary"])
         box = np.asarray(f.attrs["box"])
         rho0 = 1000.0
+        seconds = float(f.attrs.get("wall_seconds", seconds))
     late = t >= t[-1] - window - 1e-9
     tw = t[late]
     bulk = (u[late] * mass).sum(axis=1) / mass.sum()
@@ -169,15 +174,16 @@ def analyse(name: str, ks: float, window: float, seconds: float) -> tuple[dict, 
                velocity_drift=drift, wall_seconds=seconds)
     spacing = float(info["spacing"])
     height = z[late] - float(info.get("bed_level", 0.0)) - float(info["origin_offset"][-1])
-    edges = np.arange(0.0, height.max() + spacing, spacing)
-    which = np.digitize(height.ravel(), edges) - 1
+    # layers h_f thick centred on the particle rows; each at its particles' mean height
+    edges = height.min() - 0.5 * spacing + spacing * np.arange(
+        int(np.ptp(height) / spacing) + 2)
+    which = np.clip(np.digitize(height.ravel(), edges) - 1, 0, len(edges) - 2)
     weights = np.broadcast_to(mass, height.shape).ravel()
-    sums = np.bincount(which, weights * u[late].ravel(), len(edges))
-    counts = np.bincount(which, weights, len(edges))
-    centres = 0.5 * (edges[:-1] + edges[1:])
-    keep = counts[:-1] > 0.05 * counts.max()   # bins the fluid fills (not the splashes)
-    return row, (centres[keep], sums[:-1][keep] / counts[:-1][keep], bulk, tw,
-                 t, (u * mass).sum(axis=1) / mass.sum())
+    counts = np.bincount(which, weights, len(edges) - 1)
+    keep = counts > 0.05 * counts.max()   # layers the fluid fills (not the splashes)
+    mean = lambda values: np.bincount(which, weights * values.ravel(), len(edges) - 1)[keep] \
+        / counts[keep]   # noqa: E731
+    return row, (mean(height), mean(u[late]), bulk, tw, t, (u * mass).sum(axis=1) / mass.sum())
 
 
 def main(argv=None) -> int:
