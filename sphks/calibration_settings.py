@@ -108,6 +108,11 @@ class Settings:
     confirm_spin_up: float = parameter(5.0, doc="spin-up of the independent confirmation run "
                                        "from the initial state", unit="s", rule=positive(),
                                        section=CALIBRATION)
+    confirm_rounds: int = parameter(
+        1, doc="confirmations at most (the wall roughness control): a confirmation more than "
+        "half the tolerance from the target, in one regime and with its interval within the "
+        "tolerance, is followed by a Newton step on ln n from the confirmed n and a new set "
+        "of fresh starts; the last is judged", rule=integer(1, 5), section=CALIBRATION)
     settle_spin_up: float = parameter(
         20.0, doc="spin-up of an iterate on the bounds whose flow still drifted, or still "
         "speeding up below the target, measured again before the target is judged unreachable "

@@ -795,21 +795,64 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         return judge_confirmation(_confirm_conditions(
             result, last, measure, fresh_condition, slopes, targets, split, log, started,
             cell.reference))
-    log(f"confirming with {replicas} independent forward run{'s' * (replicas > 1)} from the "
-        f"initial state at V0 = {last.bulk_velocity:.3f} m/s ...")
-    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing,
-                          WALL_CONTROL: log_roughness(last.wall_roughness)},
-                         fresh(moving_at(cell.case.state, last.bulk_velocity), replicas),
-                         cell.reference, None, settings.confirm_spin_up)
-    result.confirmation = confirmation_summary(confirm, settings.target_n)
+    w, velocity, rounds = log_roughness(last.wall_roughness), last.bulk_velocity, []
+    while True:
+        log(f"confirming with {replicas} independent forward run{'s' * (replicas > 1)} from "
+            f"the initial state at V0 = {velocity:.3f} m/s ...")
+        confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing,
+                              WALL_CONTROL: w},
+                             fresh(moving_at(cell.case.state, velocity),
+                                   replicas * (1 + len(rounds))),
+                             cell.reference, None, settings.confirm_spin_up)
+        c = confirmation_summary(confirm, settings.target_n)
+        log(f"confirmation: n = {c['manning_n']:.5g} ± {c['half_width']:.2g} (95 %, {replicas} "
+            f"replica{'s' * (replicas > 1)}; {c['relative_error']:+.2%} from the target), "
+            f"n_f = {c['friction_n']:.5g}, V = {c['bulk_velocity']:.4g} m/s, "
+            f"steady = {c['steady']}, cavities {c.get('cavity_regime', '?')} "
+            f"({c['regime_verdict']}), profile {c.get('profile_shape') or 'without a verdict'}")
+        moved = (confirmation_step(w, c, outcome.history, settings)
+                 if wall_control and result.converged
+                 and len(rounds) + 1 < settings.confirm_rounds else None)
+        if moved is None:
+            break
+        rounds.append(dict(wall_roughness=roughness_of(w), manning_n=c["manning_n"],
+                           half_width=c["half_width"], relative_error=c["relative_error"],
+                           bulk_velocity=c["bulk_velocity"]))
+        log(f"the confirmation is {c['relative_error']:+.2%} from the target: k_s "
+            f"{roughness_of(w) * 1e3:.4g} -> {roughness_of(moved) * 1e3:.4g} mm (a Newton step "
+            "on ln n from it), confirmed afresh")
+        w, velocity = moved, c["bulk_velocity"]
+    if rounds:
+        c["rounds"] = rounds
+        result.wall_roughness = roughness_of(w)
+    result.confirmation = c
     result.wall_seconds = wallclock.perf_counter() - started
-    c = result.confirmation
-    log(f"confirmation: n = {c['manning_n']:.5g} ± {c['half_width']:.2g} (95 %, {replicas} "
-        f"replica{'s' * (replicas > 1)}; {c['relative_error']:+.2%} from the target), "
-        f"n_f = {c['friction_n']:.5g}, V = {c['bulk_velocity']:.4g} m/s, "
-        f"steady = {c['steady']}, cavities {c.get('cavity_regime', '?')} ({c['regime_verdict']})"
-        f", profile {c.get('profile_shape') or 'without a verdict'}")
     return judge_confirmation(result)
+
+
+def confirmation_step(w: float, c: dict, history: list[Iterate], settings: Settings
+                      ) -> float | None:
+    """The wall control's next value of w = ln(1 + k_s / K) after the confirmation ``c``
+    (``confirmation_summary``) at ``w``: a Newton step on ln n from the confirmed n,
+    Delta w = ln(n* / n_c) / (d ln n / d w), with the latest dn/dk_s of the iterates
+    ``history`` (d ln n / d w = dn/dk_s (k_s + K) / n, at that iterate), kept within the
+    bounds. None when the confirmation needs no step (within half the tolerance) or cannot
+    take one: its replicas in two regimes, its interval wider than the tolerance, or no
+    usable gradient."""
+    tolerance, target = settings.tolerance, settings.target_n
+    if (abs(c["relative_error"]) <= tolerance / 2 or not c["relative_half_width"] <= tolerance
+            or str(c.get("regime_verdict", "single")).startswith("ambiguous")):
+        return None
+    known = [it for it in history if math.isfinite(it.dn_dks)]
+    if not known:
+        return None
+    it = known[-1]
+    dlnn_dw = it.dn_dks * (it.wall_roughness + ROUGHNESS_SCALE) / it.manning_n
+    if not (math.isfinite(dlnn_dw) and dlnn_dw > 0):
+        return None
+    low, high = settings.bounds(WALL_CONTROL)
+    moved = min(max(w + math.log(target / c["manning_n"]) / dlnn_dw, low), high)
+    return None if moved == w else moved
 
 
 def _confirm_conditions(result: Result, last: Iterate, measure, fresh_condition, slopes,
@@ -916,6 +959,12 @@ def judge_confirmation(result: Result) -> Result:
                          f"{'' if c.get('steady', True) else '; still drifting'}")
     else:
         result.status = f"converged and confirmed: {found}; iterates {result.status}"
+    if c.get("rounds"):   # the confirmations before the last one, each followed by a step
+        before = ", ".join(f"k_s = {r['wall_roughness'] * 1e3:.4g} mm: n = {r['manning_n']:.5g} "
+                           f"({r['relative_error']:+.2%})" for r in c["rounds"])
+        result.status += (f"; at k_s = {result.wall_roughness * 1e3:.4g} mm after "
+                          f"{len(c['rounds'])} earlier confirmation"
+                          f"{'s' * (len(c['rounds']) > 1)} ({before})")
     return result
 
 

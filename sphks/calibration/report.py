@@ -105,6 +105,10 @@ def markdown(result: Result) -> str:
                          f"({c.get('profile_verdict_reasons', '')}) |")
         if c.get("cavity_regime"):
             lines.append(f"| confirmation cavity regime | {_cavity_cell(c)} |")
+        for k, r in enumerate(c.get("rounds", ()), 1):   # confirmations before the last
+            lines.append(f"| earlier confirmation {k} (then a Newton step on ln n) | k_s = "
+                         f"{r['wall_roughness'] * 1e3:.4g} mm: n = {r['manning_n']:.5f} "
+                         f"({r['relative_error']:+.2%}), V = {r['bulk_velocity']:.4f} m/s |")
     if result.reachable is not None:
         lines.append(f"| reachable n within the bounds | {result.reachable[0]:.5f} .. "
                      f"{result.reachable[1]:.5f} |")
@@ -304,6 +308,20 @@ def write_progress(output: str, settings, history: list[Iterate], resume: dict, 
     return path
 
 
+def hdf5_attrs(values: dict) -> dict:
+    """``values`` (a confirmation's numbers) as HDF5 attributes can hold them: a list of
+    strings joined by commas, a list of dicts (the earlier confirmation ``rounds``) as JSON
+    text; numbers and lists of numbers as they are."""
+    def attr(v):
+        if isinstance(v, list) and v and isinstance(v[0], str):
+            return ",".join(v)
+        if isinstance(v, list) and v and isinstance(v[0], dict):
+            return json.dumps(v)
+        return v
+
+    return {k: attr(v) for k, v in values.items()}
+
+
 def write_report(result: Result, output: str, *, config_text: str = "", overrides=(),
                  versions: dict | None = None, pdf: bool = False) -> list[str]:
     """Write the report files for ``output`` (``STEM.h5`` etc.; with ``pdf`` also
@@ -324,10 +342,8 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
         c = result.confirmation
         attrs.update(confirmed_n=c["manning_n"], confirmation_error=c["relative_error"],
                      confirmed_half_width=c.get("half_width", float("nan")))
-    confirmation = {k: ",".join(v) if isinstance(v, list) and v and isinstance(v[0], str)
-                    else v for k, v in result.confirmation.items()}   # HDF5 attrs: no str lists
-    conditions = [{k: ",".join(v) if isinstance(v, list) and v and isinstance(v[0], str)
-                   else v for k, v in c.items()} for c in result.conditions]
+    confirmation = hdf5_attrs(result.confirmation)
+    conditions = [hdf5_attrs(c) for c in result.conditions]
     write_report_file(paths[0], attrs, _history(result.history),
                       confirmation=confirmation, conditions=conditions,
                       final_state=None if result.flow is None else result.flow.state)

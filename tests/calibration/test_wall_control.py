@@ -178,3 +178,77 @@ def test_the_report_and_progress_lines_show_k_s_when_the_wall_moves(tmp_path):
     assert [label for label, _, _ in control_series(rows_result)[1]] == [
         "row elevation e", "row spacing s"]
     assert "e =   8.000 mm" in _iterate_line(last, 0.012)
+
+
+def _iterate(k_s, dn_dks):
+    """An iterate of the wall control at ``k_s`` (m) on the power law ``power_n``."""
+    from sphks.calibration.calibrator import Iterate
+
+    required = [f for f in Iterate._fields if f not in Iterate._field_defaults]
+    values = dict.fromkeys(required, 0.0)
+    values.update(iteration=1, manning_n=power_n(k_s), gradient_source="log_law",
+                  steady=True, runaway=False)
+    return Iterate(**values, wall_roughness=k_s, dn_dks=dn_dks)
+
+
+def power_n(k_s):
+    """n = n0 (1 + k_s / K)^(1/6): ln n is linear in the loop's w, so one Newton step on
+    ln n from an exact measurement lands on the target."""
+    return SMOOTH_N * (1.0 + k_s / ROUGHNESS_SCALE) ** (1.0 / 6.0)
+
+
+def _confirmed(n, target, half=0.005, verdict="single"):
+    return dict(manning_n=n, relative_error=(n - target) / target, relative_half_width=half,
+                regime_verdict=verdict)
+
+
+def test_a_confirmation_off_the_target_steps_k_s_by_newton_on_ln_n():
+    from sphks.calibration.calibrator import confirmation_step
+
+    settings = Settings(target_n=0.020, elevation_bounds=(0.0, 0.012), spacing_bounds=(0.03, 0.06),
+                        tolerance=0.03, control="wall_roughness")
+    k_iter = 0.0137
+    # dn/dk_s of the power law at the iterate: n / (6 (k_s + K))
+    history = [_iterate(0.010, math.nan), _iterate(k_iter, power_n(k_iter) / (6 * (
+        k_iter + ROUGHNESS_SCALE)))]
+    # the fresh starts read the law 3 % low at k_s = 13.7 mm (the confirmation's n is the
+    # truth here): the step lands where the law gives the target
+    w = log_roughness(k_iter)
+    target = settings.target_n
+    n_c = 0.97 * target
+    moved = confirmation_step(w, _confirmed(n_c, target), history, settings)
+    # with n(w) = n_c exp((w - w0) / 6): the target at w0 + 6 ln(target / n_c)
+    assert moved == pytest.approx(w + 6.0 * math.log(target / n_c), rel=1e-12)
+    assert roughness_of(moved) > k_iter
+    # no step: within half the tolerance, two regimes, an interval wider than the tolerance,
+    # no gradient in the history; and a step beyond the bounds stops at the bound
+    assert confirmation_step(w, _confirmed(0.99 * target, target), history, settings) is None
+    assert confirmation_step(w, _confirmed(n_c, target, verdict="ambiguous: two regimes"),
+                             history, settings) is None
+    assert confirmation_step(w, _confirmed(n_c, target, half=0.04), history, settings) is None
+    assert confirmation_step(w, _confirmed(n_c, target), history[:1], settings) is None
+    tight = replace(settings, wall_roughness_bounds=(0.0, 0.014))
+    assert confirmation_step(w, _confirmed(n_c, target), history, tight) == pytest.approx(
+        log_roughness(0.014))
+
+
+def test_a_confirmation_with_earlier_rounds_fits_the_hdf5_report(tmp_path):
+    # the earlier confirmations (a list of dicts) go to the report file as JSON text, the
+    # replicas' regimes (a list of strings) joined, numbers as they are
+    import json
+
+    import h5py
+
+    from sphks.calibration.report import hdf5_attrs
+
+    rounds = [dict(wall_roughness=0.01366, manning_n=0.019426, half_width=0.00016,
+                   relative_error=-0.0287, bulk_velocity=1.072)]
+    c = dict(manning_n=0.019839, replica_n=[0.0198, 0.0199],
+             replica_regimes=["no cavities", "no cavities"], rounds=rounds)
+    with h5py.File(tmp_path / "r.h5", "w") as f:
+        f.create_group("confirmation").attrs.update(hdf5_attrs(c))
+    with h5py.File(tmp_path / "r.h5") as f:
+        attrs = f["confirmation"].attrs
+        assert json.loads(attrs["rounds"]) == rounds
+        assert attrs["replica_regimes"] == "no cavities,no cavities"
+        assert list(attrs["replica_n"]) == [0.0198, 0.0199] and attrs["manning_n"] == 0.019839
