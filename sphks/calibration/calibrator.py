@@ -1180,9 +1180,10 @@ class _Step(NamedTuple):
     stalled: bool
 
 
-def iterate_line(it: Iterate) -> str:
-    """The log line of an iterate of several conditions: the layout, then each condition's
-    n +- its 95 % interval and its miss."""
+def iterate_line(it: Iterate, wall: bool = False) -> str:
+    """The log line of an iterate of several conditions: the layout (k_s alone when
+    ``wall``: the wall roughness moves, the rows parked), then each condition's n +- its
+    95 % interval and its miss."""
     parts = []
     verdicts = it.condition_verdict.split(" | ") + [""] * len(it.condition_slope)
     for s, n, err, half, verdict in zip(it.condition_slope, it.condition_n,
@@ -1191,8 +1192,9 @@ def iterate_line(it: Iterate) -> str:
         two = f", {verdict}" if verdict.startswith("ambiguous") else ""
         parts.append(f"S = {s:g}: n = {n:.5f}{band} ({err:+.2%}{two})")
     flow = " (runaway)" if it.runaway else "" if it.steady else " (drifting)"
-    return (f"iter {it.iteration:2d}  e = {it.elevation * 1e3:7.3f} mm  s = "
-            f"{it.spacing * 1e3:7.3f} mm  {';  '.join(parts)}{flow}  ({it.gradient_source})"
+    at = (f"k_s = {it.wall_roughness * 1e3:7.4g} mm" if wall else
+          f"e = {it.elevation * 1e3:7.3f} mm  s = {it.spacing * 1e3:7.3f} mm")
+    return (f"iter {it.iteration:2d}  {at}  {';  '.join(parts)}{flow}  ({it.gradient_source})"
             f"  [{it.wall_seconds:.0f} s]")
 
 
@@ -1332,7 +1334,7 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
         history.append(_condition_iterate(iteration, values, conds, targets, slopes,
                                           gradients, source, wallclock.perf_counter() - t0,
                                           runaway))
-        log(iterate_line(history[-1]))
+        log(iterate_line(history[-1], wall=tuple(names) == (WALL_CONTROL,)))
         on_iterate(history)
         if action == "retreat":
             ambiguous_at = (dict(values), {p: float(u[p]) for p in names})

@@ -252,3 +252,15 @@ def test_a_confirmation_with_earlier_rounds_fits_the_hdf5_report(tmp_path):
         assert json.loads(attrs["rounds"]) == rounds
         assert attrs["replica_regimes"] == "no cavities,no cavities"
         assert list(attrs["replica_n"]) == [0.0198, 0.0199] and attrs["manning_n"] == 0.019839
+
+
+def test_the_progress_line_of_several_slopes_shows_k_s_when_the_wall_moves():
+    from sphks.calibration.calibrator import iterate_line
+
+    it = _iterate(0.0137, 0.3)._replace(
+        elevation=0.008, spacing=0.04, condition_slope=(0.005, 0.01), condition_n=(0.0199, 0.0201),
+        condition_error=(-0.005, 0.005), condition_half_width=(0.01, 0.01))
+    wall = iterate_line(it, wall=True)
+    assert "k_s =    13.7 mm" in wall and "e = " not in wall
+    assert "S = 0.005: n = 0.01990 ± 1.0% (-0.50%)" in wall
+    assert "e =   8.000 mm  s =  40.000 mm" in iterate_line(it)
