@@ -111,3 +111,31 @@ def test_a_checkpoint_without_the_shear_accumulators_resumes_at_zero_or_is_refus
                                       r"start the run afresh") as err:
         check_checkpoint(checkpoint, text, sets, wall="lennard_jones+log_law")
     assert err.value.path == checkpoint
+
+
+def test_a_calibration_progress_file_without_the_shear_accumulators_resumes_at_zero(tmp_path):
+    # a progress file (sphks calibrate, in progress) as written before State had
+    # shear_force and shear_impulse: its warm start resumes with them at zero, and says so
+    from sphks import config
+    from sphks.io.calibration_report import IN_PROGRESS, read_progress, write_report_file
+    from sphks.io.checks import FileNote
+
+    cfg, _ = config.load(CONFIG, SETS[1::2][:4])
+    state = config.build_case(cfg).state
+    moved = state.set(position=state.position + 0.001,
+                      shear_impulse=state.shear_impulse + 1.0)   # not the template's values
+    path = str(tmp_path / "cal.h5")
+    write_report_file(path, dict(status=f"{IN_PROGRESS}: 1 iterates finished"),
+                      dict(manning_n=[0.02]),
+                      resume=dict(calls="[]", iterates=1,
+                                  warm={"current": (0.008, 0.04, moved, None)}))
+    with h5py.File(path, "a") as f:
+        for name in ("shear_force", "shear_impulse"):
+            del f[f"resume/current/state/{name}"]
+    with pytest.warns(FileNote, match="at zero") as notes:
+        progress = read_progress(path, state, allocate=None)
+    assert len(notes) == 1 and path in str(notes[0].message)
+    warm = progress["warm"]["current"][2]
+    np.testing.assert_array_equal(warm.position, moved.position)
+    assert not np.asarray(warm.shear_impulse).any() and not np.asarray(warm.shear_force).any()
+    assert progress["history"] == {"manning_n": [0.02]} and progress["iterates"] == 1

@@ -24,12 +24,13 @@ leaves the last finished iterate on disk.
 from __future__ import annotations
 
 import json
+import warnings
 
 import h5py
 import numpy as np
 
 from .atomic import replacing
-from .checks import BadFile, reading
+from .checks import SHEAR_ACCUMULATORS, BadFile, FileNote, reading
 from .pytree import load_neighbors, load_pytree, save_neighbors, save_pytree
 
 FORMAT = "sphks-calibration"
@@ -77,9 +78,12 @@ def read_progress(path: str, state_template, allocate) -> dict:
         if not status.startswith(IN_PROGRESS) or "resume" not in f:
             raise BadFile(path, f"is a finished calibration ({status}); nothing to resume")
         g = f["resume"]
-        warm = {}
+        warm, absent = {}, set()
         for name in g:
-            state = load_pytree(g[name]["state"], state_template)
+            # a file written before State had the shear accumulators: they resume at zero,
+            # exact for what the calibrator measures (each window's own differences)
+            absent.update(n for n in SHEAR_ACCUMULATORS if n not in g[name]["state"])
+            state = load_pytree(g[name]["state"], state_template, absent_ok=SHEAR_ACCUMULATORS)
             nbrs = (load_neighbors(g[name]["neighbors"], allocate(state))
                     if "neighbors" in g[name] else None)
             warm[name] = (float(g[name].attrs["elevation"]), float(g[name].attrs["spacing"]),
@@ -88,6 +92,10 @@ def read_progress(path: str, state_template, allocate) -> dict:
         for name in f["history"]:
             values = f["history"][name][()].tolist()
             history[name] = [v.decode() if isinstance(v, bytes) else v for v in values]
+        if absent:
+            warnings.warn(f"{path} predates State.{' and State.'.join(sorted(absent))}: "
+                          "its warm starts resume with them at zero (the calibrator measures "
+                          "each window's own wall impulses)", FileNote, stacklevel=2)
         calls = json.loads(g.attrs["calls"])
         if not isinstance(calls, list) or not all(
                 isinstance(c, list) and len(c) == 3 and isinstance(c[0], str) for c in calls):
