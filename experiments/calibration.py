@@ -92,7 +92,9 @@ def run(words: list[str], stem: str, reuse: bool) -> tuple[int, float]:
     """Run one calibration (python3 WORDS) writing STEM.log; returns (exit, wall s)."""
     log = stem + ".log"
     if reuse and finished(log) is not None:
-        return finished(log), math.nan
+        with open(log) as f:
+            walls = [ln.split()[1] for ln in f.read().splitlines() if ln.startswith("wall ")]
+        return finished(log), float(walls[-1]) if walls else None
     for old in (stem + ".json", stem + ".md", stem + "_convergence.png"):
         if os.path.exists(old):     # a run that writes no report leaves none behind
             os.remove(old)
@@ -179,8 +181,10 @@ def _control(row: dict) -> str:
 
 
 def _status(row: dict) -> str:
-    words = str(row.get("status", "—")).split(":")[0]
-    return f"{row['exit']} / {words}"
+    status = str(row.get("status", "—"))
+    if "converged" not in row:          # no report: the command's last line, whole
+        return f"{row['exit']} / {status.replace('|', '/')}"
+    return f"{row['exit']} / {status.split(':')[0]}"
 
 
 def table(cell: str, rows: list[dict]) -> str:
