@@ -968,6 +968,18 @@ def judge_confirmation(result: Result) -> Result:
     return result
 
 
+def _difference_text(name: str, sides: tuple, n: tuple, slope: float) -> str:
+    """A central difference for the log: the two sides' n and the slope, the rows' e or s
+    in m (dn/de per m), the wall control as k_s in mm with dn/dw (w = ln(1 + k_s / K), no
+    unit)."""
+    if name == WALL_CONTROL:
+        return (f"n(k_s = {roughness_of(sides[0]) * 1e3:.4g} mm) = {n[0]:.5g}, n(k_s = "
+                f"{roughness_of(sides[1]) * 1e3:.4g} mm) = {n[1]:.5g} -> dn/dw = {slope:.4g} "
+                f"(w = ln(1 + k_s / {ROUGHNESS_SCALE:g} m))")
+    return (f"n({sides[0]:.4g}) = {n[0]:.5g}, n({sides[1]:.4g}) = {n[1]:.5g} -> "
+            f"dn/d{name[0]} = {slope:.4g} per m")
+
+
 def _judge_conditions(result: Result) -> Result:
     """``judge_confirmation`` of several conditions: "converged and confirmed" only when
     every condition's confirmation confirms; else "not confirmed", with each condition's
@@ -1024,9 +1036,8 @@ def _difference_gradient(evaluate, settings, names, values, n, previous, gradien
             else:
                 hi_value, n_hi = values[p], n
         g[p] = (n_hi - n_lo) / (hi_value - lo_value)
-        log(f"  finite difference in {p}: n({steps[p][0]:.4g}) = {m_lo.manning_n:.5g}, "
-            f"n({steps[p][1]:.4g}) = {m_hi.manning_n:.5g} -> dn/d{p[0]} = {g[p]:.4g} per m"
-            f"{note}")
+        log(f"  finite difference in {p}: "
+            f"{_difference_text(p, steps[p], (m_lo.manning_n, m_hi.manning_n), g[p])}{note}")
     return g, "finite_difference"
 
 
@@ -1235,9 +1246,9 @@ def _gradients(evaluate, evaluate_many, settings, names, values, n, previous, gr
                 else:
                     hi_value, n_hi = values[p], n[c]
             gradients[c][p] = (n_hi - n_lo) / (hi_value - lo_value)
-            log(f"  finite difference in {p} at S = {s:g}: n({steps[p][0]:.4g}) = "
-                f"{m_lo.manning_n:.5g}, n({steps[p][1]:.4g}) = {m_hi.manning_n:.5g} -> "
-                f"dn/d{p[0]} = {gradients[c][p]:.4g} per m")
+            sides = (m_lo.manning_n, m_hi.manning_n)
+            log(f"  finite difference in {p} at S = {s:g}: "
+                f"{_difference_text(p, steps[p], sides, gradients[c][p])}")
     return gradients, "finite_difference"
 
 

@@ -244,7 +244,8 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
         c = result.confirmation
         ax1.errorbar([it[-1] + 0.15], [c["manning_n"]], yerr=[np.nan_to_num(c.get("half_width", 0.0))],
                      fmt="s", color="tab:red", capsize=4,
-                     label=f"confirmation: {c.get('replicas', 1)} fresh starts (95 %)")
+                     label=f"confirmation: {c.get('replicas', 1)} fresh start"
+                           f"{'s' * (c.get('replicas', 1) > 1)} (95 %)")
     ax1.set_ylabel("Manning n (s/m$^{1/3}$)")
     ax1.legend(fontsize=8)
     ax1.set_title("Roughness calibration")

@@ -264,3 +264,14 @@ def test_the_progress_line_of_several_slopes_shows_k_s_when_the_wall_moves():
     assert "k_s =    13.7 mm" in wall and "e = " not in wall
     assert "S = 0.005: n = 0.01990 ± 1.0% (-0.50%)" in wall
     assert "e =   8.000 mm  s =  40.000 mm" in iterate_line(it)
+
+
+def test_a_difference_in_the_wall_control_is_logged_in_k_s_with_dn_dw_without_a_unit():
+    from sphks.calibration.calibrator import _difference_text
+
+    w = (log_roughness(0.0023), log_roughness(0.044))
+    text = _difference_text("wall_roughness", w, (0.014079, 0.027194), 0.004414)
+    assert text.startswith("n(k_s = 2.3 mm) = 0.014079, n(k_s = 44 mm) = 0.027194 -> dn/dw = ")
+    assert "per m" not in text
+    assert _difference_text("elevation", (0.006, 0.008), (0.03, 0.032), 1.0).endswith(
+        "dn/de = 1 per m")
