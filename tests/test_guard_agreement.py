@@ -45,7 +45,7 @@ def test_the_same_fault_stops_a_single_and_a_batched_run_alike(cell, fault, guar
                     float(cell.case.params.wall_strength), float(cell.case.params.wall_range))
     params = member_params(cell, member)
     sim = make_simulation(cell.case)
-    state = sim.init(cell.case.state, sim.allocate(cell.case.state, params), params)
+    state = jax.jit(sim.init)(cell.case.state, sim.allocate(cell.case.state, params), params)
     spoil = {"density": _nan_density, "courant": lambda s: s, "escape": _below_the_bed(cell)}
     start = spoil[fault](state)
     with pytest.raises(SimulationUnstable) as single:

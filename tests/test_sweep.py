@@ -241,7 +241,7 @@ def test_parked_row_slots_do_not_interact():
     for p, case in ((params, cell.case), (reduced, cell.case.set(params=reduced))):
         sim = make_simulation(case)
         nbrs = sim.allocate(case.state, p)
-        state, _, _ = run(case, 2, 20, state=sim.init(case.state, nbrs, p), params=p,
+        state, _, _ = run(case, 2, 20, state=jax.jit(sim.init)(case.state, nbrs, p), params=p,
                           nbrs=nbrs, sim=sim)
         finals.append(state)
     np.testing.assert_allclose(finals[0].position, finals[1].position, atol=1e-13)

@@ -240,10 +240,19 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     if np.any(np.isfinite(half)) and not result.history[0].condition_slope:
         ax1.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="none",
                      ecolor="k", capsize=3, lw=0.8)
+    rounds = []   # the confirmations, earlier ones first: (x, n, half-width, k_s in mm)
     if result.confirmation and not result.conditions:
         c = result.confirmation
-        ax1.errorbar([it[-1] + 0.15], [c["manning_n"]], yerr=[np.nan_to_num(c.get("half_width", 0.0))],
-                     fmt="s", color="tab:red", capsize=4,
+        rounds = [(it[-1] + 0.15 * (k + 1), r["manning_n"], r["half_width"],
+                   r["wall_roughness"] * 1e3) for k, r in enumerate(c.get("rounds", ()))]
+        rounds.append((it[-1] + 0.15 * (len(rounds) + 1), c["manning_n"],
+                       np.nan_to_num(c.get("half_width", 0.0)), result.wall_roughness * 1e3))
+        if len(rounds) > 1:
+            x, nc, hc, _ = zip(*rounds[:-1])
+            ax1.errorbar(x, nc, yerr=hc, fmt="s", mfc="none", color="tab:red", capsize=4,
+                         label="earlier confirmation (then a step)")
+        x, nc, hc, _ = rounds[-1]
+        ax1.errorbar([x], [nc], yerr=[hc], fmt="s", color="tab:red", capsize=4,
                      label=f"confirmation: {c.get('replicas', 1)} fresh start"
                            f"{'s' * (c.get('replicas', 1) > 1)} (95 %)")
     ax1.set_ylabel("Manning n (s/m$^{1/3}$)")
@@ -252,6 +261,9 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     ylabel, series = control_series(result)
     for label, marker, values in series:
         ax2.plot(it, values, marker, label=label)
+    if len(rounds) > 1 and moved_wall(result):   # where the confirmations stood
+        ax2.plot([r[0] for r in rounds], [r[3] for r in rounds], "s--", color="tab:red",
+                 mfc="none", label="k_s of each confirmation")
     ax2.set_xlabel("iteration")
     if result.conditions:   # room for each condition's confirmation beside the last
         ax2.set_xlim(-0.5, it[-1] + 0.5 + 0.1 * len(result.conditions))

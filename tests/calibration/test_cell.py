@@ -92,7 +92,7 @@ def test_variable_box_runs_the_same_physics_as_a_fixed_box():
         case = _channel(variable, jnp.float64)
         sim = make_simulation(case)
         nbrs = sim.allocate(case.state, case.params)
-        state = sim.init(case.state, nbrs, case.params)
+        state = jax.jit(sim.init)(case.state, nbrs, case.params)
         state, nbrs = jax.jit(advance_fn(sim, steps))(state, nbrs, case.params)
         assert not bool(nbrs.did_buffer_overflow)
         results.append(state)

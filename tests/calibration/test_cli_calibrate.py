@@ -130,10 +130,10 @@ def test_calibrate_without_a_target_is_a_config_error(tmp_path, capsys):
 def test_unreachable_target_exits_4_and_keeps_the_history(tmp_path, capsys):
     tmp_path = tmp_path / "reports"   # a folder that does not exist yet: it is created
     out = tmp_path / "cal.h5"
-    # the difference sides as one vmapped batch (the default only on an accelerator)
+    # the difference sides one by one (the CPU default), the program every iterate runs: the
+    # batched sides are the conditions' batch of tests/calibration/test_cli_conditions.py
     code = main(["calibrate", QUICK_CONFIG, "--target-n", "0.5", "-o", str(out), "--quiet", "--pdf",
-                 "--set", "calibration.optimise=[\"elevation\"]", "--set",
-                 "calibration.batch_differences=\"always\"", *SHORT])
+                 "--set", "calibration.optimise=[\"elevation\"]", *SHORT])
     err = capsys.readouterr().err
     assert code == EXIT_UNREACHABLE, err
     assert "not reachable" in err and "n from" in err

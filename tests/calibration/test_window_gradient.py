@@ -31,7 +31,7 @@ def window():
     cell = layout_cell(case)
     sim = make_simulation(case)
     nbrs = sim.allocate(case.state, case.params, extra_capacity=6)
-    state = sim.init(case.state, nbrs, case.params)
+    state = jax.jit(sim.init)(case.state, nbrs, case.params)
     # Let the fluid settle against the rows for a moment, so every row is in contact.
     state, nbrs = jax.jit(advance_fn(sim, 600))(state, nbrs, case.params)
     drag = bed_drag_fn(sim, cell, STEPS, CHECKPOINT)
@@ -76,7 +76,7 @@ def test_window_drag_is_the_momentum_balance(window):
     # f = -(wall impulse)/(T L): the fluid's x-momentum change equals the weight's impulse
     # minus f T L over the window.
     sim, state, nbrs, params = window["sim"], window["state"], window["nbrs"], window["case"].params
-    start = sim.init(state, nbrs, params)
+    start = jax.jit(sim.init)(state, nbrs, params)
     end, _ = jax.jit(advance_fn(sim, STEPS))(start, nbrs, params)
     duration = STEPS * float(params.dt)
     momentum = lambda s: float(jnp.sum(s.mass * s.velocity[:, 0]))  # noqa: E731
