@@ -122,6 +122,9 @@ def markdown(result: Result) -> str:
     law = "R^(2/3) S_f^(1/2) / V" if s.objective == "friction_n" else "R^(2/3) S^(1/2) / V"
     moved = "| k_s (mm) |" if wall else "| e (mm) | s (mm) |"
     slopes = "| dn/dk_s (1/m) |" if wall else "| dn/de (1/m) | dn/ds (1/m) |"
+    header = (f"| iter {moved} n (steered) | ± (s.e.) | ± (95 %) | replicas' n "
+              "| regimes | error | n (bed slope) | V (m/s) "
+              f"| H (m) | S_f | steady | cavities (exchange, 1/s) {slopes} gradient | wall (s) |")
     lines += ["", f"Bounds: {s.bounds_text(result.control)}; "
               f"optimised: {', '.join(s.optimise)}; gradient: {s.gradient}; tolerance "
               f"{s.tolerance:.0%}; iterates steer by {s.objective} ({law}).", "",
@@ -129,11 +132,7 @@ def markdown(result: Result) -> str:
               *(["Each row is the condition furthest from its target at that iterate; "
                  "each condition's iterates follow the table.", ""]
                 if result.history and result.history[0].condition_slope else []),
-              f"| iter {moved} n (steered) | ± (s.e.) | ± (95 %) | replicas' n "
-              "| regimes | error | n (bed slope) | V (m/s) "
-              f"| H (m) | S_f | steady | cavities (exchange, 1/s) {slopes} gradient | wall (s) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
-              + "---|" * (1 if wall else 3)]
+              header, "|" + "---|" * (header.count("|") - 1)]
     for it in result.history:
         at = (f"{it.wall_roughness * 1e3:.4g}" if wall else
               f"{it.elevation * 1e3:.3f} | {it.spacing * 1e3:.3f}")
