@@ -26,6 +26,13 @@ set that flag. A batch (``batch.BatchRunner``: sweep members, calibration sides)
 over them and XLA runs the devices' shards at once, so independent members run on separate
 cores; a single run stays on device 0 with the threads above, as before. The flag only
 concerns the CPU platform (a GPU's devices are unchanged).
+
+The fourth is how long a host device may wait for the others at a collective (the
+sharded batch's reductions): XLA aborts the whole process, with no message a user can act
+on and no checkpoint written, when one device arrives 40 s after the rest, which a loaded
+machine produces (a suite run on 2 busy cores with 4 host devices aborted so, 2026-12-21).
+``--xla_cpu_collective_call_terminate_timeout_seconds`` (and its "stuck" warning) are set
+to an hour unless the user set them, with the same jaxlib guard as the first setting.
 """
 
 from __future__ import annotations
@@ -33,6 +40,8 @@ from __future__ import annotations
 import os
 
 FLAG = "--xla_cpu_experimental_ynn_fusion_type="
+COLLECTIVE_WAIT = ("--xla_cpu_collective_call_terminate_timeout_seconds=3600",
+                   "--xla_cpu_collective_call_warn_stuck_timeout_seconds=3600")
 DEVICES = "--xla_force_host_platform_device_count"
 THREADS = "SPHKS_CPU_THREADS"
 
@@ -107,7 +116,11 @@ def apply() -> None:
     if os.environ.get("SPHKS_XLA_DEFAULTS", "1") == "0":
         return
     set_devices(count)
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_experimental_ynn_fusion_type" in flags or _jaxlib_version() < (0, 10):
+    if _jaxlib_version() < (0, 10):
         return
-    os.environ["XLA_FLAGS"] = f"{flags} {FLAG}".strip()
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    for flag in (FLAG, *COLLECTIVE_WAIT):
+        name = flag.split("=")[0]
+        if not any(f.split("=")[0] == name for f in flags):
+            flags.append(flag)
+    os.environ["XLA_FLAGS"] = " ".join(flags)

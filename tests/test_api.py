@@ -77,3 +77,5 @@ def test_import_changes_no_process_settings():
 
     if _xla_cpu._jaxlib_version() >= (0, 10):
         assert _xla_cpu.FLAG in out["set_up"]["XLA_FLAGS"]
+        # a late host device at a collective waits instead of aborting the process
+        assert all(f in out["set_up"]["XLA_FLAGS"].split() for f in _xla_cpu.COLLECTIVE_WAIT)

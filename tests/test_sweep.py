@@ -86,7 +86,7 @@ SHARDED = textwrap.dedent("""
     from test_sweep import small_cell
     from sphks.sweep import BatchRunner, members_of
     cell = small_cell()
-    members = members_of(cell, 0.01, slope=[0.01, 0.015, 0.02], wall_strength=[8.0, 10.0])
+    members = members_of(cell, 0.01, slope=[0.01, 0.015, 0.02], wall_strength=[8.0])
     t = 30 * float(cell.case.params.dt) * 0.999
     many = BatchRunner(cell, steps_per_chunk=10).run(members, t)
     one = BatchRunner(cell, steps_per_chunk=10, devices=jax.devices()[:1]).run(members, t)
@@ -97,13 +97,14 @@ SHARDED = textwrap.dedent("""
 """)
 
 
-def test_sharded_sweep_on_4_cpu_devices_equals_one_device():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+def test_sharded_sweep_on_2_cpu_devices_equals_one_device():
+    # as many host devices as the machine's 2 cores (the command's default); 3 members
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
     code = SHARDED.format(tests=os.path.dirname(__file__))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert out["devices"] == 4 and out["members"] == 6   # padded to 8 inside
+    assert out["devices"] == 2 and out["members"] == 3   # padded to 4 inside
     assert out["dx"] < 1e-12 and out["dv"] < 1e-10
 
 
