@@ -92,10 +92,11 @@ def test_coincident_fluid_particles_leave_the_wall_gradient_finite(dtype):
     # get there): the wall law evaluated on that fluid-fluid pair overflows, and the
     # masked inf used to turn its zero cotangent into NaN. The gradient w.r.t. D must be
     # finite and equal the float64 central difference.
+    # jitted, as the steps run (op by op, the eager gradient took 20-40 s to compile)
     bed_push, params = coincident_pair_tank(dtype)
-    grad = float(jax.grad(bed_push)(params).wall_strength)
+    grad = float(jax.jit(jax.grad(bed_push))(params).wall_strength)
     f64, p64 = coincident_pair_tank(jnp.float64)
-    eps = 1e-3
+    f64, eps = jax.jit(f64), 1e-3
     fd = (float(f64(p64.set(wall_strength=p64.wall_strength + eps)))
           - float(f64(p64.set(wall_strength=p64.wall_strength - eps)))) / (2 * eps)
     assert abs(fd) > 1e-3       # the wall pushes
