@@ -1,5 +1,6 @@
 """``sphks calibrate``: bad settings exit 2 with one line and no files; an unreachable target
-exits 4 with the measured reachable range and keeps the history (a short end-to-end run)."""
+exits 4 with the measured reachable range and keeps the history (a short end-to-end run),
+and the same calibration killed and resumed ends as it did."""
 
 import json
 from pathlib import Path
@@ -127,14 +128,30 @@ def test_calibrate_without_a_target_is_a_config_error(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
 
 
-def test_unreachable_target_exits_4_and_keeps_the_history(tmp_path, capsys):
-    tmp_path = tmp_path / "reports"   # a folder that does not exist yet: it is created
+# A target no layout reaches: a few cheap iterates, then the stop at a bound. The difference
+# sides run one by one (the CPU default), the program every iterate runs: the batched sides
+# are the conditions' batch of tests/calibration/test_cli_conditions.py.
+UNREACHABLE = ["--target-n", "0.5", "--set", "calibration.optimise=[\"elevation\"]", *SHORT]
+
+
+@pytest.fixture(scope="module")
+def unreachable(tmp_path_factory):
+    """(exit status, stderr, report folder) of the uninterrupted unreachable calibration,
+    written to a folder that did not exist (it is created)."""
+    import contextlib
+    import io
+
+    folder = tmp_path_factory.mktemp("unreachable") / "reports"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(["calibrate", QUICK_CONFIG, *UNREACHABLE, "-o", str(folder / "cal.h5"),
+                     "--quiet", "--pdf"])
+    return code, err.getvalue(), folder
+
+
+def test_unreachable_target_exits_4_and_keeps_the_history(unreachable):
+    code, err, tmp_path = unreachable
     out = tmp_path / "cal.h5"
-    # the difference sides one by one (the CPU default), the program every iterate runs: the
-    # batched sides are the conditions' batch of tests/calibration/test_cli_conditions.py
-    code = main(["calibrate", QUICK_CONFIG, "--target-n", "0.5", "-o", str(out), "--quiet", "--pdf",
-                 "--set", "calibration.optimise=[\"elevation\"]", *SHORT])
-    err = capsys.readouterr().err
     assert code == EXIT_UNREACHABLE, err
     assert "not reachable" in err and "n from" in err
     report = json.loads((tmp_path / "cal.json").read_text())
@@ -161,13 +178,6 @@ def test_unreachable_target_exits_4_and_keeps_the_history(tmp_path, capsys):
     assert not list(tmp_path.glob("*.partial"))
 
 
-# A calibration that runs a few cheap iterates and cannot converge (tolerance 0.1 %), so that
-# it can be killed between two of them.
-RESUMABLE = [*SHORT, "--set", "calibration.optimise=[\"elevation\"]", "--set",
-             "calibration.tolerance=0.001", "--set", "calibration.max_iterations=4",
-             "--set", "calibration.confirm_spin_up=0.05"]
-
-
 def _finished_iterates(path) -> int:
     try:
         with h5py.File(path, "r") as f:
@@ -178,21 +188,21 @@ def _finished_iterates(path) -> int:
         return 0
 
 
-def test_sigkill_then_resume_equals_an_uninterrupted_calibration(tmp_path):
+def test_sigkill_then_resume_equals_an_uninterrupted_calibration(unreachable, tmp_path):
+    """The unreachable calibration killed after its first finished iterate and resumed ends
+    as the uninterrupted one did: the same history, stop and reachable range."""
     import os
     import signal
     import subprocess
     import sys
     import time
 
-    reference = tmp_path / "reference.h5"
-    expected = main(["calibrate", QUICK_CONFIG, "-o", str(reference), "--quiet", *RESUMABLE])
-    assert expected in (EXIT_UNREACHABLE, 5)
+    expected, _, reference = unreachable
     out = tmp_path / "cal.h5"
     # the child computes as the suite does (x64 enabled), so its iterates match this process's
     env = {**os.environ, "JAX_ENABLE_X64": "1"}
     child = subprocess.Popen([sys.executable, "-m", "sphks.cli", "calibrate", QUICK_CONFIG,
-                              "-o", str(out), "--quiet", *RESUMABLE], env=env,
+                              *UNREACHABLE, "-o", str(out), "--quiet"], env=env,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
     while time.time() < deadline and child.poll() is None and _finished_iterates(out) < 1:
@@ -201,13 +211,13 @@ def test_sigkill_then_resume_equals_an_uninterrupted_calibration(tmp_path):
     os.kill(child.pid, signal.SIGKILL)
     child.wait()
     finished = _finished_iterates(out)
-    assert 1 <= finished < 4           # the report holds the iterates finished so far
+    assert finished >= 1               # the report holds the iterates finished so far
     assert not (tmp_path / "cal.json").exists()
 
-    assert main(["calibrate", QUICK_CONFIG, "--resume", str(out), "--quiet",
-                 *RESUMABLE]) == expected
+    assert main(["calibrate", QUICK_CONFIG, *UNREACHABLE, "--resume", str(out),
+                 "--quiet"]) == expected
     a = json.loads((tmp_path / "cal.json").read_text())
-    b = json.loads((tmp_path / "reference.json").read_text())
+    b = json.loads((reference / "cal.json").read_text())
     assert len(a["history"]) == len(b["history"]) > finished
     for mine, theirs in zip(a["history"], b["history"]):
         mine.pop("wall_seconds"), theirs.pop("wall_seconds")
