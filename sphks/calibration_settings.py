@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from .analysis.channel_run import DEPTHS
+from .analysis.hydraulics import n_from_ks_loglaw
 from .parameters import (Rule, choice, increasing_pair, integer, list_of_numbers, number_range,
                          parameter, positive, subset)
 
@@ -50,6 +52,15 @@ CLOSURES = ("manning", "measured")            # Settings.adjoint_closure
 BATCHING = ("auto", "always", "never")        # Settings.batch_differences
 
 
+class Condition(NamedTuple):
+    """One flow condition of a calibration (``Settings.conditions``): depth H (m), bed slope
+    S and its target Manning n (s/m^(1/3))."""
+
+    depth: float
+    slope: float
+    target_n: float
+
+
 @dataclass(frozen=True)
 class Settings:
     """How a calibration runs (SI units).
@@ -81,14 +92,18 @@ class Settings:
     ``control``: what the loop moves (``moved``): the rows' layout (``optimise``), or the
     log-law wall's roughness k_s alone on the smooth bed (the config's rows parked below
     the bed; wall = "lennard_jones+log_law"); "auto" takes the wall control with that wall
-    when the target is below ``ROWS_FLOOR_N``, the rows otherwise.
+    when the target is below ``ROWS_FLOOR_N``, the rows otherwise. ``slopes`` and
+    ``depths``: the conditions calibrated together (``conditions``: depths x slopes), each
+    depth its own cell and batch; with ``target_ks`` and ``depths``, ``target_n`` is the
+    smallest of the conditions' eq. 7 targets.
     """
 
     target_n: float = parameter(doc="target Manning n (sphks calibrate; --target-n overrides)",
                                 unit="s/m^(1/3)", rule=number_range(0.0, 1.0, lo_open=True),
                                 section=CALIBRATION)
     elevation_bounds: tuple[float, float] = parameter(
-        doc="[low, high] of the row elevation e (default: [0, 0.1 x depth])", unit="m",
+        doc="[low, high] of the row elevation e (default: [0, 0.1 x depth]; with "
+        "calibration.depths the smallest)", unit="m",
         rule=increasing_pair(), section=CALIBRATION)
     spacing_bounds: tuple[float, float] = parameter(
         doc="[low, high] of the row spacing s (default: [0.75, 1.5] x the config's roughness "
@@ -176,10 +191,18 @@ class Settings:
         rule=Rule(list, lambda v: list_of_numbers(v, 0.0, 1.0) and len(set(v)) == len(v) >= 2,
                   "a list of at least 2 distinct slopes, each in (0, 1) (one slope: "
                   "geometry.slope)"), section=CALIBRATION)
+    depths: tuple[float, ...] | None = parameter(
+        None, doc="flow depths of the conditions calibrated together: one layout meeting the "
+        "target at every depth x slope, each depth's cell (geometry.depth set to it) one "
+        "batch of its slopes x replicas, the batches run in turn (default: geometry.depth "
+        "alone)", unit="m",
+        rule=Rule(list, lambda v: list_of_numbers(v, 0.0, math.inf) and len(set(v)) == len(v)
+                  >= 2, "a list of at least 2 distinct depths, each > 0 (one depth: "
+                  "geometry.depth)"), section=CALIBRATION)
     target_ks: float | None = parameter(
-        None, doc="the wall's equivalent sand roughness ks: sets target_n at every condition "
-        "from the study's eq. 7 at geometry.depth (sphks calibrate --target-ks)", unit="m",
-        rule=positive(), section=CALIBRATION)
+        None, doc="the wall's equivalent sand roughness ks: sets each condition's target n "
+        "from the study's eq. 7 at its depth (geometry.depth, or each of calibration.depths; "
+        "sphks calibrate --target-ks)", unit="m", rule=positive(), section=CALIBRATION)
     control: str = parameter(
         "auto", doc="what the calibration moves: the rows (e, s as calibration.optimise), "
         "the log-law wall roughness k_s alone on the smooth bed (the rows parked; needs "
@@ -189,6 +212,20 @@ class Settings:
     wall_roughness_bounds: tuple[float, float] = parameter(
         (0.0, 0.2), doc="[low, high] of the log-law wall roughness k_s (within [0, 0.2])",
         unit="m", rule=increasing_pair(), section=CALIBRATION)
+
+    def conditions(self, depth: float, slope: float) -> list[Condition]:
+        """The conditions calibrated together: every depth of ``depths`` (else ``depth``,
+        geometry.depth, m) with every slope of ``slopes`` (else ``slope``, geometry.slope),
+        depth by depth in the order given (each depth's slopes one batch). Each target:
+        ``target_n``, or with ``target_ks`` and a depth list the study's eq. 7 at the
+        condition's depth (one depth: ``target_n`` is already eq. 7's there)."""
+        slopes = self.slopes or (slope,)
+        out = []
+        for h in self.depths or (depth,):
+            target = (float(n_from_ks_loglaw(self.target_ks, h))
+                      if self.depths and self.target_ks is not None else self.target_n)
+            out += [Condition(float(h), float(s), target) for s in slopes]
+        return out
 
     def moved(self, wall: str) -> tuple[str, ...]:
         """The parameters the loop moves with wall model ``wall`` (``control`` resolved)."""

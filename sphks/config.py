@@ -438,30 +438,40 @@ def calibration_settings(cfg: dict) -> Settings:
     if geo["roughness"] == "none":
         raise ConfigError("geometry.roughness", "none", "a calibration needs evenly spaced rows "
                           "to start from: a preset R1-R4 or \"custom\"")
+    # the conditions' depths: calibration.depths, else geometry.depth alone
+    depths = [float(h) for h in cal["depths"]] if cal["depths"] is not None else [geo["depth"]]
     if cal["target_ks"] is not None:
-        # eq. 7 (the depth-averaged rough log law equated with Manning's) at the depth
-        target = float(n_from_ks_loglaw(cal["target_ks"], geo["depth"]))
-        if not 0.0 < target < 1.0:
-            raise ConfigError("calibration.target_ks", cal["target_ks"],
-                              f"gives n = {target:.3g} by eq. 7 at geometry.depth = "
-                              f"{geo['depth']:g} m, not in (0, 1) (eq. 7 needs ks below "
-                              f"{geo['depth'] * math.exp(LOG_LAW_CONSTANT * KARMAN - 1.0):.3g} m"
-                              " = 12 H)")
-        cal = dict(cal, target_n=target)
+        # eq. 7 (the depth-averaged rough log law equated with Manning's) at each depth; with
+        # a depth list target_n is the smallest (each condition gets its own:
+        # Settings.conditions)
+        targets = []
+        for depth in depths:
+            target = float(n_from_ks_loglaw(cal["target_ks"], depth))
+            if not 0.0 < target < 1.0:
+                where = ("geometry.depth" if cal["depths"] is None
+                         else "the calibration.depths entry")
+                raise ConfigError("calibration.target_ks", cal["target_ks"],
+                                  f"gives n = {target:.3g} by eq. 7 at {where} = {depth:g} m, "
+                                  f"not in (0, 1) (eq. 7 needs ks below "
+                                  f"{depth * math.exp(LOG_LAW_CONSTANT * KARMAN - 1.0):.3g} m"
+                                  " = 12 H)")
+            targets.append(target)
+        cal = dict(cal, target_n=min(targets))
     if cal["target_n"] is None:
         raise ConfigError("calibration.target_n", None, "required (or give --target-n or "
                           "--target-ks)")
     e0, s0 = ((geo["roughness_elevation"], geo["roughness_spacing"])
               if geo["roughness"] == "custom" else PRESETS[geo["roughness"]])
-    e_bounds = tuple(cal["elevation_bounds"] or (0.0, max(0.1 * geo["depth"], e0)))
+    e_bounds = tuple(cal["elevation_bounds"] or (0.0, max(0.1 * min(depths), e0)))
     s_bounds = tuple(cal["spacing_bounds"] or (0.75 * s0, 1.5 * s0))
     values = {name: cal[name] for name in keys_of(Settings, CALIBRATION)}
     values.update(elevation_bounds=e_bounds, spacing_bounds=s_bounds,
                   optimise=tuple(cal["optimise"]), steps_per_chunk=cfg["run"]["steps_per_chunk"],
                   slopes=None if cal["slopes"] is None else tuple(float(v) for v in cal["slopes"]),
+                  depths=None if cal["depths"] is None else tuple(depths),
                   wall_roughness_bounds=tuple(cal["wall_roughness_bounds"]))
     settings = Settings(**values)
-    problem = settings.bounds_problem((e0, s0), geo["depth"],
+    problem = settings.bounds_problem((e0, s0), min(depths),   # the shallowest cell's
                                       case["boundary_spacing"] or 0.5 * case["spacing"])
     if problem is not None:
         raise ConfigError(*problem)
