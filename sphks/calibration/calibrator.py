@@ -35,16 +35,24 @@ carrying the measured reachable range and the history; so does a target below th
 at which the cell still holds a uniform flow (layouts smoother than that keep speeding up:
 the loop bisects towards the edge between the two and reports it, see ``optimise``).
 
-Several conditions (``calibration.slopes``): one layout for every bed slope, each slope's
-B replicas members of the same batch; the loop is least-squares Gauss-Newton over every
-condition's residual (``optimise_conditions``, the section at the end of this module).
+Several conditions (``calibration.slopes``, ``calibration.depths``): one layout for every
+depth x bed slope. Each depth has its own layout cell and ``SteadyRunner``
+(``DepthBatch``, the cell built from the same config with geometry.depth set to it: other
+depths are other particle counts); a depth's slopes x B replicas are the members of one
+batch, and a layout's measurement runs each depth's batch in turn, the conditions'
+``Measured`` combined over all of them (``combined``), so the loop sees one list of
+conditions, depth by depth (``Settings.conditions``). Each condition's target is
+``target_n``, or with ``target_ks`` the study's eq. 7 at its depth. The loop is least-squares
+Gauss-Newton over every condition's residual (``optimise_conditions``, the section at the
+end of this module); the confirmation runs each depth's fresh starts in turn, each
+condition at its own V.
 """
 
 from __future__ import annotations
 
 import math
 import time as wallclock
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import NamedTuple
 
@@ -110,9 +118,11 @@ class Iterate(NamedTuple):
     replica_n: tuple = ()                   # each replica's n (the steered one)
     replica_regimes: str = ""               # each replica's cavity regime, comma-separated
     regime_verdict: str = ""                # ensemble.regime_verdict: single or ambiguous: why
-    # several conditions (calibration.slopes, ``conditions``): the fields above are the
-    # condition furthest from its target; these give each condition's, in slope order
+    # several conditions (calibration.slopes, depths; ``conditions``): the fields above are
+    # the condition furthest from its target; these give each condition's, in the order of
+    # ``Settings.conditions`` (depth by depth, each depth's slopes)
     condition_slope: tuple = ()             # bed slope S
+    condition_depth: tuple = ()             # flow depth H, m (calibration.depths only)
     condition_target_n: tuple = ()          # its target n
     condition_n: tuple = ()                 # its n (the steered one)
     condition_error: tuple = ()             # (n - target) / target
@@ -140,6 +150,7 @@ class Result:
     conditions: list = field(default_factory=list)   # several conditions: each one's
     # confirmation (``confirmation_summary`` with its slope and target_n); ``confirmation``
     # is then the condition furthest from its target
+    depth_flows: tuple = ()         # several depths: each depth's last flow (``flow`` None)
     control: str = "rows"           # what moved: "rows" or "wall_roughness" (Settings.moved)
     wall_roughness: float = 0.0     # m, the log-law wall's k_s of the result
 
@@ -156,7 +167,7 @@ class Result:
                          regime_verdict=c.get("regime_verdict"))
         if self.conditions:
             confirmed["conditions"] = [dict(
-                slope=k["slope"], target_n=k["target_n"], confirmed_n=k["manning_n"],
+                depth=k.get("condition_depth"), slope=k["slope"], target_n=k["target_n"], confirmed_n=k["manning_n"],
                 confirmed_interval=[k["interval_low"], k["interval_high"]],
                 relative_error=k["relative_error"], relative_half_width=k["relative_half_width"],
                 confirmed_replicas=[dict(manning_n=n, cavity_regime=r) for n, r in
@@ -230,14 +241,16 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
     if problem is not None:
         key, value, allowed = problem
         raise ValueError(f"{key} = {value!r}: {allowed}")
-    if settings.gradient == "log_law" and settings.slopes:
-        raise ValueError(f"calibration.gradient = \"log_law\": one slope at a time (it is "
-                         f"the law's dn/dk_s at one flow); calibration.slopes = "
-                         f"{list(settings.slopes)}: use \"finite_difference\"")
-    if settings.gradient == "adjoint" and settings.slopes:
-        raise ValueError(f"calibration.slopes = {list(settings.slopes)}: the adjoint gradient "
-                         "follows one trajectory at one slope; use calibration.gradient = "
-                         "\"finite_difference\" with several slopes")
+    for key, values, what in (("slopes", settings.slopes, "slope"),
+                              ("depths", settings.depths, "depth")):
+        if settings.gradient == "log_law" and values:
+            raise ValueError(f"calibration.gradient = \"log_law\": one {what} at a time (it "
+                             f"is the law's dn/dk_s at one flow); calibration.{key} = "
+                             f"{list(values)}: use \"finite_difference\"")
+        if settings.gradient == "adjoint" and values:
+            raise ValueError(f"calibration.{key} = {list(values)}: the adjoint gradient "
+                             f"follows one trajectory at one {what}; use calibration.gradient "
+                             f"= \"finite_difference\" with several {what}s")
     if settings.gradient == "adjoint" and settings.replicas > 1:
         raise ValueError(f"calibration.replicas = {settings.replicas}: the adjoint gradient "
                          "follows one trajectory; use calibration.replicas = 1 with "
@@ -322,10 +335,12 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
              evaluate_many: Callable[[list, str], list] | None = None,
              log: Callable[[str], None] = lambda line: None,
              on_iterate: Callable[[list], None] = lambda history: None,
-             targets: tuple | None = None, slopes: tuple | None = None) -> Outcome:
+             targets: tuple | None = None, slopes: tuple | None = None,
+             depths: tuple | None = None) -> Outcome:
     """The optimisation loop over layouts ``{"elevation": e, "spacing": s}`` (m).
 
-    ``targets`` and ``slopes`` (several conditions, one target n and bed slope each):
+    ``targets``, ``slopes`` and ``depths`` (several conditions, one target n, bed slope and,
+    with a depth list, depth each):
     ``optimise_conditions``, the least-squares Gauss-Newton loop over every
     condition's residual; without them, one condition at ``settings.target_n``:
 
@@ -352,7 +367,8 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     """
     if targets is not None and len(targets) > 1:
         return optimise_conditions(evaluate, settings, initial, targets, slopes,
-                                   evaluate_many=evaluate_many, log=log, on_iterate=on_iterate)
+                                   evaluate_many=evaluate_many, log=log, on_iterate=on_iterate,
+                                   depths=depths)
     names = settings.optimise
     lo = {p: settings.bounds(p)[0] for p in MOVABLE}
     span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in MOVABLE}
@@ -536,22 +552,179 @@ def _reaches(u: dict, new_u: dict, point: dict) -> bool:
     return along > 0.5
 
 
-def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
+class DepthBatch:
+    """One depth's share of every measurement: its layout cell and ``SteadyRunner``, and
+    its members, each of its slopes' B replicas (condition by condition), run as one batch.
+    A calibration has one per depth of ``calibration.depths`` (each cell built from the
+    same config with geometry.depth set to it), else one; a layout's measurement runs
+    them in turn. A flow of the batch is an ``EnsembleFlow`` (one ``SteadyFlow`` when the
+    batch has one member: one trajectory with its neighbour list).
+
+    ``slopes``: the bed slopes of its conditions; ``slope``: the runner's own (geometry.slope,
+    used when the batch has one slope); ``smooth``: the rows parked (the wall control)."""
+
+    def __init__(self, cell: LayoutCell, settings: Settings, slopes, *, slope: float,
+                 guards: Guards, smooth: bool):
+        self.cell, self.settings, self.slopes, self.smooth = cell, settings, tuple(slopes), smooth
+        self.dtype = cell.case.dtype
+        self.replicas = settings.replicas
+        self.several = len(self.slopes) > 1
+        self.size = self.replicas * len(self.slopes)   # the members of one measurement
+        self.member_slopes = ([s for s in self.slopes for _ in range(self.replicas)]
+                              if self.several else None)
+        self.runner = SteadyRunner(cell, slope=slope, steps_per_chunk=settings.steps_per_chunk,
+                                   tolerance=settings.steady_tolerance,
+                                   n_samples=settings.gradient_windows, guards=guards,
+                                   depth=settings.depth)
+        self.base_params = cell.case.params
+        self.max_jump = 0.2 * float(self.base_params.wall_range)   # m
+
+    @property
+    def depth(self) -> float:
+        """The cell's flow depth geometry.depth, m."""
+        return float(self.cell.case.info.depth)
+
+    def layout(self, values: dict) -> RoughnessLayout:
+        return _layout_of(values, self.dtype, smooth=self.smooth)
+
+    def base_of(self, values: dict):
+        """The cell's parameters with the wall's k_s of ``values`` (the layout is set apart)."""
+        return self.base_params.set(wall_roughness=jnp.asarray(
+            roughness_of(values[WALL_CONTROL]), self.base_params.wall_roughness.dtype))
+
+    def _stages(self, values: dict, layout_from) -> tuple[float, int]:
+        e_from = float(layout_from.elevation)
+        return e_from, max(1, math.ceil(abs(values["elevation"] - e_from) / self.max_jump))
+
+    def move(self, values: dict, state, layout_from, nbrs):
+        """Carry ``state`` to the layout ``values``: the cell is restretched at once, the
+        rows are raised or lowered in steps of at most ``max_jump`` with one chunk after
+        each, so that a row never lands deep inside the fluid's wall range."""
+        layout = self.layout(values)
+        e_from, stages = self._stages(values, layout_from)
+        state = self.cell.restretch(state, layout_from, layout)
+        for k in range(1, stages):
+            stage = dict(values, elevation=e_from + (values["elevation"] - e_from) * k / stages)
+            state, nbrs = self.runner.relax(
+                state, self.cell.params(self.layout(stage), self.base_of(values)), nbrs)
+        return state, layout, nbrs
+
+    def move_batch(self, values: dict, states, layout_from):
+        """``move`` for stacked member states (the stages as one batch each)."""
+        layout = self.layout(values)
+        e_from, stages = self._stages(values, layout_from)
+        states = jax.vmap(lambda s: self.cell.restretch(s, layout_from, layout))(states)
+        for k in range(1, stages):
+            stage = self.layout(dict(values, elevation=e_from + (values["elevation"] - e_from)
+                                     * k / stages))
+            states = self.runner.relax_batch(states, [stage] * self.size, self.base_of(values),
+                                             slopes=self.member_slopes)
+        return states, layout
+
+    def measure(self, values: dict, state, layout_from, nbrs, spin_up: float):
+        """The flow at ``values`` from ``state`` (the members' stacked states when the batch
+        has several: an ``EnsembleFlow``), and its layout (spin_up in s)."""
+        settings = self.settings
+        if self.size > 1:
+            states, layout = self.move_batch(values, state, layout_from)
+            flows = self.runner.measure_batch(states, [layout] * self.size, self.base_of(values),
+                                              spin_up=spin_up, average=settings.average,
+                                              slopes=self.member_slopes)
+            return EnsembleFlow(tuple(flows)), layout
+        state, layout, nbrs = self.move(values, state, layout_from, nbrs)
+        flow = self.runner.measure(state, self.cell.params(layout, self.base_of(values)), nbrs,
+                                   spin_up=spin_up, average=settings.average)
+        return flow, layout
+
+    def _replicas(self, state, first: int):
+        return stacked_replicas(state, self.replicas, seed=self.settings.seed,
+                                spacing=float(self.cell.case.info.spacing),
+                                length=float(self.cell.reference_length), first=first)
+
+    def fresh(self, state, first: int):
+        """The replicas ``first`` .. ``first + B - 1`` of a fresh ``state`` (reference
+        cell), stacked, once per slope; ``state`` itself when the batch has one member."""
+        if self.replicas == 1:
+            return stack([state] * len(self.slopes)) if self.several else state
+        one = self._replicas(state, first)
+        if not self.several:
+            return one
+        return jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * len(self.slopes)), one)
+
+    def confirmation_start(self, velocities):
+        """The confirmation's fresh starts: each condition's B replicas (B .. 2B - 1) moving
+        at its own velocity (m/s), stacked (one member: its state)."""
+        states = [moving_at(self.cell.case.state, v) for v in velocities]
+        if self.size == 1:
+            return states[0]
+        return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[
+            stack([s]) if self.replicas == 1 else self._replicas(s, self.replicas)
+            for s in states])
+
+    def split(self, flow) -> list:
+        """Each condition's flow of a batch's flow (an ``EnsembleFlow`` of its B replicas;
+        with B = 1 its ``SteadyFlow``)."""
+        if not self.several:
+            return [flow]
+        r = self.replicas
+        return [EnsembleFlow(flow.flows[k * r:(k + 1) * r]) if r > 1 else flow.flows[k]
+                for k in range(len(self.slopes))]
+
+    def conditions(self, flow) -> list[Measured]:
+        """Each condition's ``Measured`` of a batch's flow, in slope order."""
+        return [measured_flow(f, objective=self.settings.objective, slope=s)
+                for f, s in zip(self.split(flow), self.slopes)]
+
+    def sides(self, flow, layout_from, sides: list) -> list:
+        """The finite differences' sides as one vmapped batch of sides x members, each
+        warm-started from ``flow`` (at ``layout_from``): each side's flow."""
+        layouts = [self.layout(v) for v in sides]
+        if self.size == 1:
+            states = stack([self.cell.restretch(flow.state, layout_from, lay) for lay in layouts])
+        else:
+            states = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[
+                jax.vmap(lambda s, lay=lay: self.cell.restretch(s, layout_from, lay))(flow.state)
+                for lay in layouts])
+        members = [lay for lay in layouts for _ in range(self.size)]
+        flows = self.runner.measure_batch(
+            states, members, self.base_of(sides[0]), spin_up=self.settings.spin_up,
+            average=self.settings.average,
+            slopes=self.member_slopes * len(sides) if self.several else None)
+        if self.size == 1:
+            return list(flows)
+        return [EnsembleFlow(tuple(flows[k * self.size:(k + 1) * self.size]))
+                for k in range(len(sides))]
+
+
+def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, slope: float,
               log: Callable[[str], None] = lambda line: None, guards: Guards | None = None,
               on_progress: Callable[[list, dict], None] | None = None,
               resume: dict | None = None) -> Result:
     """Calibrate ``cell``'s layout to ``settings.target_n`` (see module docstring).
 
-    ``slope``: the bed slope S (for n); ``log``: receives one line per event (progress);
+    ``cell``: the layout cell; with ``settings.depths`` one per depth, in that order (each
+    built from the same config with geometry.depth set to it). ``slope``: the bed slope S
+    (for n); ``log``: receives one line per event (progress);
     ``guards``: the driver's run guards (``SimulationUnstable`` stops the calibration).
     ``on_progress(history, resume_data)`` runs after every finished iterate, with what
     ``resume`` needs to continue from there: {"calls": JSON text, "iterates": K, "warm":
-    {name: (elevation, spacing, state, nbrs)}} (``io.calibration_report`` stores it);
+    {name: (elevation, spacing, state, nbrs)}} (with several depths "warm" holds
+    {"depth_<k>": {name: ...}} per depth: their states have different shapes;
+    ``io.calibration_report`` stores it);
     ``resume``: that data read back (the calls parsed, plus "history"), to continue an interrupted
     calibration: the result equals an uninterrupted one (``calibration.resume``).
     Raises ``TargetUnreachable`` (with the history) when the target is out of reach.
     """
-    check_settings(settings, cell)
+    cells = list(cell) if isinstance(cell, (list, tuple)) else [cell]
+    if len(cells) != len(settings.depths or (None,)) or settings.depths and any(
+            not math.isclose(float(c.case.info.depth), h, rel_tol=1e-9)
+            for c, h in zip(cells, settings.depths)):
+        raise ValueError(f"calibrate needs one layout cell per depth of calibration.depths = "
+                         f"{list(settings.depths or ())} (else one), in that order; got "
+                         f"{len(cells)} at {[float(c.case.info.depth) for c in cells]} m")
+    for c in cells:
+        check_settings(settings, c)
+    cell = cells[0]
     started = wallclock.perf_counter()
     dtype = cell.case.dtype
     moved = settings.moved(cell.case.model.wall)
@@ -563,153 +736,69 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
 
     def _layout(values: dict, dtype) -> RoughnessLayout:   # noqa: F811 (the rows parked)
         return _layout_of(values, dtype, smooth=wall_control)
-    runner = SteadyRunner(cell, slope=slope, steps_per_chunk=settings.steps_per_chunk,
-                          tolerance=settings.steady_tolerance,
-                          n_samples=settings.gradient_windows, guards=guards or Guards(),
-                          depth=settings.depth)
     base_params = cell.case.params
-    max_jump = 0.2 * float(base_params.wall_range)
-
-    def base_of(values: dict):
-        """The cell's parameters with the wall's k_s of ``values`` (the layout is set apart)."""
-        return base_params.set(wall_roughness=jnp.asarray(
-            roughness_of(values[WALL_CONTROL]), base_params.wall_roughness.dtype))
-
-    def move(values: dict, state, layout_from, nbrs):
-        """Carry ``state`` to the layout ``values``: the cell is restretched at once, the rows
-        are raised or lowered in steps of at most ``max_jump`` with one chunk after each, so
-        that a row never lands deep inside the fluid's wall range."""
-        layout = _layout(values, dtype)
-        e_from = float(layout_from.elevation)
-        stages = max(1, math.ceil(abs(values["elevation"] - e_from) / max_jump))
-        state = cell.restretch(state, layout_from, layout)
-        for k in range(1, stages):
-            stage = dict(values, elevation=e_from + (values["elevation"] - e_from) * k / stages)
-            state, nbrs = runner.relax(state, cell.params(_layout(stage, dtype), base_of(values)),
-                                       nbrs)
-        return state, layout, nbrs
-
     replicas = settings.replicas
-    spacing = float(cell.case.info.spacing)
-    # the conditions: one bed slope each (calibration.slopes), all in every batch, the
-    # members condition by condition, B replicas each
-    slopes = tuple(settings.slopes) if settings.slopes else (float(slope),)
-    several = len(slopes) > 1
-    targets = (settings.target_n,) * len(slopes)
-    group = replicas * len(slopes)   # the members of one layout's measurement
-    member_slopes = [s for s in slopes for _ in range(replicas)] if several else None
+    # the conditions: every depth (one cell and batch each) with every slope, depth by
+    # depth; each depth's batch holds its slopes' B replicas, condition by condition
+    conditions = settings.conditions(float(cell.case.info.depth), float(slope))
+    several = len(conditions) > 1
+    slopes = tuple(c.slope for c in conditions)
+    targets = tuple(c.target_n for c in conditions)
+    depths = tuple(c.depth for c in conditions) if settings.depths else None
+    groups = [DepthBatch(c, settings, settings.slopes or (float(slope),), slope=slope,
+                         guards=guards or Guards(), smooth=wall_control) for c in cells]
 
-    def move_batch(values: dict, states, layout_from):
-        """``move`` for stacked replica states (the stages as one batch each)."""
-        layout = _layout(values, dtype)
-        e_from = float(layout_from.elevation)
-        stages = max(1, math.ceil(abs(values["elevation"] - e_from) / max_jump))
-        states = jax.vmap(lambda s: cell.restretch(s, layout_from, layout))(states)
-        for k in range(1, stages):
-            stage = _layout(dict(values, elevation=e_from + (values["elevation"] - e_from)
-                                 * k / stages), dtype)
-            states = runner.relax_batch(states, [stage] * group, base_of(values),
-                                        slopes=member_slopes)
-        return states, layout
-
-    def measure(values: dict, state, layout_from, nbrs, spin_up):
-        """The flow at ``values`` from ``state`` (stacked replica states when B > 1 or
-        with several conditions: an ``EnsembleFlow`` of one batch), and its layout."""
-        if group > 1:
-            states, layout = move_batch(values, state, layout_from)
-            flows = runner.measure_batch(states, [layout] * group, base_of(values),
-                                         spin_up=spin_up, average=settings.average,
-                                         slopes=member_slopes)
-            return EnsembleFlow(tuple(flows)), layout
-        state, layout, nbrs = move(values, state, layout_from, nbrs)
-        flow = runner.measure(state, cell.params(layout, base_of(values)), nbrs,
-                              spin_up=spin_up, average=settings.average)
-        return flow, layout
-
-    def fresh(state, first: int):
-        """The replicas ``first`` .. ``first + B - 1`` of a fresh ``state`` (reference
-        cell), stacked; ``state`` itself when B = 1 (one condition)."""
-        if replicas == 1:
-            return stack([state] * len(slopes)) if several else state
-        one = stacked_replicas(state, replicas, seed=settings.seed, spacing=spacing,
-                               length=float(cell.reference_length), first=first)
-        if not several:
-            return one
-        return jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * len(slopes)), one)
-
-    def fresh_condition(velocity: float):
-        """One condition's B fresh replicas (B .. 2B - 1) moving at ``velocity`` (m/s),
-        stacked (B = 1: a stack of one)."""
-        state = moving_at(cell.case.state, velocity)
-        if replicas == 1:
-            return stack([state])
-        return stacked_replicas(state, replicas, seed=settings.seed, spacing=spacing,
-                                length=float(cell.reference_length), first=replicas)
-
-    # the warm start (the last iterate's flow and layout) and the last iterate's flow that
-    # was not speeding up (a bisection away from a runaway layout starts from it)
+    # the warm start (the last iterate's flows, one per depth, and layout) and the last
+    # iterate's flows that were not speeding up (a bisection away from a runaway layout
+    # starts from them)
     current = {"flow": None, "layout": cell.reference, "calm": None}
+
+    def measured(flows) -> Measured:
+        """One ``Measured`` of every depth's flow: one condition's, or the conditions'
+        ``combined`` over all the depths."""
+        each = [m for g, f in zip(groups, flows) for m in g.conditions(f)]
+        return each[0] if not several else combined(each, targets)
 
     def evaluate(values: dict, purpose: str) -> Measured:
         start = current["calm"] if purpose == "bisect" and current["calm"] else current
-        flow = start["flow"]
-        if flow is None:
-            new, layout = measure(values, fresh(cell.case.state, 0), cell.reference, None,
-                                  settings.initial_spin_up)
+        flows = start["flow"]
+        if flows is None:
+            new = [g.measure(values, g.fresh(g.cell.case.state, 0), g.cell.reference, None,
+                             settings.initial_spin_up) for g in groups]
         else:
             spin_up = settings.settle_spin_up if purpose == "settle" else settings.spin_up
-            new, layout = measure(values, flow.state, start["layout"], flow.nbrs, spin_up)
-        result = measured(new)
+            new = [g.measure(values, f.state, start["layout"], f.nbrs, spin_up)
+                   for g, f in zip(groups, flows)]
+        flows, layout = [f for f, _ in new], new[0][1]
+        result = measured(flows)
         if purpose in ("iterate", "settle", "bisect"):
-            current.update(flow=new, layout=layout)
+            current.update(flow=flows, layout=layout)
             if not result.accelerating and not result.ambiguous:
-                current["calm"] = dict(flow=new, layout=layout)
+                current["calm"] = dict(flow=flows, layout=layout)
         return result
 
-    def split(flow) -> list:
-        """Each condition's flow of a batch's ``EnsembleFlow`` (B = 1: its ``SteadyFlow``)."""
-        return [EnsembleFlow(flow.flows[k * replicas:(k + 1) * replicas]) if replicas > 1
-                else flow.flows[k] for k in range(len(slopes))]
-
-    def measured(flow) -> Measured:
-        if not several:
-            return measured_flow(flow, objective=settings.objective, slope=slope)
-        return combined([measured_flow(f, objective=settings.objective, slope=s)
-                         for f, s in zip(split(flow), slopes)], targets)
-
     def evaluate_many(sides: list, purpose: str) -> list:
-        """The finite differences' sides as one vmapped batch (B replicas each), each
-        warm-started from the current flow (one by one where a side's rows would move by
-        more than ``max_jump``)."""
-        flow, layout_from = current["flow"], current["layout"]
+        """The finite differences' sides as one vmapped batch per depth (B replicas each),
+        each warm-started from the current flows (one by one where a side's rows would move
+        by more than ``max_jump``)."""
+        flows, layout_from = current["flow"], current["layout"]
         e_from = float(layout_from.elevation)
-        if flow is None or any(abs(v["elevation"] - e_from) > max_jump for v in sides) or len(
+        if flows is None or any(abs(v["elevation"] - e_from) > groups[0].max_jump
+                                for v in sides) or len(
                 {v[WALL_CONTROL] for v in sides}) > 1:   # one k_s per batch: one by one
             return [evaluate(v, purpose) for v in sides]
-        layouts = [_layout(v, dtype) for v in sides]
-        if group == 1:
-            states = stack([cell.restretch(flow.state, layout_from, lay) for lay in layouts])
-        else:
-            states = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[
-                jax.vmap(lambda s, lay=lay: cell.restretch(s, layout_from, lay))(flow.state)
-                for lay in layouts])
-        members = [lay for lay in layouts for _ in range(group)]
-        flows = runner.measure_batch(states, members, base_of(sides[0]), spin_up=settings.spin_up,
-                                     average=settings.average,
-                                     slopes=member_slopes * len(sides) if several else None)
-        if group == 1:
-            return [measured(f) for f in flows]
-        return [measured(EnsembleFlow(tuple(flows[k * group:(k + 1) * group])))
-                for k in range(len(sides))]
+        each = [g.sides(f, layout_from, sides) for g, f in zip(groups, flows)]
+        return [measured([per_depth[k] for per_depth in each]) for k in range(len(sides))]
 
     adjoint = None
     if settings.gradient == "adjoint":
-        estimator = GradientEstimator(runner.sim, cell, window_steps=settings.window_steps,
+        estimator = GradientEstimator(groups[0].runner.sim, cell,
+                                      window_steps=settings.window_steps,
                                       checkpoint_steps=settings.checkpoint_steps,
                                       closure=settings.adjoint_closure)
 
         def adjoint(values: dict, n: float) -> dict:
-            flow, layout = current["flow"], current["layout"]
+            flow, layout = current["flow"][0], current["layout"]
             g = estimator(flow.samples, layout, cell.params(layout, base_params), n)
             return {"elevation": g.dn_de, "spacing": g.dn_ds}
 
@@ -727,9 +816,15 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
             return {WALL_CONTROL: n * elasticity * (k_s + ROUGHNESS_SCALE)}
 
     def restore_warm_start():
-        """The saved warm start of the last finished iterate, once the replay reaches it."""
-        for name, (elevation, spacing, state, nbrs) in resume["warm"].items():
-            warm = dict(flow=WarmStart(state, nbrs),
+        """The saved warm starts of the last finished iterate, once the replay reaches it
+        (several depths: each depth's under its own ``depth_<k>``)."""
+        per_depth = ([resume["warm"][f"depth_{k}"] for k in range(len(groups))]
+                     if len(groups) > 1 else [resume["warm"]])
+        for name in ("current", "calm"):
+            if name not in per_depth[0]:
+                continue
+            elevation, spacing = per_depth[0][name][:2]
+            warm = dict(flow=[WarmStart(*w[name][2:]) for w in per_depth],
                         layout=_layout({"elevation": elevation, "spacing": spacing}, dtype))
             if name == "current":
                 current.update(warm)
@@ -745,15 +840,18 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
             "measurements)")
 
     def warm_starts() -> dict:
-        return {name: (float(w["layout"].elevation), float(w["layout"].spacing),
-                       w["flow"].state, w["flow"].nbrs)
-                for name, w in (("current", current), ("calm", current["calm"]))
-                if w is not None and w["flow"] is not None}
+        starts = [{name: (float(w["layout"].elevation), float(w["layout"].spacing),
+                          w["flow"][k].state, w["flow"][k].nbrs)
+                   for name, w in (("current", current), ("calm", current["calm"]))
+                   if w is not None and w["flow"] is not None} for k in range(len(groups))]
+        return starts[0] if len(groups) == 1 else {f"depth_{k}": w for k, w in enumerate(starts)}
 
     def on_iterate(history):
         if on_progress is not None and len(history) > done and not replay.replaying:
             on_progress(history, {"calls": replay.text(), "iterates": len(history),
-                                  "warm": warm_starts()})
+                                  "warm": warm_starts(),
+                                  **({"depths": list(settings.depths)} if len(groups) > 1
+                                     else {})})
 
     def measured_list(answers):
         return [Measured(*m) for m in answers]
@@ -765,8 +863,9 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         replay.wrap("evaluate", evaluate, lambda m: Measured(*m)), settings, initial,
         adjoint=None if adjoint is None else replay.wrap("adjoint", adjoint), log=log,
         evaluate_many=(replay.wrap("evaluate_many", evaluate_many, measured_list)
-                       if _batched(settings) or group > 1 else None),
-        on_iterate=on_iterate, **(dict(targets=targets, slopes=slopes) if several else {}))
+                       if _batched(settings) or any(g.size > 1 for g in groups) else None),
+        on_iterate=on_iterate,
+        **(dict(targets=targets, slopes=slopes, depths=depths) if several else {}))
     if resume:
         outcome = outcome._replace(history=finished + outcome.history[done:])
     last = outcome.history[-1]
@@ -775,8 +874,11 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
         # the edge of uniform flow: report the layout at the edge, not the runaway one
         layout = RoughnessLayout(outcome.values["elevation"], outcome.values["spacing"])
         achieved = outcome.reachable[0]
+    flows = current["flow"]
     result = Result(settings, outcome.history, layout, achieved, outcome.converged,
-                    outcome.status, reachable=outcome.reachable, flow=current["flow"],
+                    outcome.status, reachable=outcome.reachable,
+                    flow=None if flows is None or len(groups) > 1 else flows[0],
+                    depth_flows=tuple(flows) if flows is not None and len(groups) > 1 else (),
                     control="wall_roughness" if wall_control else "rows",
                     wall_roughness=(roughness_of(outcome.values[WALL_CONTROL]) if outcome.edge
                                     else last.wall_roughness))
@@ -794,19 +896,19 @@ def calibrate(cell: LayoutCell, settings: Settings, *, slope: float,
     # (nothing carried over from the iterates; replicas B .. 2B - 1, none of the first
     # iterate's), its fluid set moving at the last iterate's bulk velocity, close to the
     # uniform flow (as study runs start), run until steady.
-    if several:   # every condition's fresh starts in one batch, each at its own V
-        return judge_confirmation(_confirm_conditions(
-            result, last, measure, fresh_condition, slopes, targets, split, log, started,
-            cell.reference))
+    if several:   # every condition's fresh starts, each depth's batch in turn, each at its V
+        return judge_confirmation(_confirm_conditions(result, last, groups, conditions, log,
+                                                      started))
+    group = groups[0]
     w, velocity, rounds = log_roughness(last.wall_roughness), last.bulk_velocity, []
     while True:
         log(f"confirming with {replicas} independent forward run{'s' * (replicas > 1)} from "
             f"the initial state at V0 = {velocity:.3f} m/s ...")
-        confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing,
-                              WALL_CONTROL: w},
-                             fresh(moving_at(cell.case.state, velocity),
-                                   replicas * (1 + len(rounds))),
-                             cell.reference, None, settings.confirm_spin_up)
+        confirm, _ = group.measure({"elevation": last.elevation, "spacing": last.spacing,
+                                    WALL_CONTROL: w},
+                                   group.fresh(moving_at(cell.case.state, velocity),
+                                               replicas * (1 + len(rounds))),
+                                   cell.reference, None, settings.confirm_spin_up)
         c = confirmation_summary(confirm, settings.target_n)
         log(f"confirmation: n = {c['manning_n']:.5g} ± {c['half_width']:.2g} (95 %, {replicas} "
             f"replica{'s' * (replicas > 1)}; {c['relative_error']:+.2%} from the target), "
@@ -858,34 +960,46 @@ def confirmation_step(w: float, c: dict, history: list[Iterate], settings: Setti
     return None if moved == w else moved
 
 
-def _confirm_conditions(result: Result, last: Iterate, measure, fresh_condition, slopes,
-                        targets, split, log, started, reference) -> Result:
+def _confirm_conditions(result: Result, last: Iterate, groups: list, conditions: list,
+                        log, started) -> Result:
     """The confirmation of several conditions: each condition's B fresh starts (moving at
-    its last iterate's V), all in one batch at the last layout; ``result.conditions`` gets
-    each one's ``confirmation_summary`` (with slope and target_n), ``result.confirmation``
+    its last iterate's V) at the last layout, each depth's conditions one batch
+    (``DepthBatch``), the depths in turn; ``result.conditions`` gets each one's
+    ``confirmation_summary`` (with condition_depth, slope and target_n),
+    ``result.confirmation``
     the one furthest from its target."""
     velocities = list(last.condition_bulk_velocity)
     replicas = result.settings.replicas
-    log(f"confirming {len(slopes)} conditions with {replicas} independent forward "
+    log(f"confirming {len(conditions)} conditions with {replicas} independent forward "
         f"run{'s' * (replicas > 1)} each from the initial state at V0 = "
         f"{', '.join(f'{v:.3f}' for v in velocities)} m/s ...")
-    states = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs),
-                                    *[fresh_condition(v) for v in velocities])
     settings = result.settings
-    confirm, _ = measure({"elevation": last.elevation, "spacing": last.spacing,
-                          WALL_CONTROL: log_roughness(last.wall_roughness)}, states,
-                         reference, None, settings.confirm_spin_up)
-    result.conditions = [dict(confirmation_summary(f, t), slope=float(s), target_n=float(t))
-                         for f, s, t in zip(split(confirm), slopes, targets)]
+    values = {"elevation": last.elevation, "spacing": last.spacing,
+              WALL_CONTROL: log_roughness(last.wall_roughness)}
+    flows, first = [], 0
+    for g in groups:
+        start = g.confirmation_start(velocities[first:first + len(g.slopes)])
+        first += len(g.slopes)
+        confirm, _ = g.measure(values, start, g.cell.reference, None, settings.confirm_spin_up)
+        flows += g.split(confirm)
+    # condition_depth: the cell's depth geometry.depth (m); the summary's depth is the flow's
+    result.conditions = [dict(confirmation_summary(f, c.target_n), condition_depth=c.depth,
+                              slope=c.slope, target_n=c.target_n)
+                         for f, c in zip(flows, conditions)]
     result.confirmation = max(result.conditions, key=lambda k: abs(k["relative_error"]))
     result.wall_seconds = wallclock.perf_counter() - started
     for c in result.conditions:
-        log(f"confirmation at S = {c['slope']:g}: n = {c['manning_n']:.5g} ± "
+        log(f"confirmation at {_label_of(c, settings)}: n = {c['manning_n']:.5g} ± "
             f"{c['half_width']:.2g} (95 %, {c['replicas']} replica{'s' * (c['replicas'] > 1)};"
             f" {c['relative_error']:+.2%} from the target {c['target_n']:g}), V = "
             f"{c['bulk_velocity']:.4g} m/s, steady = {c['steady']}, cavities "
             f"{c.get('cavity_regime', '?')} ({c['regime_verdict']})")
     return result
+
+
+def _label_of(c: dict, settings: Settings) -> str:
+    """``condition_label`` of a condition's confirmation (its depth named with a depth list)."""
+    return condition_label(c["slope"], c.get("condition_depth") if settings.depths else None)
 
 
 def confirmation_summary(flow, target: float) -> dict:
@@ -989,12 +1103,12 @@ def _judge_conditions(result: Result) -> Result:
     finding and what is wrong with those that do not."""
     tolerance = result.settings.tolerance
     found = "; ".join(
-        f"S = {k['slope']:g}: n = {k['manning_n']:.5g} ± {k['half_width']:.2g} "
+        f"{_label_of(k, result.settings)}: n = {k['manning_n']:.5g} ± {k['half_width']:.2g} "
         f"({k['relative_error']:+.2%} from {k['target_n']:g})" for k in result.conditions)
     count = result.conditions[0]["replicas"]
     starts = f"95 %, {count} fresh start{'s' * (count > 1)} each"
     problems = [(k, confirmation_problems(k, tolerance)) for k in result.conditions]
-    failed = [f"S = {k['slope']:g}: {', '.join(p)}"
+    failed = [f"{_label_of(k, result.settings)}: {', '.join(p)}"
               f"{'' if k.get('steady', True) else ', still drifting'}" for k, p in problems if p]
     if failed:
         result.converged = False
@@ -1092,16 +1206,15 @@ def _flow_word(it: Iterate) -> str:
     return " (runaway)" if it.runaway else "" if it.steady else " (drifting)"
 
 
-# Several conditions at once (calibration.slopes): one roughness layout for every bed slope.
+# Several flow conditions at once: one roughness layout calibrated for every depth x slope.
 #
-# Several flow conditions at once: one roughness layout calibrated for every bed slope.
-#
-# A condition is a bed slope S_c with its target n*_c (``calibration.slopes``; the targets
-# are all ``target_n``, or eq. 7 of the reference study at the channel's depth with
-# ``calibration.target_ks``). Every layout is measured at all the conditions in one batch
-# (conditions x replicas members, ``SteadyRunner.measure_batch`` with per-member slopes);
-# the optimiser's ``evaluate`` answers one ``Measured`` whose ``conditions`` hold each
-# condition's own (``conditions_of``).
+# A condition is a depth H_c and bed slope S_c with its target n*_c (``calibration.depths``,
+# ``calibration.slopes``, ``Settings.conditions``; the targets are all ``target_n``, or eq. 7
+# of the reference study at each condition's depth with ``calibration.target_ks``). Every
+# layout is measured at all the conditions: each depth's in one batch (its slopes x replicas
+# members, ``SteadyRunner.measure_batch`` with per-member slopes), the depths' batches in
+# turn (``DepthBatch``); the optimiser's ``evaluate`` answers one ``Measured`` whose
+# ``conditions`` hold each condition's own (``conditions_of``).
 #
 # The objective is the least-squares misfit (1/2) sum_c r_c^2 with r_c = ln(n_c / n*_c), in
 # parameters u scaled to [0, 1] by their bounds. Each iterate takes the Gauss-Newton step
@@ -1151,14 +1264,33 @@ def gauss_newton_step(jacobian, residuals) -> tuple[float, np.ndarray]:
     return 1.0, np.linalg.lstsq(J, r, rcond=None)[0]
 
 
-def misses(slopes, n, targets) -> str:
-    """Each condition's n and its relative miss, for status lines."""
-    return "; ".join(f"S = {s:g}: n = {v:.5g} ({(v - t) / t:+.2%} from {t:.5g})"
-                     for s, v, t in zip(slopes, n, targets))
+def condition_label(slope: float, depth: float | None = None) -> str:
+    """A condition in a line: "S = 0.01", or with a depth list "H = 0.08 m, S = 0.01"."""
+    return f"S = {slope:g}" if depth is None else f"H = {depth:g} m, S = {slope:g}"
+
+
+def condition_labels(slopes, depths=None) -> list[str]:
+    """``condition_label`` of each condition (``depths`` None or empty: slopes alone)."""
+    return [condition_label(s, h) for s, h in zip(slopes, depths or [None] * len(slopes))]
+
+
+def misses(labels, n, targets) -> str:
+    """Each condition's n and its relative miss, for status lines (``labels``:
+    ``condition_labels``)."""
+    return "; ".join(f"{label}: n = {v:.5g} ({(v - t) / t:+.2%} from {t:.5g})"
+                     for label, v, t in zip(labels, n, targets))
+
+
+def _named(labels, flags) -> str:
+    """The flagged conditions in a line: "S = 0.005, 0.01" (slopes alone) or their labels."""
+    chosen = [label for label, flag in zip(labels, flags) if flag]
+    if all(label.startswith("S = ") for label in chosen):
+        return "S = " + ", ".join(label.removeprefix("S = ") for label in chosen)
+    return "; ".join(chosen)
 
 
 def _condition_iterate(iteration, values, conds, targets, slopes, gradients, source,
-                       wall, runaway) -> Iterate:
+                       wall, runaway, depths=None) -> Iterate:
     """An ``Iterate`` of several conditions: the worst condition's fields (as ``combined``
     gives) and each condition's in the ``condition_*`` fields."""
     n = [c.manning_n for c in conds]
@@ -1177,6 +1309,7 @@ def _condition_iterate(iteration, values, conds, targets, slopes, gradients, sou
         n_half_width=m.half_width, replica_n=tuple(m.replica_n),
         replica_regimes=m.replica_regimes, regime_verdict=m.verdict,
         condition_slope=tuple(float(s) for s in slopes),
+        condition_depth=tuple(float(h) for h in depths or ()),
         condition_target_n=tuple(float(t) for t in targets), condition_n=tuple(n),
         condition_error=tuple(errors),
         condition_half_width=tuple(c.half_width for c in conds),
@@ -1200,11 +1333,12 @@ def iterate_line(it: Iterate, wall: bool = False) -> str:
     95 % interval and its miss."""
     parts = []
     verdicts = it.condition_verdict.split(" | ") + [""] * len(it.condition_slope)
-    for s, n, err, half, verdict in zip(it.condition_slope, it.condition_n,
-                                        it.condition_error, it.condition_half_width, verdicts):
+    labels = condition_labels(it.condition_slope, it.condition_depth)
+    for label, n, err, half, verdict in zip(labels, it.condition_n, it.condition_error,
+                                            it.condition_half_width, verdicts):
         band = f" ± {half:.1%}" if math.isfinite(half) else ""
         two = f", {verdict}" if verdict.startswith("ambiguous") else ""
-        parts.append(f"S = {s:g}: n = {n:.5f}{band} ({err:+.2%}{two})")
+        parts.append(f"{label}: n = {n:.5f}{band} ({err:+.2%}{two})")
     flow = " (runaway)" if it.runaway else "" if it.steady else " (drifting)"
     at = (f"k_s = {it.wall_roughness * 1e3:7.4g} mm" if wall else
           f"e = {it.elevation * 1e3:7.3f} mm  s = {it.spacing * 1e3:7.3f} mm")
@@ -1213,7 +1347,7 @@ def iterate_line(it: Iterate, wall: bool = False) -> str:
 
 
 def _gradients(evaluate, evaluate_many, settings, names, values, n, previous, gradients,
-               lo, span, slopes, log) -> tuple[list, str]:
+               lo, span, labels, log) -> tuple[list, str]:
     """dn_c/dp per condition: Broyden's secant update of each condition's last gradient
     (while no component flips sign), else central differences, every side measured at all
     conditions at once (a side whose flow still speeds up while the other does not: that
@@ -1237,9 +1371,9 @@ def _gradients(evaluate, evaluate_many, settings, names, values, n, previous, gr
     measured = (evaluate_many(sides, "difference") if evaluate_many is not None
                 else [evaluate(side, "difference") for side in sides])
     per_side = [conditions_of(m) for m in measured]
-    gradients = [{} for _ in slopes]
+    gradients = [{} for _ in labels]
     for k, p in enumerate(names):
-        for c, s in enumerate(slopes):
+        for c, label in enumerate(labels):
             (lo_value, hi_value) = steps[p]
             m_lo, m_hi = per_side[2 * k][c], per_side[2 * k + 1][c]
             n_lo, n_hi = m_lo.manning_n, m_hi.manning_n
@@ -1250,7 +1384,7 @@ def _gradients(evaluate, evaluate_many, settings, names, values, n, previous, gr
                     hi_value, n_hi = values[p], n[c]
             gradients[c][p] = (n_hi - n_lo) / (hi_value - lo_value)
             sides = (m_lo.manning_n, m_hi.manning_n)
-            log(f"  finite difference in {p} at S = {s:g}: "
+            log(f"  finite difference in {p} at {label}: "
                 f"{_difference_text(p, steps[p], sides, gradients[c][p])}")
     return gradients, "finite_difference"
 
@@ -1258,17 +1392,20 @@ def _gradients(evaluate, evaluate_many, settings, names, values, n, previous, gr
 def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, targets,
                         slopes, *, evaluate_many: Callable | None = None,
                         log: Callable[[str], None] = lambda line: None,
-                        on_iterate: Callable[[list], None] = lambda history: None) -> Outcome:
+                        on_iterate: Callable[[list], None] = lambda history: None,
+                        depths=None) -> Outcome:
     """``calibrator.optimise`` for several conditions (see the module docstring): the same
     callbacks and purposes ("iterate", "settle", "bisect", "difference"), each answer a
     ``Measured`` with one entry per condition in ``conditions`` (in the order of
-    ``slopes`` and ``targets``). A layout where a condition's flow still speeds up below
+    ``slopes`` and ``targets``; ``depths``, with a depth list, each condition's depth H, m:
+    named in the lines and ``Iterate.condition_depth``). A layout where a condition's flow still speeds up below
     its target is settled once; if it still speeds up the loop stops (no bisection towards
     the edge of uniform flow, as one condition's loop does). A layout whose replicas are
     ambiguous at any condition never converges; the loop bisects back towards the last
     layout without (as one condition's loop does)."""
     names = settings.optimise
     targets = np.asarray(targets, float)
+    labels = condition_labels(slopes, depths)
     lo = {p: settings.bounds(p)[0] for p in MOVABLE}
     span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in MOVABLE}
     resolution = 0.5 * settings.fd_step
@@ -1338,16 +1475,16 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
             else:
                 gradients, source = _gradients(evaluate, evaluate_many, settings, names,
                                                values, n, previous, gradients, lo, span,
-                                               slopes, log)
+                                               labels, log)
             if source == "secant" and getattr(model(gradients, n), "stalled", False):
                 # a stop rests on measured differences, not on a secant estimate
                 log("  the secant gradients say no layout meets every condition: central "
                     "differences again before stopping")
                 gradients, source = _gradients(evaluate, evaluate_many, settings, names,
-                                               values, n, None, None, lo, span, slopes, log)
+                                               values, n, None, None, lo, span, labels, log)
         history.append(_condition_iterate(iteration, values, conds, targets, slopes,
                                           gradients, source, wallclock.perf_counter() - t0,
-                                          runaway))
+                                          runaway, depths))
         log(iterate_line(history[-1], wall=tuple(names) == (WALL_CONTROL,)))
         on_iterate(history)
         if action == "retreat":
@@ -1357,7 +1494,7 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
                     f"stopped: the layouts between e = {single_at[0]['elevation'] * 1e3:.3g} "
                     f"mm, s = {single_at[0]['spacing'] * 1e3:.4g} mm (one regime) and {where()}"
                     f" (ambiguous) are closer than the bisection's resolution: "
-                    f"{misses(slopes, n, targets)}"), None)
+                    f"{misses(labels, n, targets)}"), None)
             log("  ambiguous at a condition: going half way back to the last single-regime "
                 "layout")
             move_to({p: 0.5 * (single_at[1][p] + ambiguous_at[1][p]) for p in names})
@@ -1368,20 +1505,18 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
         if converged:
             return Outcome(history, values, True, (
                 f"converged: every condition within {tolerance:.0%} (largest |n - target| / "
-                f"target = {np.max(np.abs(errors)):.2%}): {misses(slopes, n, targets)}"), None)
+                f"target = {np.max(np.abs(errors)):.2%}): {misses(labels, n, targets)}"), None)
         purpose = "iterate"
         if action == "settle":
-            log(f"  still speeding up below the target at S = "
-                f"{', '.join(f'{s:g}' for s, v in zip(slopes, speeding) if v)}: settling this "
-                f"layout ({settings.settle_spin_up:g} s)")
+            log(f"  still speeding up below the target at {_named(labels, speeding)}: "
+                f"settling this layout ({settings.settle_spin_up:g} s)")
             purpose = "settle"
             continue
         if action == "stop":
-            which = ", ".join(f"{s:g}" for s, v in zip(slopes, speeding) if v)
             return Outcome(history, values, False, (
-                f"stopped: no uniform flow at {where()} for S = {which} (still speeding up "
+                f"stopped: no uniform flow at {where()} for {_named(labels, speeding)} (still speeding up "
                 f"after settling); one layout cannot meet every condition here: "
-                f"{misses(slopes, n, targets)}"), None)
+                f"{misses(labels, n, targets)}"), None)
         previous = (dict(values), n)
         step = model(gradients, n)
         if step is None:
@@ -1391,9 +1526,9 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
             best = targets * np.exp(step.predicted)
             return Outcome(history, values, False, (
                 f"stopped: one layout cannot meet every condition: at {where()}: "
-                f"{misses(slopes, n, targets)}; the least-squares misfit is at its minimum "
+                f"{misses(labels, n, targets)}; the least-squares misfit is at its minimum "
                 f"within the bounds (the Gauss-Newton model's best: "
-                f"{misses(slopes, best, targets)})"), None)
+                f"{misses(labels, best, targets)})"), None)
         opt_state[0].hyperparams["learning_rate"] = jnp.asarray(rate)
         grads = {p: jnp.asarray(direction[k]) for k, p in enumerate(names)}
         updates, opt_state = optimiser.update(grads, opt_state, u)
@@ -1406,4 +1541,4 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
     last = history[-1]
     return Outcome(history, values, False, (
         f"not converged after {settings.max_iterations} iterations: "
-        f"{misses(slopes, last.condition_n, last.condition_target_n)}"), None)
+        f"{misses(labels, last.condition_n, last.condition_target_n)}"), None)
