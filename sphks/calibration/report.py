@@ -20,7 +20,7 @@ from ..calibration_settings import WALL_CONTROL
 from ..io.atomic import replacing, write_text
 from ..io.calibration_report import IN_PROGRESS, write_report_file
 from ..io.paths import derived
-from .calibrator import Iterate, Result, confirmation_problems
+from .calibrator import Iterate, Result, condition_labels, confirmation_problems
 
 
 def report_paths(output: str, pdf: bool = False) -> list[str]:
@@ -113,9 +113,17 @@ def markdown(result: Result) -> str:
         lines.append(f"| reachable n within the bounds | {result.reachable[0]:.5f} .. "
                      f"{result.reachable[1]:.5f} |")
     if result.conditions:
+        targets = sorted({c["target_n"] for c in result.conditions})
         lines[lines.index(f"| target n | {s.target_n:.5f} |")] = (
             f"| target n (every condition) | {s.target_n:.5f}"
-            f"{f' (ks = {s.target_ks:g} m, eq. 7)' if s.target_ks is not None else ''} |")
+            f"{f' (ks = {s.target_ks:g} m, eq. 7)' if s.target_ks is not None else ''} |"
+            if len(targets) == 1 else
+            f"| target n (each condition's: eq. 7 at its depth, ks = {s.target_ks:g} m) | "
+            f"{', '.join(f'{t:.5f}' for t in targets)} |")
+        if s.depths:
+            lines.insert(lines.index("| quantity | value |") + 2,
+                         f"| depths H (one cell and batch each) | "
+                         f"{', '.join(f'{h:g}' for h in s.depths)} m |")
         lines += ["", "## Conditions", "",
                   "The confirmation rows above are the condition furthest from its target.", "",
                   *_conditions_table(result)]
@@ -148,14 +156,18 @@ def markdown(result: Result) -> str:
             f" | {it.cavity_regime or '-'} ({it.cavity_exchange_rate:.3g}) | {slope} | "
             f"{it.gradient_source} | {it.wall_seconds:.0f} |")
     if result.history and result.history[0].condition_slope:
-        lines += ["", "### Each condition's iterates", "",
-                  "| iter | S | target n | n (steered) | ± (95 %) | error | V (m/s) | regimes |",
-                  "|---|---|---|---|---|---|---|---|"]
+        depths = bool(result.history[0].condition_depth)   # a depth list: H per condition
+        each = (f"| iter |{' H (m) |' * depths} S | target n | n (steered) | ± (95 %) | "
+                "error | V (m/s) | regimes |")
+        lines += ["", "### Each condition's iterates", "", each,
+                  "|" + "---|" * (each.count("|") - 1)]
         for it in result.history:
             verdicts = it.condition_verdict.split(" | ") + [""] * len(it.condition_slope)
             for k, slope in enumerate(it.condition_slope):
+                depth = f" {it.condition_depth[k]:g} |" if depths else ""
                 lines.append(
-                    f"| {it.iteration} | {slope:g} | {it.condition_target_n[k]:.5f} | "
+                    f"| {it.iteration} |{depth} {slope:g} | "
+                    f"{it.condition_target_n[k]:.5f} | "
                     f"{it.condition_n[k]:.5f} | {it.condition_half_width[k]:.1%} | "
                     f"{it.condition_error[k]:+.2%} | {it.condition_bulk_velocity[k]:.4f} | "
                     f"{verdicts[k] or '-'} |")
@@ -166,14 +178,16 @@ def _conditions_table(result: Result) -> list[str]:
     """Each condition's last iterate and confirmation (n with its 95 % interval), and
     whether it confirms, as markdown rows."""
     last = result.history[-1] if result.history else None
-    rows = ["| S | target n | last iterate n | confirmed n (fresh starts) | 95 % interval "
-            "| from the target | replicas' n (regime) | verdict | confirms |",
-            "|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| H (m) | S | target n | last iterate n | confirmed n (fresh starts) | 95 % "
+            "interval | from the target | replicas' n (regime) | verdict | confirms |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for k, c in enumerate(result.conditions):
         problems = confirmation_problems(c, result.settings.tolerance)
         iterate = (f"{last.condition_n[k]:.5f} ({last.condition_error[k]:+.2%})"
                    if last is not None and len(last.condition_n) > k else "-")
-        rows.append(f"| {c['slope']:g} | {c['target_n']:.5f} | {iterate} | "
+        rows.append(f"| {c.get('condition_depth', math.nan):g} | {c['slope']:g} | "
+                    f"{c['target_n']:.5f} | "
+                    f"{iterate} | "
                     f"{c['manning_n']:.5f} | {_interval_cell(c)} | {c['relative_error']:+.2%} | "
                     f"{_replicas_cell(c)} | {c.get('regime_verdict', '-')} | "
                     f"{'yes' if not problems else 'no: ' + '; '.join(problems)} |")
@@ -220,9 +234,11 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     n = np.array([h.manning_n for h in result.history])
     target, tol = result.settings.target_n, result.settings.tolerance
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 6), sharex=True)
-    ax1.axhspan(target * (1 - tol), target * (1 + tol), color="tab:green", alpha=0.2,
-                label=f"target ± {tol:.0%}")
-    ax1.axhline(target, color="tab:green", lw=1)
+    own = len(set(result.history[0].condition_target_n)) > 1   # each condition's target
+    if not own:
+        ax1.axhspan(target * (1 - tol), target * (1 + tol), color="tab:green", alpha=0.2,
+                    label=f"target ± {tol:.0%}")
+        ax1.axhline(target, color="tab:green", lw=1)
     if result.history[0].condition_slope:
         _plot_conditions(ax1, result, it)
     else:
@@ -277,18 +293,24 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
 def _plot_conditions(ax, result: Result, it) -> None:
     """Each condition's iterates (n +- 95 %) and confirmation on ``ax``."""
     colours = ["tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:cyan", "tab:olive"]
-    for k, slope in enumerate(result.history[0].condition_slope):
+    first = result.history[0]
+    labels = condition_labels(first.condition_slope, first.condition_depth)
+    for k, label in enumerate(labels):
         colour = colours[k % len(colours)]
         n = np.array([h.condition_n[k] for h in result.history])
         half = np.array([h.condition_half_width[k] for h in result.history]) * n
         ax.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="o-",
-                    color=colour, capsize=3, lw=1, label=f"iterate at S = {slope:g}")
+                    color=colour, capsize=3, lw=1, label=f"iterate at {label}")
+        if len(set(first.condition_target_n)) > 1:   # targets differ: each its own band
+            t, tol = first.condition_target_n[k], result.settings.tolerance
+            ax.axhspan(t * (1 - tol), t * (1 + tol), color=colour, alpha=0.1)
+            ax.axhline(t, color=colour, lw=1, ls="--", label=f"its target ± {tol:.0%}")
         if len(result.conditions) > k:
             c = result.conditions[k]
             ax.errorbar([it[-1] + 0.15 + 0.1 * k], [c["manning_n"]],
                         yerr=[np.nan_to_num(c.get("half_width", 0.0))], fmt="s",
                         color=colour, capsize=4, mec="k",
-                        label=f"confirmation at S = {slope:g} (95 %)")
+                        label=f"confirmation at {label} (95 %)")
 
 
 def _history(history: list[Iterate]) -> dict:
@@ -356,9 +378,11 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
                      confirmed_half_width=c.get("half_width", float("nan")))
     confirmation = hdf5_attrs(result.confirmation)
     conditions = [hdf5_attrs(c) for c in result.conditions]
+    final = (None if result.flow is None else result.flow.state) if not result.depth_flows \
+        else {f"depth_{k}": (h, f.state) for k, (h, f) in
+              enumerate(zip(result.settings.depths, result.depth_flows))}
     write_report_file(paths[0], attrs, _history(result.history),
-                      confirmation=confirmation, conditions=conditions,
-                      final_state=None if result.flow is None else result.flow.state)
+                      confirmation=confirmation, conditions=conditions, final_state=final)
     write_text(paths[1], json.dumps(data, indent=2) + "\n")
     write_text(paths[2], markdown(result))
     for path, fmt in zip(paths[3:], ("png", "pdf")):

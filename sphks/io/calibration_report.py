@@ -8,14 +8,18 @@
     /history/<field>      one dataset per ``Iterate`` field, one entry per finished iterate
     /confirmation         attrs: the independent forward run's measurements (several
                           conditions: the condition furthest from its target's)
-    /conditions/<k>       several conditions (calibration.slopes): attrs: condition k's
-                          confirmation, with its slope and target_n
-    /final/state          the last iterate's steady state (``pytree.save_pytree``)
+    /conditions/<k>       several conditions (calibration.slopes, depths): attrs: condition
+                          k's confirmation, with its condition_depth (m), slope and
+                          target_n
+    /final/state          the last iterate's steady state (``pytree.save_pytree``); with
+                          several depths /final/depth_<k>/state, attrs depth (m), per depth
     /resume               while in progress: what ``sphks calibrate --resume`` continues
                           from: attrs calls (JSON: every measurement the optimiser asked
                           for, in order, with its answer), iterates; /resume/<warm start>
                           (current, calm): attrs elevation, spacing; /state, /neighbors
-                          (an ensemble: the B replicas' stacked states, no list)
+                          (an ensemble: the B replicas' stacked states, no list); with
+                          several depths (calibration.depths) /resume/depth_<k>/<warm
+                          start>, attrs depth (m): each depth's cell has its own shapes
 
 The file is rewritten atomically after every finished iterate, so a killed calibration
 leaves the last finished iterate on disk.
@@ -42,7 +46,9 @@ def write_report_file(path: str, attrs: dict, history: dict, *, confirmation: di
                       final_state=None, resume: dict | None = None,
                       conditions: list | None = None) -> None:
     """Write the report atomically. ``history``: field -> list of values; ``resume``:
-    {"calls": JSON text, "iterates": K, "warm": {name: (elevation, spacing, state, nbrs)}}."""
+    {"calls": JSON text, "iterates": K, "warm": {name: (elevation, spacing, state, nbrs)}}
+    (several depths: "warm" is {"depth_<k>": {name: ...}}, and ``final_state``
+    {"depth_<k>": (depth, state)})."""
     with replacing(path) as partial, h5py.File(partial, "w") as f:
         f.attrs["format"] = FORMAT
         f.attrs.update(attrs)
@@ -54,40 +60,64 @@ def write_report_file(path: str, attrs: dict, history: dict, *, confirmation: di
         for name, values in history.items():
             group[name] = np.asarray(values, dtype="S" if values and isinstance(values[0], str)
                                      else None)
-        if final_state is not None:
+        if isinstance(final_state, dict):   # several depths
+            for name, (depth, state) in final_state.items():
+                g = f.require_group("final").create_group(name)
+                g.attrs["depth"] = depth
+                save_pytree(g.create_group("state"), state)
+        elif final_state is not None:
             save_pytree(f.create_group("final").create_group("state"), final_state)
         if resume is not None:
             g = f.create_group("resume")
             g.attrs["calls"] = resume["calls"]
             g.attrs["iterates"] = resume["iterates"]
-            for name, (elevation, spacing, state, nbrs) in resume["warm"].items():
-                w = g.create_group(name)
-                w.attrs["elevation"], w.attrs["spacing"] = elevation, spacing
-                save_pytree(w.create_group("state"), state)
-                if nbrs is not None:   # an ensemble's stacked states carry no list
-                    save_neighbors(w.create_group("neighbors"), nbrs)
+            depths = resume.get("depths")
+            if depths is None:
+                _write_warm(g, resume["warm"])
+            for k, depth in enumerate(depths or ()):
+                d = g.create_group(f"depth_{k}")
+                d.attrs["depth"] = depth
+                _write_warm(d, resume["warm"][f"depth_{k}"])
 
 
-def read_progress(path: str, state_template, allocate) -> dict:
+def _write_warm(g, warm: dict) -> None:
+    """One cell's warm starts under ``g``: name -> (elevation, spacing, state, nbrs)."""
+    for name, (elevation, spacing, state, nbrs) in warm.items():
+        w = g.create_group(name)
+        w.attrs["elevation"], w.attrs["spacing"] = elevation, spacing
+        save_pytree(w.create_group("state"), state)
+        if nbrs is not None:   # an ensemble's stacked states carry no list
+            save_neighbors(w.create_group("neighbors"), nbrs)
+
+
+def read_progress(path: str, state_template, allocate, depths=None) -> dict:
     """What an unfinished report holds: config, overrides, history (field -> list), calls
     (the recorded measurements, a list), iterates, and warm: name -> (elevation, spacing, state, nbrs) with the
     states shaped like ``state_template`` and the lists rebuilt by ``allocate(state)``.
+    ``depths`` (m, a calibration over several depths): ``state_template`` and ``allocate``
+    are then one per depth, and warm is {"depth_<k>": {name: ...}}, each depth's read with
+    its own (a file of other depths, or of one depth, is refused).
     ``checks.BadFile`` for a finished report or one that is not a report."""
     with reading(path, REPORT_FILE, FORMAT, ("history",)) as f:
         status = str(f.attrs.get("status", ""))
         if not status.startswith(IN_PROGRESS) or "resume" not in f:
             raise BadFile(path, f"is a finished calibration ({status}); nothing to resume")
         g = f["resume"]
-        warm, absent = {}, set()
-        for name in g:
-            # a file written before State had the shear accumulators: they resume at zero,
-            # exact for what the calibrator measures (each window's own differences)
-            absent.update(n for n in SHEAR_ACCUMULATORS if n not in g[name]["state"])
-            state = load_pytree(g[name]["state"], state_template, absent_ok=SHEAR_ACCUMULATORS)
-            nbrs = (load_neighbors(g[name]["neighbors"], allocate(state))
-                    if "neighbors" in g[name] else None)
-            warm[name] = (float(g[name].attrs["elevation"]), float(g[name].attrs["spacing"]),
-                          state, nbrs)
+        absent = set()
+        stored = sorted(float(g[name].attrs["depth"]) for name in g if "depth" in g[name].attrs)
+        if depths is None and stored:
+            raise BadFile(path, f"holds a calibration over the depths {stored} m; resume with "
+                          "the same calibration.depths")
+        if depths is None:
+            warm = _read_warm(g, state_template, allocate, absent)
+        else:
+            mine = [float(g[f"depth_{k}"].attrs["depth"]) if f"depth_{k}" in g else None
+                    for k in range(len(depths))]
+            if mine != [float(h) for h in depths] or len(stored) != len(depths):
+                raise BadFile(path, f"holds the warm starts of the depths {stored or 'of one'} "
+                              f"m, not {list(depths)}; resume with the same calibration.depths")
+            warm = {f"depth_{k}": _read_warm(g[f"depth_{k}"], template, make, absent)
+                    for k, (template, make) in enumerate(zip(state_template, allocate))}
         history = {}
         for name in f["history"]:
             values = f["history"][name][()].tolist()
@@ -103,3 +133,19 @@ def read_progress(path: str, state_template, allocate) -> dict:
         return dict(config=str(f.attrs.get("config", "")),
                     overrides=json.loads(f.attrs.get("overrides", "[]")), history=history,
                     calls=calls, iterates=int(g.attrs["iterates"]), warm=warm)
+
+
+def _read_warm(g, state_template, allocate, absent: set) -> dict:
+    """One cell's warm starts under ``g`` (``_write_warm``): name -> (elevation, spacing,
+    state, nbrs); the shear accumulators a file lacks go into ``absent``."""
+    warm = {}
+    for name in g:
+        # a file written before State had the shear accumulators: they resume at zero,
+        # exact for what the calibrator measures (each window's own differences)
+        absent.update(n for n in SHEAR_ACCUMULATORS if n not in g[name]["state"])
+        state = load_pytree(g[name]["state"], state_template, absent_ok=SHEAR_ACCUMULATORS)
+        nbrs = (load_neighbors(g[name]["neighbors"], allocate(state))
+                if "neighbors" in g[name] else None)
+        warm[name] = (float(g[name].attrs["elevation"]), float(g[name].attrs["spacing"]),
+                      state, nbrs)
+    return warm
