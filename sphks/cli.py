@@ -57,34 +57,37 @@ _HEIGHT = _number("a number >= 0, m", lambda v: 0 <= v < float("inf"))
 OVERWRITE_HELP = "replace existing output files (default: refuse to overwrite them)"
 
 
-def _slopes(text: str):
-    """--slope: one bed slope in (0, 1) (a float), or a comma list of at least 2 distinct
-    ones (a tuple: the conditions calibrated together)."""
-    allowed = "a slope in (0, 1), or a comma list of distinct slopes in (0, 1), e.g. 0.005,0.01"
-    items = text.split(",")
-    values = []
-    for item in items:
-        try:
-            value = float(item)
-        except ValueError:
-            what = "an empty item" if not item.strip() else f"{item!r} is not a number"
-            raise argparse.ArgumentTypeError(f"{text!r}: {what}; {allowed}") from None
-        if not 0 < value < 1:
-            raise argparse.ArgumentTypeError(
-                f"{text!r}: {item.strip()} is not in (0, 1); {allowed}")
-        values.append(value)
-    if len(set(values)) < len(values):
-        raise argparse.ArgumentTypeError(f"{text!r}: a slope given twice; {allowed}")
-    return values[0] if len(values) == 1 else tuple(values)
+def _number_list(what: str, allowed: str, check, outside: str):
+    """A parser of one number (a float) or a comma list of at least 2 distinct ones (a
+    tuple): ``check(value)`` each; ``outside`` says what a refused value is not."""
+    def parse(text: str):
+        values = []
+        for item in text.split(","):
+            try:
+                value = float(item)
+            except ValueError:
+                why = "an empty item" if not item.strip() else f"{item!r} is not a number"
+                raise argparse.ArgumentTypeError(f"{text!r}: {why}; {allowed}") from None
+            if not check(value):
+                raise argparse.ArgumentTypeError(
+                    f"{text!r}: {item.strip()} is not {outside}; {allowed}")
+            values.append(value)
+        if len(set(values)) < len(values):
+            raise argparse.ArgumentTypeError(f"{text!r}: a {what} given twice; {allowed}")
+        return values[0] if len(values) == 1 else tuple(values)
+
+    return parse
 
 
-def _one_depth(text: str) -> float:
-    """--depth: one flow depth > 0, m; a list is refused (each depth is its own cell)."""
-    if "," in text:
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: one depth > 0, m: conditions at several depths have different "
-            "particle counts and cannot share a batch; run one calibration per depth")
-    return _POSITIVE(text)
+# --slope: one bed slope in (0, 1), or a comma list of at least 2 distinct ones (a tuple:
+# the conditions calibrated together, calibration.slopes)
+_slopes = _number_list("slope", "a slope in (0, 1), or a comma list of distinct slopes in "
+                       "(0, 1), e.g. 0.005,0.01", lambda v: 0 < v < 1, "in (0, 1)")
+# --depth: one flow depth > 0 (m), or a comma list of at least 2 distinct ones (a tuple:
+# calibration.depths, each depth its own cell and batch)
+_depths = _number_list("depth", "a depth > 0 in m, or a comma list of distinct depths > 0, "
+                       "e.g. 0.08,0.1", lambda v: 0 < v < float("inf"),
+                       "a finite number > 0")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -164,8 +167,9 @@ def _parser() -> argparse.ArgumentParser:
         f"{EXIT_NOT_CONVERGED} not converged within calibration.max_iterations, stopped at "
         "layouts whose replicas settle in two regimes, or not confirmed (the fresh starts' "
         "mean off the target by more than the tolerance, or their 95 % half-width above it). "
-        "With several slopes (--slope S1,S2,...) one layout is calibrated for all: each "
-        "slope a condition of the same batch, the misfit the least squares over all of "
+        "With several slopes (--slope S1,S2,...) or depths (--depth H1,H2,...) one layout is "
+        "calibrated for all: each depth x slope a condition (a depth's slopes in one batch, "
+        "the depths' batches in turn), the misfit the least squares over all of "
         "them, converged and confirmed only when every condition is; where no layout meets "
         "every condition the report says by how much each misses (exit "
         f"{EXIT_NOT_CONVERGED}).")
@@ -184,8 +188,11 @@ def _parser() -> argparse.ArgumentParser:
                      "condition of the same batch with calibration.replicas replicas "
                      "(calibration.slopes); converged when every condition is within the "
                      "tolerance")
-    cal.add_argument("--depth", type=_one_depth, default=None, metavar="H",
-                     help="flow depth, m (default: geometry.depth); one depth per calibration")
+    cal.add_argument("--depth", type=_depths, default=None, metavar="H[,H...]",
+                     help="flow depth, m (default: geometry.depth); a comma list (0.08,0.1) "
+                     "calibrates one layout for every depth x slope: each depth its own cell "
+                     "(geometry.depth set to it) and batch of its slopes x replicas, the "
+                     "batches run in turn (calibration.depths)")
     cal.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
     cal.add_argument("--output", "-o", default=None,
@@ -600,13 +607,14 @@ def _sweep(args) -> int:
 
 def _calibration_overrides(args) -> list[str]:
     """The --set overrides with the --target-n, --target-ks, --slope and --depth flags
-    appended (a list of slopes as calibration.slopes)."""
+    appended (a list of slopes as calibration.slopes, of depths as calibration.depths)."""
     overrides = list(args.overrides)
-    several = isinstance(args.slope, tuple)
     for flag, key in ((args.target_n, "calibration.target_n"),
                       (args.target_ks, "calibration.target_ks"),
-                      (args.slope, "calibration.slopes" if several else "geometry.slope"),
-                      (args.depth, "geometry.depth")):
+                      (args.slope, "calibration.slopes" if isinstance(args.slope, tuple)
+                       else "geometry.slope"),
+                      (args.depth, "calibration.depths" if isinstance(args.depth, tuple)
+                       else "geometry.depth")):
         if flag is not None:
             value = list(flag) if isinstance(flag, tuple) else flag
             overrides.append(f"{key}={value!r}")
@@ -642,34 +650,53 @@ def _calibrate(args) -> int:
                           "give one of them")
     set_cores(cfg["run"]["cores"])   # the batched sides' devices
     settings = calibration_settings(cfg)
-    conditions = len(settings.slopes or ()) or 1
-    too_many = replicas_limit(cfg, settings.replicas * conditions)
+    conditions = len(settings.slopes or ()) or 1   # per depth: its batch's slopes
+    depths = settings.depths or (cfg["geometry"]["depth"],)
+    # each depth's cell: the same config with geometry.depth set to it
+    cfgs = [cfg] if settings.depths is None else [
+        _load_checked(path, overrides + [f"geometry.depth={h!r}"])[0] for h in depths]
+    deepest = max(range(len(depths)), key=lambda k: depths[k])   # the largest batch
+    too_many = replicas_limit(cfgs[deepest], settings.replicas * conditions)
     if too_many is not None:
         raise ConfigError("calibration.replicas", settings.replicas, too_many + (
             f" (with {conditions} slopes every layout runs slopes x replicas = "
             f"{conditions * settings.replicas} members: the limit is on that product)"
-            if conditions > 1 else ""))
+            if conditions > 1 else "") + (
+            f" (counted for the largest depth's batch, H = {depths[deepest]:g} m: the "
+            "depths' batches run in turn)" if settings.depths else ""))
     output, flag = _output_of(args, cfg["calibration"]["output"], "calibration.output")
     paths = report_paths(output, args.pdf)
     if args.resume:
         check_outputs(flag, paths, inputs=(path,))   # the report is continued in place
     else:
         check_outputs(flag, paths, inputs=(path,), overwrite=args.overwrite)
-    case = build_case(cfg, variable_box=True)
-    cell = layout_cell(case)
+    cells = [layout_cell(build_case(c, variable_box=True)) for c in cfgs]
+    cell = cells[0]
+    case = cell.case
     try:
-        check_settings(settings, cell)   # what needs the built case (its time step)
+        for c in cells:
+            check_settings(settings, c)   # what needs the built case (its time step)
     except ValueError as err:
         print(f"sphks: config error: {err}", file=sys.stderr)
         return EXIT_CONFIG
     resume = None
     if args.resume:
-        template = cell.case.state
         members = settings.replicas * conditions
-        if members > 1:   # the warm starts are the replicas' (conditions') stacked states
-            template = jax.tree_util.tree_map(
-                lambda x: jax.numpy.stack([x] * members), template)
-        resume = read_progress(args.resume, template, lambda state: _allocate(cell, state))
+
+        def template(c):
+            """A warm start's state at ``c`` (several members: their stacked states)."""
+            if members == 1:
+                return c.case.state
+            return jax.tree_util.tree_map(lambda x: jax.numpy.stack([x] * members),
+                                          c.case.state)
+
+        if settings.depths:   # each depth's warm starts under its own group
+            resume = read_progress(args.resume, [template(c) for c in cells],
+                                   [lambda state, c=c: _allocate(c, state) for c in cells],
+                                   depths=settings.depths)
+        else:
+            resume = read_progress(args.resume, template(cell),
+                                   lambda state: _allocate(cell, state))
         for what, mine, theirs in (("config", text, resume["config"]),
                                    ("--set overrides and flags", overrides, resume["overrides"])):
             if mine != theirs:
@@ -681,11 +708,17 @@ def _calibrate(args) -> int:
     moved = WALL_CONTROL if settings.moved(case.model.wall) == (WALL_CONTROL,) else "rows"
     ks = (f" (ks = {settings.target_ks:g} m by eq. 7)" if settings.target_ks is not None
           else "")
-    log(f"sphks calibrate: target n = {settings.target_n:.5g}{ks}, slope"
-        f"{'s' * (conditions > 1)} {slopes}, "
-        f"depth {cfg['geometry']['depth']:g} m; {case.n_fluid} fluid + {case.n_boundary} boundary"
-        f" particles, dt = {float(case.params.dt):.3e} s; "
-        f"{settings.bounds_text(moved)}")
+    targets = sorted({(k.depth, k.target_n) for k in settings.conditions(
+        cfg["geometry"]["depth"], cfg["geometry"]["slope"])})
+    target = (f"target n = {settings.target_n:.5g}" if len({t for _, t in targets}) == 1 else
+              "targets n = " + ", ".join(f"{t:.5g} (H = {h:g} m)" for h, t in targets))
+    particles = "; ".join(
+        f"{'' if len(cells) == 1 else f'H = {h:g} m: '}{c.case.n_fluid} fluid + "
+        f"{c.case.n_boundary} boundary particles, dt = {float(c.case.params.dt):.3e} s"
+        for h, c in zip(depths, cells))
+    log(f"sphks calibrate: {target}{ks}, slope{'s' * (conditions > 1)} {slopes}, "
+        f"depth{'s' * (len(depths) > 1)} {', '.join(f'{h:g}' for h in depths)} m; "
+        f"{particles}; {settings.bounds_text(moved)}")
     log(f"  each finished iterate is saved to {paths[0]}; after an interruption continue "
         f"with --resume {paths[0]}")
     versions = package_versions()
@@ -702,7 +735,8 @@ def _calibrate(args) -> int:
         "no iterate had finished; nothing was written")
     guards = _guards(cfg)
     try:
-        result = calibrate(cell, settings, slope=cfg["geometry"]["slope"], log=log,
+        result = calibrate(cells if settings.depths else cell, settings,
+                           slope=cfg["geometry"]["slope"], log=log,
                            guards=guards, on_progress=on_progress, resume=resume)
     except ResumeMismatch as err:
         raise BadFile(args.resume, f"its iterates do not follow from this config ({err})") from None
@@ -733,7 +767,7 @@ def _calibrate(args) -> int:
 def _print_conditions(result) -> None:
     """The final lines of a calibration of several conditions: the status, the layout, and
     each condition's last iterate and confirmation (n with its 95 % interval)."""
-    from .calibration.calibrator import confirmation_problems
+    from .calibration.calibrator import condition_label, confirmation_problems
     from .calibration.report import control_text
 
     last = result.history[-1]
@@ -742,7 +776,9 @@ def _print_conditions(result) -> None:
         problems = confirmation_problems(k, result.settings.tolerance)
         state = ("confirmed" if result.converged else "not confirmed" if problems else
                  "this condition within the tolerance")
-        print(f"S = {k['slope']:g}: target {k['target_n']:.5f}; last iterate n = {n:.5f}; "
+        label = condition_label(k["slope"], k["condition_depth"] if result.settings.depths
+                                else None)
+        print(f"{label}: target {k['target_n']:.5f}; last iterate n = {n:.5f}; "
               f"confirmation ({k['replicas']} fresh start{'s' * (k['replicas'] > 1)}): n = "
               f"{k['manning_n']:.5f} [{k['interval_low']:.5f}, {k['interval_high']:.5f}] "
               f"({k['relative_error']:+.2%}; {state}; replicas {k['regime_verdict']})")
