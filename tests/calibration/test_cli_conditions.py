@@ -1,7 +1,9 @@
-"""``sphks calibrate --slope S1,S2`` and ``--target-ks``: bad lists exit 2 with one line and
-no files; one slope keeps today's calibration; eq. 7 sets the target; per-member slopes in
-the batch; two conditions end to end (one layout, each condition's n +- 95 % interval in
-the log, JSON, markdown and HDF5)."""
+"""``sphks calibrate --slope S1,S2``, ``--depth H1,H2`` and ``--target-ks``: bad lists exit 2
+with one line and no files; one slope or depth keeps today's calibration; eq. 7 sets each
+condition's target at its depth; per-member slopes in the batch; the memory check counts the
+deepest cell's batch; each depth's warm starts in the progress file; two depths x two slopes
+end to end (one layout, each depth its own cell and batch, each condition's n +- 95 %
+interval in the log, JSON, markdown and HDF5)."""
 
 import contextlib
 import io
@@ -32,13 +34,18 @@ def _calibrate_args(*flags):
     ("--target-ks", "-0.001", "a number > 0"),
     ("--target-ks", "inf", "a number > 0"),
     ("--target-ks", "nan", "a number > 0"),
-    ("--depth", "0.08,0.1", "one depth > 0, m"),
+    ("--depth", "0.05,0.05", "a depth given twice"),
+    ("--depth", "0.05,", "an empty item"),
+    ("--depth", "-1,0.05", "-1 is not a finite number > 0"),
+    ("--depth", "0.05,inf", "inf is not a finite number > 0"),
 ])
 def test_a_bad_list_exits_2_with_one_line_and_no_files(tmp_path, monkeypatch, capsys, flag,
                                                       value, why):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as stop:
-        main(["calibrate", QUICK_CONFIG, flag, value, "-o", str(tmp_path / "cal.h5")])
+        # --flag=value: argparse takes "-1,0.05" after a space for an option (its own
+        # one-line error, exit 2)
+        main(["calibrate", QUICK_CONFIG, f"{flag}={value}", "-o", str(tmp_path / "cal.h5")])
     err = capsys.readouterr().err
     assert stop.value.code == EXIT_CONFIG
     assert len(err.strip().splitlines()) == 1, err
@@ -53,6 +60,13 @@ def test_a_bad_list_exits_2_with_one_line_and_no_files(tmp_path, monkeypatch, ca
     (["--set", "calibration.slopes=[0.01, 1.5]"], "calibration.slopes"),
     (["--slope", "0.005,0.01", "--set", "calibration.gradient=\"adjoint\"", "--set",
       "calibration.replicas=1"], "calibration.slopes"),
+    (["--set", "calibration.depths=[0.1]"], "calibration.depths"),
+    (["--set", "calibration.depths=[0.1, 0.1]"], "calibration.depths"),
+    (["--depth", "0.01,0.1", "--target-ks", "0.2"], "calibration.target_ks"),  # ks > 12 H at 0.01
+    (["--depth", "0.08,0.1", "--set", "calibration.gradient=\"adjoint\"", "--set",
+      "calibration.replicas=1"], "calibration.depths"),
+    # the bounds' check at the shallowest depth: e <= H / 2 = 10 mm < the config's 12 mm
+    (["--depth", "0.1,0.02"], "calibration.elevation_bounds"),
 ])
 def test_conflicting_or_impossible_conditions_are_config_errors(tmp_path, monkeypatch, capsys,
                                                                flags, key):
@@ -79,6 +93,11 @@ def test_one_slope_is_todays_calibration_and_a_list_its_conditions():
     assert calibration_settings(cfg).slopes == (0.005, 0.01, 0.02)
 
 
+def _eq7(ks, H, kappa=0.41):
+    """eq. 7: n = H^(1/6) / (sqrt(g) [ln(H / ks) / kappa + 8.5 - 1 / kappa])."""
+    return H ** (1 / 6) / (math.sqrt(9.81) * (math.log(H / ks) / kappa + 8.5 - 1 / kappa))
+
+
 def test_target_ks_sets_the_target_by_eq_7_at_the_depth():
     from sphks.cli import _calibration_overrides
     from sphks.config import calibration_settings, load
@@ -86,10 +105,36 @@ def test_target_ks_sets_the_target_by_eq_7_at_the_depth():
     args = _calibrate_args("--target-ks", "0.002", "--depth", "0.12")
     cfg, _ = load(QUICK_CONFIG, overrides=_calibration_overrides(args))
     settings = calibration_settings(cfg)
-    # eq. 7: n = H^(1/6) / (sqrt(g) [ln(H / ks) / kappa + 8.5 - 1 / kappa]), kappa 0.41
-    H, ks, kappa = 0.12, 0.002, 0.41
-    n = H ** (1 / 6) / (math.sqrt(9.81) * (math.log(H / ks) / kappa + 8.5 - 1 / kappa))
-    assert settings.target_ks == 0.002 and settings.target_n == pytest.approx(n, rel=1e-12)
+    assert settings.target_ks == 0.002
+    assert settings.target_n == pytest.approx(_eq7(0.002, 0.12), rel=1e-12)
+    assert settings.depths is None and cfg["geometry"]["depth"] == 0.12
+    assert settings.conditions(0.12, 0.01) == [(0.12, 0.01, settings.target_n)]
+
+
+def test_a_depth_list_gives_depth_by_depth_conditions_each_with_eq_7_at_its_depth():
+    from sphks.cli import _calibration_overrides
+    from sphks.config import calibration_settings, load
+
+    args = _calibrate_args("--depth", "0.1,0.06", "--slope", "0.005,0.01", "--target-ks",
+                           "0.002")
+    assert args.depth == (0.1, 0.06)
+    overrides = _calibration_overrides(args)
+    assert "calibration.depths=[0.1, 0.06]" in overrides
+    cfg, _ = load(QUICK_CONFIG, overrides=overrides)
+    settings = calibration_settings(cfg)
+    conditions = settings.conditions(cfg["geometry"]["depth"], cfg["geometry"]["slope"])
+    # each depth's slopes together (one batch), the depths in the order given
+    assert [(c.depth, c.slope) for c in conditions] == [(0.1, 0.005), (0.1, 0.01),
+                                                        (0.06, 0.005), (0.06, 0.01)]
+    for c in conditions:
+        assert c.target_n == pytest.approx(_eq7(0.002, c.depth), rel=1e-12)
+    assert conditions[0].target_n > conditions[2].target_n   # deeper: rougher n at one ks
+    assert settings.target_n == conditions[2].target_n       # the smallest
+    # no ks: calibration.target_n at every condition
+    cfg, _ = load(QUICK_CONFIG, overrides=["calibration.depths=[0.08, 0.1]"])
+    settings = calibration_settings(cfg)
+    assert [tuple(c) for c in settings.conditions(0.1, 0.01)] == [
+        (0.08, 0.01, settings.target_n), (0.1, 0.01, settings.target_n)]
 
 
 def test_a_batch_gives_each_member_its_own_slope():
@@ -131,7 +176,8 @@ def test_a_batch_gives_each_member_its_own_slope():
         assert flow.energy_slope == pytest.approx(drag / (mass * 9.81), rel=1e-4)
 
 
-SLOPES = (0.005, 0.01)
+DEPTHS, SLOPES = (0.08, 0.1), (0.005, 0.01)
+CONDITIONS = [(h, s) for h in DEPTHS for s in SLOPES]   # depth by depth
 REPLICAS = 2
 FAST = ["--set", "calibration.initial_spin_up=0.3", "--set", "calibration.spin_up=0.1",
         "--set", "calibration.average=0.2", "--set", "calibration.confirm_spin_up=0.3",
@@ -149,27 +195,34 @@ class _Run(NamedTuple):
 
 
 @pytest.fixture(scope="module")
-def two_slopes(tmp_path_factory):
-    """The quick cell at two slopes, 2 replicas each: one batch of 4 members; the target
-    sits between the two conditions' first n (-17 % and +15 % on this machine, within the
-    50 % tolerance: no differences are needed), and the fresh starts confirm, or not."""
+def conditions(tmp_path_factory):
+    """The quick cell at two depths x two slopes, 2 replicas each: per depth one batch of 4
+    members (the 0.1 m one the program of the batch test above), the depths in turn; the
+    target sits within the 50 % tolerance of every condition's first n (no differences are
+    needed), and the fresh starts confirm, or not."""
     out = tmp_path_factory.mktemp("conditions") / "cal.h5"
     stdout, stderr = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
         code = main(["calibrate", QUICK_CONFIG, "--slope", ",".join(map(str, SLOPES)),
-                     "--target-n", "0.032", "-o", str(out), *FAST])
+                     "--depth", ",".join(map(str, DEPTHS)), "--target-n", "0.032",
+                     "-o", str(out), *FAST])
     run = _Run(code, stdout.getvalue(), stderr.getvalue())
     return run, out, json.loads(out.with_suffix(".json").read_text())
 
 
-def test_two_slopes_one_layout_each_condition_reported(two_slopes):
-    run, out, report = two_slopes
+def _label(depth, slope):
+    return f"H = {depth:g} m, S = {slope:g}"
+
+
+def test_two_depths_two_slopes_one_layout_each_condition_reported(conditions):
+    run, out, report = conditions
     assert run.returncode in (0, EXIT_NOT_CONVERGED), run.stderr
     assert (run.returncode == 0) == report["converged"] == report["status"].startswith(
         "converged and confirmed")
     assert report["settings"]["slopes"] == list(SLOPES)
+    assert report["settings"]["depths"] == list(DEPTHS)
     conditions = report["conditions"]
-    assert [c["slope"] for c in conditions] == list(SLOPES)
+    assert [(c["depth"], c["slope"]) for c in conditions] == CONDITIONS
     for c in conditions:
         n = np.asarray([r["manning_n"] for r in c["confirmed_replicas"]])
         assert len(n) == REPLICAS and c["target_n"] == 0.032
@@ -178,40 +231,64 @@ def test_two_slopes_one_layout_each_condition_reported(two_slopes):
         assert low < c["confirmed_n"] < high
         assert c["confirmed_n"] - low == pytest.approx(c["relative_half_width"] * c["confirmed_n"])
         assert c["relative_error"] == pytest.approx(c["confirmed_n"] / 0.032 - 1)
-        assert f"S = {c['slope']:g}: n = {c['confirmed_n']:.5g}" in report["status"]
+        # the confirmation's flow is at its own depth: the fluid fills H at rest density
+        # less the rows' share (8 of the cell's particle places)
+        assert c["confirmation"]["depth"] == pytest.approx(c["depth"], rel=0.1)
+        assert c["confirmation"]["condition_depth"] == c["depth"]
+        assert (f"{_label(c['depth'], c['slope'])}: n = {c['confirmed_n']:.5g}"
+                in report["status"])
     # the top-level confirmation is the condition furthest from the target
     worst = max(conditions, key=lambda c: abs(c["relative_error"]))
     assert report["confirmed_n"] == worst["confirmed_n"]
-    # every iterate: each condition's n, interval and miss; one layout for all
+    # every iterate: each condition's depth, n, interval and miss; one layout for all
     for it in report["history"]:
-        assert it["condition_slope"] == list(SLOPES)
+        assert list(zip(it["condition_depth"], it["condition_slope"])) == CONDITIONS
         errors = np.asarray(it["condition_n"]) / 0.032 - 1
         assert it["condition_error"] == pytest.approx(list(errors))
         assert all(h > 0 for h in it["condition_half_width"])
         assert it["relative_error"] == it["condition_error"][int(np.argmax(np.abs(errors)))]
-    # the log: each iterate's line and each condition's confirmation, n +- interval
-    for slope in SLOPES:
-        assert f"confirmation at S = {slope:g}: n = " in run.stderr
-        assert f"S = {slope:g}: target 0.03200; last iterate n = " in run.stdout
+    # the log: the header lists the depths, each iterate's line and each condition's
+    # confirmation, n +- interval
+    assert "depths 0.08, 0.1 m; H = 0.08 m: " in run.stderr
+    for depth, slope in CONDITIONS:
+        assert f"confirmation at {_label(depth, slope)}: n = " in run.stderr
+        assert f"{_label(depth, slope)}: target 0.03200; last iterate n = " in run.stdout
     assert "iter  0  e =" in run.stderr and " ± " in run.stderr.split("iter  0")[1]
 
 
-def test_two_slopes_in_the_markdown_and_the_hdf5(two_slopes):
-    _, out, report = two_slopes
+def test_each_depth_is_its_own_cell_and_batch(conditions):
+    """Each depth's cell has its own particle count (the deeper cell two more layers of
+    fluid, 16 particles each in the 0.16 m cell at h_f = 0.01 m), its batch its slopes x
+    replicas members: the final states, per depth."""
+    run, out, _ = conditions
+    counts = [int(run.stderr.split(f"H = {h:g} m: ")[1].split(" fluid")[0]) for h in DEPTHS]
+    assert counts[1] - counts[0] == round((DEPTHS[1] - DEPTHS[0]) / 0.01) * round(0.16 / 0.01)
+    with h5py.File(out) as f:
+        assert "state" not in f["final"]
+        for k, (depth, count) in enumerate(zip(DEPTHS, counts)):
+            g = f[f"final/depth_{k}"]
+            assert g.attrs["depth"] == depth
+            assert g["state/position"].shape == (len(SLOPES) * REPLICAS, count, 2)
+
+
+def test_two_depths_in_the_markdown_and_the_hdf5(conditions):
+    _, out, report = conditions
     text = out.with_suffix(".md").read_text()
     assert "## Conditions" in text and "### Each condition's iterates" in text
+    assert "| depths H (one cell and batch each) | 0.08, 0.1 m |" in text
     for c in report["conditions"]:
-        assert f"| {c['slope']:g} | 0.03200 |" in text
+        assert f"| {c['depth']:g} | {c['slope']:g} | 0.03200 |" in text
         assert f"{c['confirmed_interval'][0]:.5f}, {c['confirmed_interval'][1]:.5f}" in text
     with h5py.File(out) as f:
         assert f.attrs["status"] == report["status"]
         for k, c in enumerate(report["conditions"]):
             attrs = f["conditions"][str(k)].attrs
-            assert attrs["slope"] == c["slope"] and attrs["manning_n"] == c["confirmed_n"]
+            assert (attrs["condition_depth"], attrs["slope"]) == CONDITIONS[k]
+            assert attrs["manning_n"] == c["confirmed_n"]
             assert attrs["interval_low"] == c["confirmed_interval"][0]
-        assert f["history/condition_n"].shape == (len(report["history"]), len(SLOPES))
-        # the final state: every condition's replicas, stacked
-        assert f["final/state/position"].shape[0] == len(SLOPES) * REPLICAS
+        assert f["history/condition_n"].shape == (len(report["history"]), len(CONDITIONS))
+        assert f["history/condition_depth"][()].tolist() == [
+            [h for h, _ in CONDITIONS]] * len(report["history"])
 
 
 def test_the_memory_check_counts_slopes_times_replicas(tmp_path, monkeypatch, capsys):
@@ -232,3 +309,53 @@ def test_the_memory_check_counts_slopes_times_replicas(tmp_path, monkeypatch, ca
     assert err.startswith(f"sphks: config error: calibration.replicas = {replicas}: "), err
     assert f"slopes x replicas = {3 * replicas} members" in err
     assert len(err.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == []
+
+
+def test_the_memory_check_counts_the_deepest_cells_batch(tmp_path, monkeypatch, capsys):
+    """Replicas that fit the 0.05 m cell's batch are refused when the list also holds
+    0.1 m: the depths' batches run in turn, the largest sets the limit."""
+    from sphks import resources
+    from sphks.config import load
+
+    monkeypatch.chdir(tmp_path)
+    replicas = 10
+    shallow = load(QUICK_CONFIG, ["geometry.depth=0.05"])[0]
+    per = resources.estimate(shallow).bytes
+    assert resources.estimate(load(QUICK_CONFIG)[0]).bytes > per
+    monkeypatch.setattr(resources, "memory_limit", lambda: (4 * replicas * per, "available memory"))
+    assert resources.replicas_limit(shallow, replicas) is None
+    code = main(["calibrate", QUICK_CONFIG, "--depth", "0.05,0.1", "--set",
+                 f"calibration.replicas={replicas}", "-o", str(tmp_path / "cal.h5")])
+    err = capsys.readouterr().err
+    assert code == EXIT_CONFIG
+    assert err.startswith(f"sphks: config error: calibration.replicas = {replicas}: "), err
+    assert "counted for the largest depth's batch, H = 0.1 m" in err
+    assert len(err.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == []
+
+
+def test_each_depths_warm_starts_have_their_own_group_in_the_progress_file(tmp_path):
+    """--resume with a depth list: the warm starts of cells with different particle counts
+    go under /resume/depth_<k> and come back in their own shapes; a file of other depths,
+    or read as one depth's, is refused."""
+    from sphks.config import build_case, load
+    from sphks.io.calibration_report import IN_PROGRESS, read_progress, write_report_file
+    from sphks.io.checks import BadFile
+
+    states = [build_case(load(QUICK_CONFIG, [f"geometry.depth={h}"])[0]).state for h in DEPTHS]
+    assert states[0].position.shape != states[1].position.shape
+    moved = [s.set(position=s.position + 0.001 * (k + 1)) for k, s in enumerate(states)]
+    path = str(tmp_path / "cal.h5")
+    warm = {f"depth_{k}": {"current": (0.008, 0.04, m, None), "calm": (0.007, 0.04, m, None)}
+            for k, m in enumerate(moved)}
+    write_report_file(path, dict(status=f"{IN_PROGRESS}: 1 iterates finished"),
+                      dict(manning_n=[0.02]),
+                      resume=dict(calls="[]", iterates=1, warm=warm, depths=list(DEPTHS)))
+    progress = read_progress(path, states, [None, None], depths=DEPTHS)
+    for k, m in enumerate(moved):
+        back = progress["warm"][f"depth_{k}"]
+        assert set(back) == {"current", "calm"} and back["calm"][:2] == (0.007, 0.04)
+        np.testing.assert_array_equal(back["current"][2].position, m.position)
+    with pytest.raises(BadFile, match="depths"):
+        read_progress(path, states[1], None)
+    with pytest.raises(BadFile, match="depths"):
+        read_progress(path, states, [None, None], depths=(0.06, 0.1))
