@@ -180,7 +180,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="target Manning n, s/m^(1/3) (default: calibration.target_n)")
     cal.add_argument("--target-ks", type=_POSITIVE, default=None, metavar="KS",
                      help="the wall's equivalent sand roughness ks, m: the target n of every "
-                     "condition from the study's eq. 7 at the flow depth (instead of "
+                     "condition from the study's eq. 7 at its flow depth (instead of "
                      "--target-n; sets calibration.target_ks)")
     cal.add_argument("--slope", type=_slopes, default=None, metavar="S[,S...]",
                      help="bed slope S, dimensionless (default: geometry.slope); a comma list "

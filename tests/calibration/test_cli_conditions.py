@@ -150,13 +150,13 @@ def test_a_batch_gives_each_member_its_own_slope():
     cfg, _ = load(QUICK_CONFIG, overrides=["run.steps_per_chunk=100"])
     cell = layout_cell(build_case(cfg, variable_box=True))
     base, layout = cell.case.params, cell.reference
-    # 4 members: the end-to-end calibration below runs the same program (2 slopes x 2
-    # replicas), which the suite's compilation cache then compiles once
-    states = jax.tree_util.tree_map(lambda x: np.stack([x] * 4), cell.case.state)
+    # 2 members: the end-to-end calibration below runs the same program at 0.1 m (2 slopes
+    # x 1 replica), which the suite's compilation cache then compiles once
+    states = jax.tree_util.tree_map(lambda x: np.stack([x] * 2), cell.case.state)
     runner = SteadyRunner(cell, slope=0.02, steps_per_chunk=100)
-    mixed = runner.measure_batch(states, [layout] * 4, base, spin_up=0.0, average=0.03,
-                                 slopes=[0.005, 0.02, 0.02, 0.02])[:2]
-    alone = runner.measure_batch(states, [layout] * 4, base, spin_up=0.0, average=0.03)
+    mixed = runner.measure_batch(states, [layout] * 2, base, spin_up=0.0, average=0.03,
+                                 slopes=[0.005, 0.02])
+    alone = runner.measure_batch(states, [layout] * 2, base, spin_up=0.0, average=0.03)
     gentle, steep = mixed
     # V and n to float32 round-off; the walls' mean drag (a difference of the integrated
     # wall impulse over 0.04 s) to 1e-3. A leaked slope of 0.005 would change V by
@@ -178,7 +178,7 @@ def test_a_batch_gives_each_member_its_own_slope():
 
 DEPTHS, SLOPES = (0.08, 0.1), (0.005, 0.01)
 CONDITIONS = [(h, s) for h in DEPTHS for s in SLOPES]   # depth by depth
-REPLICAS = 2
+REPLICAS = 1   # the ensemble's split per condition: test_a_depths_batch_splits_... below
 FAST = ["--set", "calibration.initial_spin_up=0.3", "--set", "calibration.spin_up=0.1",
         "--set", "calibration.average=0.2", "--set", "calibration.confirm_spin_up=0.3",
         "--set", "run.steps_per_chunk=100", "--set", "calibration.optimise=[\"elevation\"]",
@@ -196,10 +196,13 @@ class _Run(NamedTuple):
 
 @pytest.fixture(scope="module")
 def conditions(tmp_path_factory):
-    """The quick cell at two depths x two slopes, 2 replicas each: per depth one batch of 4
-    members (the 0.1 m one the program of the batch test above), the depths in turn; the
-    target sits within the 50 % tolerance of every condition's first n (no differences are
-    needed), and the fresh starts confirm, or not."""
+    """The quick cell at two depths x two slopes, one replica each (the intervals from the
+    windows): per depth one batch of 2 members (the 0.1 m one the program of the batch test
+    above), the depths in turn; the target sits within the 50 % tolerance of every
+    condition's first n (-14 % to +14 % on this machine: no differences are needed), and
+    the fresh starts confirm, or not. 24 s for the CLI run against 23 s for two slopes at
+    one depth with 2 replicas each (the fixture before depth lists), 2026-12-21, this
+    2-core machine shared (load about 4.5)."""
     out = tmp_path_factory.mktemp("conditions") / "cal.h5"
     stdout, stderr = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
@@ -359,3 +362,50 @@ def test_each_depths_warm_starts_have_their_own_group_in_the_progress_file(tmp_p
         read_progress(path, states[1], None)
     with pytest.raises(BadFile, match="depths"):
         read_progress(path, states, [None, None], depths=(0.06, 0.1))
+
+
+def _flow(n, depth, velocity=0.5):
+    """A steady ``SteadyFlow`` of bed-slope n ``n`` at ``depth`` (no state: nothing runs)."""
+    from sphks.calibration.steady import SteadyFlow
+
+    return SteadyFlow(manning_n=n, bulk_velocity=velocity, depth=depth, dilation=1.0,
+                      hydraulic_radius=depth, bed_shear=1.0, energy_slope=0.01, friction_n=n,
+                      manning_error=0.01, friction_error=0.01, velocity_drift=0.0,
+                      energy_drift=0.0, steady=True, window=1.0, simulated=1.0, state=None,
+                      nbrs=None, samples=())
+
+
+def test_a_depths_batch_splits_its_replicas_by_slope_and_the_depths_combine():
+    """Each depth's batch (``DepthBatch``): its own cell, 2 slopes x 2 replicas, the members
+    condition by condition; each condition's n is the mean of its own two replicas, and the
+    conditions of both depths combine into one answer: the worst condition's, with every
+    condition's own in order, depth by depth (what the optimiser and the report see)."""
+    from sphks.calibration import layout_cell
+    from sphks.calibration.calibrator import DepthBatch, combined, conditions_of
+    from sphks.calibration.ensemble import EnsembleFlow
+    from sphks.config import build_case, calibration_settings, load
+    from sphks.driver import Guards
+
+    replica_n = {0.08: (0.030, 0.032, 0.040, 0.042), 0.1: (0.031, 0.033, 0.020, 0.022)}
+    conditions, sizes = [], []
+    for depth in DEPTHS:
+        cfg = load(QUICK_CONFIG, [f"geometry.depth={depth}", "calibration.slopes=[0.005, 0.01]",
+                                  "calibration.replicas=2",
+                                  "calibration.objective=\"manning_n\""])[0]
+        settings = calibration_settings(cfg)
+        cell = layout_cell(build_case(cfg, variable_box=True))
+        batch = DepthBatch(cell, settings, settings.slopes, slope=0.01, guards=Guards(),
+                           smooth=False)
+        assert batch.depth == depth and batch.size == 4
+        assert batch.member_slopes == [0.005, 0.005, 0.01, 0.01]
+        sizes.append(cell.case.n_fluid)
+        each = batch.conditions(EnsembleFlow(tuple(_flow(n, depth) for n in replica_n[depth])))
+        n = replica_n[depth]
+        assert [c.replica_n for c in each] == [n[:2], n[2:]]
+        assert [c.manning_n for c in each] == pytest.approx([np.mean(n[:2]), np.mean(n[2:])])
+        conditions += each
+    assert sizes[0] < sizes[1]
+    answer = combined(conditions, [0.032] * 4)
+    assert [c.manning_n for c in conditions_of(answer)] == pytest.approx(
+        [0.031, 0.041, 0.032, 0.021])
+    assert answer.manning_n == pytest.approx(0.021)   # H = 0.1 m, S = 0.01: -34 %
