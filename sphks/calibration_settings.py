@@ -267,13 +267,16 @@ class Settings:
         must span e0 within [0, depth / 2]; the spacing s0 within [max(2 h_c, s0 / 2),
         2 s0] (the cell stretches from s0)."""
         (e_lo, e_hi), (s_lo, s_hi) = self.elevation_bounds, self.spacing_bounds
+        # the cell's float32 layout rounds e0 and s0 by up to 6e-8 of them: a bound the
+        # config sets to e0 (the default high = max(0.1 depth, e0)) still holds it
+        slack = 1 + 1e-6
         e0, s0 = initial
-        if not 0.0 <= e_lo <= e0 <= e_hi <= 0.5 * depth:
+        if not (0.0 <= e_lo <= e0 * slack and e0 <= e_hi * slack and e_hi <= 0.5 * depth):
             return ("calibration.elevation_bounds", [e_lo, e_hi],
                     f"need 0 <= low <= the initial elevation {e0:g} m <= high <= depth / 2 "
                     f"= {0.5 * depth:g} m")
         low = max(2.0 * boundary_spacing, 0.5 * s0)
-        if not low <= s_lo <= s0 <= s_hi <= 2.0 * s0:
+        if not (low <= s_lo <= s0 * slack and s0 <= s_hi * slack and s_hi <= 2.0 * s0 * slack):
             return ("calibration.spacing_bounds", [s_lo, s_hi],
                     f"need max(2 h_c, s0 / 2) = {low:g} m <= low <= the initial spacing "
                     f"s0 = {s0:g} m <= high <= 2 s0 = {2 * s0:g} m (the cell stretches from s0)")

@@ -6,6 +6,7 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sphks.batch import Member
@@ -135,3 +136,11 @@ def test_the_bounds_rule_is_one_function_for_the_config_and_the_calibrator():
     assert (key, value) == ("calibration.spacing_bounds", [0.04, 0.08])   # 2 h_c = 0.06 m
     key, _, _ = settings.bounds_problem((0.004, 0.09), depth=0.1, boundary_spacing=0.005)
     assert key == "calibration.spacing_bounds"                            # s0 above high
+    # a bound at e0 (the default high max(0.1 H, e0) at H = 0.08 m and e0 = 8 mm) holds the
+    # cell's float32 e0, 0.008 rounded up by 4e-10 m; 1e-4 m above it does not
+    at_e0 = Settings(target_n=0.02, elevation_bounds=(0.0, 0.008), spacing_bounds=(0.04, 0.08))
+    assert float(np.float32(0.008)) > 0.008
+    assert at_e0.bounds_problem((float(np.float32(0.008)), float(np.float32(0.05))), depth=0.08,
+                                boundary_spacing=0.005) is None
+    key, _, _ = at_e0.bounds_problem((0.0081, 0.05), depth=0.08, boundary_spacing=0.005)
+    assert key == "calibration.elevation_bounds"
