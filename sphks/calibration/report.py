@@ -304,7 +304,7 @@ def _plot_conditions(ax, result: Result, it) -> None:
         if len(set(first.condition_target_n)) > 1:   # targets differ: each its own band
             t, tol = first.condition_target_n[k], result.settings.tolerance
             ax.axhspan(t * (1 - tol), t * (1 + tol), color=colour, alpha=0.1)
-            ax.axhline(t, color=colour, lw=1, ls="--", label=f"its target ± {tol:.0%}")
+            ax.axhline(t, color=colour, lw=1, ls="--", label=f"target at {label} ± {tol:.0%}")
         if len(result.conditions) > k:
             c = result.conditions[k]
             ax.errorbar([it[-1] + 0.15 + 0.1 * k], [c["manning_n"]],
