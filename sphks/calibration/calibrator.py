@@ -1398,8 +1398,8 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
     callbacks and purposes ("iterate", "settle", "bisect", "difference"), each answer a
     ``Measured`` with one entry per condition in ``conditions`` (in the order of
     ``slopes`` and ``targets``; ``depths``, with a depth list, each condition's depth H, m:
-    named in the lines and ``Iterate.condition_depth``). A layout where a condition's flow still speeds up below
-    its target is settled once; if it still speeds up the loop stops (no bisection towards
+    named in the lines and ``Iterate.condition_depth``). A layout where a condition's flow
+    still speeds up below its target is settled once; if it still speeds up the loop stops (no bisection towards
     the edge of uniform flow, as one condition's loop does). A layout whose replicas are
     ambiguous at any condition never converges; the loop bisects back towards the last
     layout without (as one condition's loop does)."""
@@ -1514,8 +1514,8 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
             continue
         if action == "stop":
             return Outcome(history, values, False, (
-                f"stopped: no uniform flow at {where()} for {_named(labels, speeding)} (still speeding up "
-                f"after settling); one layout cannot meet every condition here: "
+                f"stopped: no uniform flow at {where()} for {_named(labels, speeding)} (still "
+                f"speeding up after settling); one layout cannot meet every condition here: "
                 f"{misses(labels, n, targets)}"), None)
         previous = (dict(values), n)
         step = model(gradients, n)
