@@ -114,8 +114,9 @@ def read_progress(path: str, state_template, allocate, depths=None) -> dict:
             mine = [float(g[f"depth_{k}"].attrs["depth"]) if f"depth_{k}" in g else None
                     for k in range(len(depths))]
             if mine != [float(h) for h in depths] or len(stored) != len(depths):
-                raise BadFile(path, f"holds the warm starts of the depths {stored or 'of one'} "
-                              f"m, not {list(depths)}; resume with the same calibration.depths")
+                held = f"the depths {stored} m" if stored else "one depth (no depth list)"
+                raise BadFile(path, f"holds the warm starts of {held}, not of calibration."
+                              f"depths = {list(depths)}; resume with the same calibration.depths")
             warm = {f"depth_{k}": _read_warm(g[f"depth_{k}"], template, make, absent)
                     for k, (template, make) in enumerate(zip(state_template, allocate))}
         history = {}

@@ -360,8 +360,15 @@ def test_each_depths_warm_starts_have_their_own_group_in_the_progress_file(tmp_p
         np.testing.assert_array_equal(back["current"][2].position, m.position)
     with pytest.raises(BadFile, match="depths"):
         read_progress(path, states[1], None)
-    with pytest.raises(BadFile, match="depths"):
+    with pytest.raises(BadFile, match=r"the depths \[0.08, 0.1\] m, not of calibration.depths"):
         read_progress(path, states, [None, None], depths=(0.06, 0.1))
+    single = str(tmp_path / "one.h5")   # a progress file of one depth
+    write_report_file(single, dict(status=f"{IN_PROGRESS}: 1 iterates finished"),
+                      dict(manning_n=[0.02]), resume=dict(calls="[]", iterates=1,
+                                                          warm=warm["depth_1"]))
+    assert read_progress(single, states[1], None)["warm"]["current"][:2] == (0.008, 0.04)
+    with pytest.raises(BadFile, match=r"one depth \(no depth list\)"):
+        read_progress(single, states, [None, None], depths=DEPTHS)
 
 
 def _flow(n, depth, velocity=0.5):
