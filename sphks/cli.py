@@ -242,8 +242,28 @@ def _thread_count(text: str) -> int:
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
+LIST_FLAGS = ("--slope", "--depth")   # number lists whose refused values may start with "-"
+
+
+def _joined_lists(argv: list[str]) -> list[str]:
+    """``--depth -1,0.05`` as ``--depth=-1,0.05``: argparse reads a value that starts with
+    "-" and is not one plain negative number as the next option (and says only "expected
+    one argument"); joined to its flag, the list's own check names the value and what is
+    allowed."""
+    out, k = [], 0
+    while k < len(argv):
+        value = argv[k + 1] if k + 1 < len(argv) else ""
+        if argv[k] in LIST_FLAGS and value[:1] == "-" and value[1:2] in tuple("0123456789."):
+            out.append(f"{argv[k]}={value}")
+            k += 2
+        else:
+            out.append(argv[k])
+            k += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = _parser().parse_args(_joined_lists(sys.argv[1:] if argv is None else list(argv)))
     setup_process(args.cpu_threads)  # before JAX starts its backends
     args.saved = lambda: "nothing was written"   # what an interrupted command leaves
     try:

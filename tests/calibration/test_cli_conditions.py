@@ -37,15 +37,15 @@ def _calibrate_args(*flags):
     ("--depth", "0.05,0.05", "a depth given twice"),
     ("--depth", "0.05,", "an empty item"),
     ("--depth", "-1,0.05", "-1 is not a finite number > 0"),
+    ("--slope", "-0.01,0.02", "-0.01 is not in (0, 1)"),
     ("--depth", "0.05,inf", "inf is not a finite number > 0"),
 ])
 def test_a_bad_list_exits_2_with_one_line_and_no_files(tmp_path, monkeypatch, capsys, flag,
                                                       value, why):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as stop:
-        # --flag=value: argparse takes "-1,0.05" after a space for an option (its own
-        # one-line error, exit 2)
-        main(["calibrate", QUICK_CONFIG, f"{flag}={value}", "-o", str(tmp_path / "cal.h5")])
+        # after a space: a value starting with "-" (a negative item) is the flag's too
+        main(["calibrate", QUICK_CONFIG, flag, value, "-o", str(tmp_path / "cal.h5")])
     err = capsys.readouterr().err
     assert stop.value.code == EXIT_CONFIG
     assert len(err.strip().splitlines()) == 1, err
