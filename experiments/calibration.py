@@ -135,7 +135,7 @@ def summary(stem: str, code: int | None, seconds: float, depth: float | None) ->
         regime_verdict=c.get("regime_verdict"), steady=c.get("steady"),
         friction_n=c.get("friction_n"), control=r.get("control"),
         wall_roughness=ks, ks_over_depth=None if (ks is None or not depth) else ks / depth,
-        elevation=r["layout"]["elevation"], spacing=r["layout"]["spacing"],
+        elevation=r["layout"].get("elevation"), spacing=r["layout"].get("spacing"),
         iterations=len(hist), achieved_n=r.get("achieved_n"),
         iterate_ks=[h.get("wall_roughness") for h in hist],
         iterate_n=[h.get("manning_n") for h in hist],

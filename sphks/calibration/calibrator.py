@@ -154,6 +154,15 @@ class Result:
     control: str = "rows"           # what moved: "rows" or "wall_roughness" (Settings.moved)
     wall_roughness: float = 0.0     # m, the log-law wall's k_s of the result
 
+    def layout_dict(self) -> dict:
+        """What the bed is: the rows' e and s (m); with the wall control the rows are
+        parked below the bed (a smooth bed, e and s None) and the wall's k_s (m) is the
+        answer."""
+        if self.control == "wall_roughness":
+            return dict(rows="parked", elevation=None, spacing=None,
+                        wall_roughness=self.wall_roughness)
+        return dict(rows="raised", elevation=self.layout.elevation, spacing=self.layout.spacing)
+
     def as_dict(self) -> dict:
         """The result as plain data (the report's JSON): target, the confirmation
         ensemble's mean n, interval, replicas' n and regimes (also under
@@ -175,7 +184,7 @@ class Result:
                 regime_verdict=k["regime_verdict"], confirmation=k) for k in self.conditions]
         return dict(confirmed, settings=asdict(self.settings),
                     history=[it._asdict() for it in self.history],
-                    layout=dict(elevation=self.layout.elevation, spacing=self.layout.spacing),
+                    layout=self.layout_dict(),
                     achieved_n=self.achieved_n, converged=self.converged, status=self.status,
                     confirmation=self.confirmation,
                     reachable=None if self.reachable is None else list(self.reachable),

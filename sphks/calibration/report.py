@@ -367,7 +367,8 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
     attrs = dict(_provenance(result.settings, config_text, overrides, versions),
                  target_n=result.settings.target_n, achieved_n=result.achieved_n,
                  converged=result.converged, status=result.status,
-                 elevation=result.layout.elevation, spacing=result.layout.spacing,
+                 **{k: v for k, v in result.layout_dict().items()
+                    if k in ("rows", "elevation", "spacing") and v is not None},
                  control=result.control, wall_roughness=result.wall_roughness,
                  wall_seconds=result.wall_seconds)
     if result.reachable is not None:

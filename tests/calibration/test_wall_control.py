@@ -168,12 +168,16 @@ def test_the_report_and_progress_lines_show_k_s_when_the_wall_moves(tmp_path):
     assert data["control"] == "wall_roughness" and data["wall_roughness"] == last.wall_roughness
     assert [h["wall_roughness"] for h in data["history"]] == [
         h.wall_roughness for h in out.history]
+    # the bed is smooth: the layout says the rows are parked, not the cell's parked e and s
+    assert data["layout"] == dict(rows="parked", elevation=None, spacing=None,
+                                  wall_roughness=last.wall_roughness)
     line = _iterate_line(last, 0.012, wall=True)
     assert f"k_s = {k_mm[-1]:7.4g} mm" in line and "e = " not in line and "dn/de" not in line
     # the rows' report as before
     rows_result = Result(settings, out.history, RoughnessLayout(0.008, 0.04), last.manning_n,
                          out.converged, out.status)
     assert "| row elevation e | 8.000 mm |" in markdown(rows_result)
+    assert rows_result.as_dict()["layout"] == dict(rows="raised", elevation=0.008, spacing=0.04)
     assert "Bounds: e in [0, 12] mm, s in [30, 60] mm;" in markdown(rows_result)
     assert [label for label, _, _ in control_series(rows_result)[1]] == [
         "row elevation e", "row spacing s"]
