@@ -1156,7 +1156,9 @@ def _difference_gradient(evaluate, settings, names, values, n, previous, gradien
         # a side whose flow still speeds up has no uniform-flow n yet: one-sided instead
         if m_lo.accelerating != m_hi.accelerating:
             side = steps[p][0] if m_lo.accelerating else steps[p][1]
-            note = f" (n({side:.4g}) speeds up: one-sided)"
+            where = (f"k_s = {roughness_of(side) * 1e3:.4g} mm" if p == WALL_CONTROL
+                     else f"{side:.4g}")
+            note = f" (n({where}) speeds up: one-sided)"
             if m_lo.accelerating:
                 lo_value, n_lo = values[p], n
             else:

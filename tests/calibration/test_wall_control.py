@@ -279,3 +279,29 @@ def test_a_difference_in_the_wall_control_is_logged_in_k_s_with_dn_dw_without_a_
     assert "per m" not in text
     assert _difference_text("elevation", (0.006, 0.008), (0.03, 0.032), 1.0).endswith(
         "dn/de = 1 per m")
+
+
+def test_a_one_sided_difference_in_the_wall_control_names_the_side_in_k_s():
+    """The smoother side's flow still speeds up: the difference is one-sided, from the
+    iterate to the other side, and the log names the dropped side by its k_s."""
+    from sphks.calibration.calibrator import _difference_gradient
+
+    settings = wall_settings(0.012)
+    low, high = settings.bounds("wall_roughness")
+    w = log_roughness(0.01)
+    lines = []
+
+    def evaluate(values, purpose):
+        k_s = roughness_of(values["wall_roughness"])
+        return Measured(n_of(k_s), accelerating=k_s < 0.01)
+
+    g, source = _difference_gradient(evaluate, settings, ("wall_roughness",),
+                                     {"wall_roughness": w}, n_of(0.01), None, None,
+                                     {"wall_roughness": low}, {"wall_roughness": high - low},
+                                     lines.append)
+    side = w - settings.fd_step * (high - low)
+    assert source == "finite_difference"
+    assert f"(n(k_s = {roughness_of(side) * 1e3:.4g} mm) speeds up: one-sided)" in lines[0]
+    upper = w + settings.fd_step * (high - low)
+    assert g["wall_roughness"] == pytest.approx(
+        (n_of(roughness_of(upper)) - n_of(0.01)) / (upper - w), rel=1e-12)
