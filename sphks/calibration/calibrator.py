@@ -698,7 +698,8 @@ class DepthBatch:
         flows = self.runner.measure_batch(
             states, members, self.base_of(sides[0]), spin_up=self.settings.spin_up,
             average=self.settings.average,
-            slopes=self.member_slopes * len(sides) if self.several else None)
+            slopes=self.member_slopes * len(sides) if self.several else None,
+            roughness=[roughness_of(v[WALL_CONTROL]) for v in sides for _ in range(self.size)])
         if self.size == 1:
             return list(flows)
         return [EnsembleFlow(tuple(flows[k * self.size:(k + 1) * self.size]))
@@ -787,14 +788,13 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
         return result
 
     def evaluate_many(sides: list, purpose: str) -> list:
-        """The finite differences' sides as one vmapped batch per depth (B replicas each),
-        each warm-started from the current flows (one by one where a side's rows would move
-        by more than ``max_jump``)."""
+        """The finite differences' sides as one vmapped batch per depth (B replicas each,
+        each side's members at its own k_s), each warm-started from the current flows (one
+        by one where a side's rows would move by more than ``max_jump``)."""
         flows, layout_from = current["flow"], current["layout"]
         e_from = float(layout_from.elevation)
         if flows is None or any(abs(v["elevation"] - e_from) > groups[0].max_jump
-                                for v in sides) or len(
-                {v[WALL_CONTROL] for v in sides}) > 1:   # one k_s per batch: one by one
+                                for v in sides):
             return [evaluate(v, purpose) for v in sides]
         each = [g.sides(f, layout_from, sides) for g, f in zip(groups, flows)]
         return [measured([per_depth[k] for per_depth in each]) for k in range(len(sides))]

@@ -240,15 +240,20 @@ class SteadyRunner:
             raise ValueError(f"{len(slopes)} slopes for {len(layouts)} layouts: one each")
         return [float(s) for s in slopes]
 
-    def _members(self, layouts: list, base: Params, slopes=None) -> list:
+    def _members(self, layouts: list, base: Params, slopes=None, roughness=None) -> list:
         if self._batch is None:   # compiled on first use: the vmapped chunk
             self._batch = BatchRunner(self.cell, self.steps_per_chunk)
         # a layout with every row parked (rows = 0: the smooth bed) is the member of
-        # spacing 0; the member carries the base's k_s (the log-law wall's control)
+        # spacing 0; the member carries its k_s (the log-law wall's control: ``roughness``,
+        # else the base's)
+        if roughness is None:
+            roughness = [float(base.wall_roughness)] * len(layouts)
+        if len(roughness) != len(layouts):
+            raise ValueError(f"{len(roughness)} wall roughnesses for {len(layouts)} members")
         return [Member(slope, float(lay.elevation), 0.0 if lay.rows == 0 else float(lay.spacing),
                        float(base.wall_strength), float(base.wall_range),
-                       wall_roughness=float(base.wall_roughness))
-                for slope, lay in zip(self._slopes(layouts, slopes), layouts)]
+                       wall_roughness=float(k_s))
+                for slope, lay, k_s in zip(self._slopes(layouts, slopes), layouts, roughness)]
 
     def relax_batch(self, states: State, layouts: list, base: Params, chunks: int = 1,
                     slopes=None) -> State:
@@ -260,17 +265,18 @@ class SteadyRunner:
                                guards=self.guards, reinitialise=True).final
 
     def measure_batch(self, states: State, layouts: list, base: Params, *, spin_up: float,
-                      average: float, slopes=None) -> list[SteadyFlow]:
+                      average: float, slopes=None, roughness=None) -> list[SteadyFlow]:
         """``measure`` for several layouts at once: one vmapped batch (``batch.BatchRunner``).
 
         states: the members' stacked starting states (one time), already carried to their
         layouts; layouts: their ``RoughnessLayout``s; base: the parameters the layouts go
         into; slopes: each member's bed slope S (its gravity and its n; default: the
-        runner's ``slope`` for all). The window is extended (for every member) while any
+        runner's ``slope`` for all); roughness: each member's wall k_s, m (the log-law
+        wall's; default: the base's for all). The window is extended (for every member) while any
         member drifts. The flows carry their final state but no list and no samples (they
         are not warm starts).
         """
-        member = self._members(layouts, base, slopes)
+        member = self._members(layouts, base, slopes, roughness)
         chunk = self.dt * self.steps_per_chunk
         started = float(np.asarray(states.time)[0])
         if spin_up > 0:
@@ -295,7 +301,8 @@ class SteadyRunner:
             # the member's own slope tilts its gravity (as ``batch.member_params`` does):
             # its weight drives it, whatever slope ``base`` was built with
             params = self.cell.params(layout, base).set(gravity=jnp.asarray(
-                tilted_gravity(member[k].slope, dimension), dtype))
+                tilted_gravity(member[k].slope, dimension), dtype), wall_roughness=jnp.asarray(
+                member[k].wall_roughness, base.wall_roughness.dtype))
             final = jax.tree_util.tree_map(lambda x, k=k: x[k], states)
             flows.append(self._flow(
                 window.time, window.bulk_velocity[:, k], window.wall_impulse[:, k],

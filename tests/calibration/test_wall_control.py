@@ -9,6 +9,7 @@ unreachable with the range the bounds give. The automatic choice, and bad contro
 import math
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from sphks.calibration import Measured, Settings, optimise
@@ -305,3 +306,40 @@ def test_a_one_sided_difference_in_the_wall_control_names_the_side_in_k_s():
     upper = w + settings.fd_step * (high - low)
     assert g["wall_roughness"] == pytest.approx(
         (n_of(roughness_of(upper)) - n_of(0.01)) / (upper - w), rel=1e-12)
+
+
+def test_the_difference_sides_of_the_wall_control_run_as_one_batch_each_at_its_k_s():
+    """The two sides of a k_s difference are one batch: each side's members carry that
+    side's k_s (the batch's parameters are each member's, ``batch.member_params``; that a
+    batch over k_s equals its members one by one is tests/test_sweep.py's)."""
+    import jax
+
+    from sphks.batch import member_params
+    from sphks.calibration import layout_cell
+    from sphks.calibration.calibrator import DepthBatch
+    from sphks.calibration.resume import WarmStart
+    from sphks.config import build_case, calibration_settings, load
+    from sphks.driver import Guards
+
+    cfg, _ = load("configs/quick_wall.toml", overrides=["calibration.replicas=2"])
+    cell = layout_cell(build_case(cfg, variable_box=True))
+    settings = calibration_settings(cfg)
+    batch = DepthBatch(cell, settings, (0.01,), slope=0.01, guards=Guards(), smooth=True)
+    seen = {}
+
+    def measure_batch(states, layouts, base, **options):   # what the runner is asked
+        seen.update(options, members=batch.runner._members(
+            layouts, base, options["slopes"], options["roughness"]), count=len(layouts))
+        return [f"flow {k}" for k in range(len(layouts))]
+
+    batch.runner.measure_batch = measure_batch
+    sides = [dict(elevation=0.008, spacing=0.04, wall_roughness=log_roughness(k_s))
+             for k_s in (0.012, 0.016)]
+    warm = WarmStart(jax.tree_util.tree_map(lambda x: np.stack([x] * 2), cell.case.state), None)
+    flows = batch.sides(warm, cell.reference, sides)
+    assert seen["count"] == 4                        # 2 sides x 2 replicas, one batch
+    assert [m.wall_roughness for m in seen["members"]] == pytest.approx(
+        [0.012, 0.012, 0.016, 0.016], rel=1e-12)
+    assert [float(member_params(cell, m).wall_roughness) for m in seen["members"]] == (
+        pytest.approx([0.012, 0.012, 0.016, 0.016], rel=1e-6))
+    assert [f.flows for f in flows] == [("flow 0", "flow 1"), ("flow 2", "flow 3")]
