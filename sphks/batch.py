@@ -199,6 +199,19 @@ class BatchRunner:
         # one compiled chunk instead of compiling one per capacity (a new shape)
         self._capacity: dict[int, int] = {}
 
+    @property
+    def capacities(self) -> dict[int, int]:
+        """The largest neighbour-list capacity (slots per particle) each batch size
+        (members, padded) has had so far: the floor of that size's later lists."""
+        return dict(self._capacity)
+
+    def remember_capacities(self, capacities: dict[int, int]) -> None:
+        """Take ``capacities`` (``capacities`` of another runner of the same cell, e.g. one
+        saved with a calibration's progress) as this runner's floors, so that its later
+        lists have the shapes that runner's would have had: a list's capacity changes the
+        float32 round-off of the neighbour sums, and so a run's last digits."""
+        self._capacity = {int(count): int(c) for count, c in capacities.items()}
+
     def devices_for(self, count: int) -> list:
         """The devices a batch of ``count`` members runs on: min(count, devices) of them."""
         return self.devices[:max(1, min(count, len(self.devices)))]

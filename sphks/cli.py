@@ -653,6 +653,7 @@ def _calibrate(args) -> int:
     from .driver import SimulationUnstable
     from .io import versions as package_versions
     from .io.calibration_report import read_progress
+    from .io.checks import capacities_note
     from .resources import replicas_limit
 
     path = args.config or QUICK_CONFIG
@@ -722,6 +723,8 @@ def _calibrate(args) -> int:
             if mine != theirs:
                 raise BadFile(args.resume, f"was written with a different {what}; resume with "
                               "the same config, flags and --set overrides")
+        if resume["capacities"] is None:
+            warnings.warn(capacities_note(args.resume), FileNote, stacklevel=1)
     log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr,
                                                                       flush=True))
     slopes = ", ".join(f"{v:g}" for v in settings.slopes or (cfg["geometry"]["slope"],))

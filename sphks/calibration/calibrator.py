@@ -717,11 +717,12 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
     ``guards``: the driver's run guards (``SimulationUnstable`` stops the calibration).
     ``on_progress(history, resume_data)`` runs after every finished iterate, with what
     ``resume`` needs to continue from there: {"calls": JSON text, "iterates": K, "warm":
-    {name: (elevation, spacing, state, nbrs)}} (with several depths "warm" holds
-    {"depth_<k>": {name: ...}} per depth: their states have different shapes;
-    ``io.calibration_report`` stores it);
+    {name: (elevation, spacing, state, nbrs)}, "capacities": [{batch size: list capacity},
+    one per depth]} (with several depths "warm" holds {"depth_<k>": {name: ...}} per
+    depth: their states have different shapes; ``io.calibration_report`` stores it);
     ``resume``: that data read back (the calls parsed, plus "history"), to continue an interrupted
-    calibration: the result equals an uninterrupted one (``calibration.resume``).
+    calibration: the result equals an uninterrupted one (``calibration.resume``; bit for
+    bit when it holds "capacities", else possibly but for round-off).
     Raises ``TargetUnreachable`` (with the history) when the target is out of reach.
     """
     cells = list(cell) if isinstance(cell, (list, tuple)) else [cell]
@@ -840,6 +841,15 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
             else:
                 current[name] = warm
 
+    if resume and resume.get("capacities") is not None:
+        # the batches' list capacities at the last finished iterate: the runs after it
+        # allocate the lists the uninterrupted calibration's did (the capacity changes the
+        # neighbour sums' float32 round-off)
+        if len(resume["capacities"]) != len(groups):
+            raise ResumeMismatch(f"{len(resume['capacities'])} depths' list capacities "
+                                 f"recorded, the calibration has {len(groups)}")
+        for g, capacities in zip(groups, resume["capacities"]):
+            g.runner.batch.remember_capacities(capacities)
     recorded = resume["calls"] if resume else []
     replay = Replay(recorded, restore_warm_start)
     done = resume["iterates"] if resume else 0
@@ -859,6 +869,7 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
         if on_progress is not None and len(history) > done and not replay.replaying:
             on_progress(history, {"calls": replay.text(), "iterates": len(history),
                                   "warm": warm_starts(),
+                                  "capacities": [g.runner.list_capacities for g in groups],
                                   **({"depths": list(settings.depths)} if len(groups) > 1
                                      else {})})
 

@@ -4,10 +4,12 @@ replayed on ``--resume``.
 The optimiser is deterministic given what its callbacks answer. ``Replay`` wraps those
 callbacks (``evaluate``, ``evaluate_many``, ``adjoint``): every call and its answer go
 into ``calls``, which the report saves after each finished iterate with the warm start
-(the last iterate's state and neighbour list). A resumed calibration replays the saved
-answers in order, without running anything, until the last finished iterate; from there
-it runs on from the saved warm start, so it takes the same steps as one that was never
-interrupted.
+(the last iterate's state and neighbour list) and the batch runners' neighbour-list
+capacities (``batch.BatchRunner.capacities``: a batch's lists keep the largest capacity
+its size has had, and the capacity changes the neighbour sums' float32 round-off). A
+resumed calibration replays the saved answers in order, without running anything, until
+the last finished iterate; from there it runs on from the saved warm start with the saved
+capacities, so it takes the same steps as one that was never interrupted, bit for bit.
 """
 
 from __future__ import annotations

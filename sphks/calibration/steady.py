@@ -240,9 +240,21 @@ class SteadyRunner:
             raise ValueError(f"{len(slopes)} slopes for {len(layouts)} layouts: one each")
         return [float(s) for s in slopes]
 
-    def _members(self, layouts: list, base: Params, slopes=None) -> list:
-        if self._batch is None:   # compiled on first use: the vmapped chunk
+    @property
+    def batch(self) -> BatchRunner:
+        """The runner of the batched measurements (``batch.BatchRunner``), made on first use
+        (its vmapped chunk compiles on its first batch)."""
+        if self._batch is None:
             self._batch = BatchRunner(self.cell, self.steps_per_chunk)
+        return self._batch
+
+    @property
+    def list_capacities(self) -> dict[int, int]:
+        """The batch runner's neighbour-list capacities so far (``BatchRunner.capacities``;
+        {} before the first batch)."""
+        return {} if self._batch is None else self._batch.capacities
+
+    def _members(self, layouts: list, base: Params, slopes=None) -> list:
         # a layout with every row parked (rows = 0: the smooth bed) is the member of
         # spacing 0; the member carries the base's k_s (the log-law wall's control)
         return [Member(slope, float(lay.elevation), 0.0 if lay.rows == 0 else float(lay.spacing),
@@ -256,7 +268,7 @@ class SteadyRunner:
         (derivatives recomputed at the layouts first), no measurement. ``slopes``: each
         member's bed slope (default: the runner's ``slope`` for all)."""
         member = self._members(layouts, base, slopes)
-        return self._batch.run(member, chunks * self.dt * self.steps_per_chunk, start=states,
+        return self.batch.run(member, chunks * self.dt * self.steps_per_chunk, start=states,
                                guards=self.guards, reinitialise=True).final
 
     def measure_batch(self, states: State, layouts: list, base: Params, *, spin_up: float,
@@ -274,12 +286,12 @@ class SteadyRunner:
         chunk = self.dt * self.steps_per_chunk
         started = float(np.asarray(states.time)[0])
         if spin_up > 0:
-            states = self._batch.run(member, self.chunks(spin_up) * chunk, start=states,
+            states = self.batch.run(member, self.chunks(spin_up) * chunk, start=states,
                                      guards=self.guards, reinitialise=True).final
         pieces = [_Window.of(states)]   # the window starts at the spin-up's last state
         n_avg = self.chunks(average)
         for extension in range(self.max_extensions + 1):
-            run = self._batch.run(member, n_avg * chunk, start=states, guards=self.guards,
+            run = self.batch.run(member, n_avg * chunk, start=states, guards=self.guards,
                                   reinitialise=spin_up <= 0 and extension == 0)
             states = run.final
             pieces.append(_Window.of_run(run))

@@ -15,7 +15,9 @@
                           several depths /final/depth_<k>/state, attrs depth (m), per depth
     /resume               while in progress: what ``sphks calibrate --resume`` continues
                           from: attrs calls (JSON: every measurement the optimiser asked
-                          for, in order, with its answer), iterates; /resume/<warm start>
+                          for, in order, with its answer), iterates, list_capacities
+                          (JSON: per depth, the batch runner's neighbour-list capacity
+                          per batch size, {"members": slots}); /resume/<warm start>
                           (current, calm): attrs elevation, spacing; /state, /neighbors
                           (an ensemble: the B replicas' stacked states, no list); with
                           several depths (calibration.depths) /resume/depth_<k>/<warm
@@ -46,9 +48,9 @@ def write_report_file(path: str, attrs: dict, history: dict, *, confirmation: di
                       final_state=None, resume: dict | None = None,
                       conditions: list | None = None) -> None:
     """Write the report atomically. ``history``: field -> list of values; ``resume``:
-    {"calls": JSON text, "iterates": K, "warm": {name: (elevation, spacing, state, nbrs)}}
-    (several depths: "warm" is {"depth_<k>": {name: ...}}, and ``final_state``
-    {"depth_<k>": (depth, state)})."""
+    {"calls": JSON text, "iterates": K, "warm": {name: (elevation, spacing, state, nbrs)},
+    "capacities": [{batch size: list capacity}, one per depth]} (several depths: "warm" is
+    {"depth_<k>": {name: ...}}, and ``final_state`` {"depth_<k>": (depth, state)})."""
     with replacing(path) as partial, h5py.File(partial, "w") as f:
         f.attrs["format"] = FORMAT
         f.attrs.update(attrs)
@@ -71,6 +73,10 @@ def write_report_file(path: str, attrs: dict, history: dict, *, confirmation: di
             g = f.create_group("resume")
             g.attrs["calls"] = resume["calls"]
             g.attrs["iterates"] = resume["iterates"]
+            if "capacities" in resume:
+                g.attrs["list_capacities"] = json.dumps(
+                    [{str(int(size)): int(c) for size, c in sorted(per_depth.items())}
+                     for per_depth in resume["capacities"]])
             depths = resume.get("depths")
             if depths is None:
                 _write_warm(g, resume["warm"])
@@ -92,8 +98,11 @@ def _write_warm(g, warm: dict) -> None:
 
 def read_progress(path: str, state_template, allocate, depths=None) -> dict:
     """What an unfinished report holds: config, overrides, history (field -> list), calls
-    (the recorded measurements, a list), iterates, and warm: name -> (elevation, spacing, state, nbrs) with the
-    states shaped like ``state_template`` and the lists rebuilt by ``allocate(state)``.
+    (the recorded measurements, a list), iterates, warm: name -> (elevation, spacing, state,
+    nbrs) with the states shaped like ``state_template`` and the lists rebuilt by
+    ``allocate(state)``, and capacities: per depth the batch runner's list capacity per
+    batch size ({members: slots}; None for a file written before it held them: the
+    caller says so with ``checks.capacities_note``).
     ``depths`` (m, a calibration over several depths): ``state_template`` and ``allocate``
     are then one per depth, and warm is {"depth_<k>": {name: ...}}, each depth's read with
     its own (a file of other depths, or of one depth, is refused).
@@ -127,13 +136,32 @@ def read_progress(path: str, state_template, allocate, depths=None) -> dict:
             warnings.warn(f"{path} predates State.{' and State.'.join(sorted(absent))}: "
                           "its warm starts resume with them at zero (the calibrator measures "
                           "each window's own wall impulses)", FileNote, stacklevel=2)
+        capacities = _capacities(path, g, len(depths) if depths is not None else 1)
         calls = json.loads(g.attrs["calls"])
         if not isinstance(calls, list) or not all(
                 isinstance(c, list) and len(c) == 3 and isinstance(c[0], str) for c in calls):
             raise BadFile(path, "its /resume calls are not a list of [kind, arguments, answer]")
         return dict(config=str(f.attrs.get("config", "")),
                     overrides=json.loads(f.attrs.get("overrides", "[]")), history=history,
-                    calls=calls, iterates=int(g.attrs["iterates"]), warm=warm)
+                    calls=calls, iterates=int(g.attrs["iterates"]), warm=warm,
+                    capacities=capacities)
+
+
+def _capacities(path: str, g, depths: int) -> list | None:
+    """/resume's list_capacities: one {batch size: capacity} per depth (None: absent)."""
+    if "list_capacities" not in g.attrs:
+        return None
+    try:
+        stored = json.loads(g.attrs["list_capacities"])
+        capacities = [{int(size): int(c) for size, c in per_depth.items()}
+                      for per_depth in stored]
+    except (TypeError, ValueError, AttributeError):
+        capacities = None
+    if capacities is None or len(capacities) != depths or any(
+            size < 1 or c < 1 for per_depth in capacities for size, c in per_depth.items()):
+        raise BadFile(path, "its /resume list_capacities are not one {batch size: capacity} "
+                      f"of positive integers per depth ({depths})")
+    return capacities
 
 
 def _read_warm(g, state_template, allocate, absent: set) -> dict:

@@ -99,5 +99,13 @@ def absent_note(path: str, absent: tuple[str, ...], wall: str) -> str:
             f"exact for the \"{wall}\" wall (it has no shear law)")
 
 
+def capacities_note(path: str) -> str:
+    """The one-line note of a calibration progress file written before the progress held
+    the batch runners' neighbour-list capacities: it resumes with lists allocated afresh."""
+    return (f"{path} predates the saved neighbour-list capacities: the resumed calibration "
+            "allocates its batches' lists afresh, so its numbers may differ from an "
+            "uninterrupted run's in the last digits (round-off)")
+
+
 def _short(err: BaseException) -> str:
     return str(err).splitlines()[0][:200] if str(err) else type(err).__name__
