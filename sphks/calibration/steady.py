@@ -269,7 +269,7 @@ class SteadyRunner:
         member's bed slope (default: the runner's ``slope`` for all)."""
         member = self._members(layouts, base, slopes)
         return self.batch.run(member, chunks * self.dt * self.steps_per_chunk, start=states,
-                               guards=self.guards, reinitialise=True).final
+                              guards=self.guards, reinitialise=True).final
 
     def measure_batch(self, states: State, layouts: list, base: Params, *, spin_up: float,
                       average: float, slopes=None) -> list[SteadyFlow]:
@@ -287,7 +287,7 @@ class SteadyRunner:
         started = float(np.asarray(states.time)[0])
         if spin_up > 0:
             states = self.batch.run(member, self.chunks(spin_up) * chunk, start=states,
-                                     guards=self.guards, reinitialise=True).final
+                                    guards=self.guards, reinitialise=True).final
         pieces = [_Window.of(states)]   # the window starts at the spin-up's last state
         n_avg = self.chunks(average)
         for extension in range(self.max_extensions + 1):
