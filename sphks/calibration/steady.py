@@ -292,7 +292,7 @@ class SteadyRunner:
         n_avg = self.chunks(average)
         for extension in range(self.max_extensions + 1):
             run = self.batch.run(member, n_avg * chunk, start=states, guards=self.guards,
-                                  reinitialise=spin_up <= 0 and extension == 0)
+                                 reinitialise=spin_up <= 0 and extension == 0)
             states = run.final
             pieces.append(_Window.of_run(run))
             window = _Window.joined(pieces, n_avg + 1)
