@@ -647,13 +647,13 @@ def _calibrate(args) -> int:
     from .calibration import TargetUnreachable, calibrate, check_settings, layout_cell
     from .calibration.report import control_text, report_paths, write_progress, write_report
     from .calibration_settings import WALL_CONTROL
-    from .batch import set_cores
+    from .batch import default_devices, set_cores
     from .calibration.resume import ResumeMismatch
     from .config import build_case, calibration_settings
     from .driver import SimulationUnstable
     from .io import versions as package_versions
     from .io.calibration_report import read_progress
-    from .io.checks import capacities_note
+    from .io.checks import capacities_note, devices_note
     from .resources import replicas_limit
 
     path = args.config or QUICK_CONFIG
@@ -725,6 +725,10 @@ def _calibrate(args) -> int:
                               "the same config, flags and --set overrides")
         if resume["capacities"] is None:
             warnings.warn(capacities_note(args.resume), FileNote, stacklevel=1)
+        devices = len(default_devices())
+        if resume["devices"] is not None and resume["devices"] != devices:
+            warnings.warn(devices_note(args.resume, resume["devices"], devices), FileNote,
+                          stacklevel=1)
     log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr,
                                                                       flush=True))
     slopes = ", ".join(f"{v:g}" for v in settings.slopes or (cfg["geometry"]["slope"],))

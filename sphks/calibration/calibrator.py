@@ -62,7 +62,7 @@ import numpy as np
 import optax
 
 from ..analysis.channel_run import volume_depth
-from ..batch import stack
+from ..batch import default_devices, stack
 from ..calibration_settings import (MOVABLE, ROUGHNESS_SCALE, WALL_CONTROL, Settings,
                                     log_roughness, roughness_of)
 from ..driver import Guards
@@ -870,6 +870,7 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
             on_progress(history, {"calls": replay.text(), "iterates": len(history),
                                   "warm": warm_starts(),
                                   "capacities": [g.runner.list_capacities for g in groups],
+                                  "devices": len(default_devices()),
                                   **({"depths": list(settings.depths)} if len(groups) > 1
                                      else {})})
 

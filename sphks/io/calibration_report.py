@@ -73,6 +73,8 @@ def write_report_file(path: str, attrs: dict, history: dict, *, confirmation: di
             g = f.create_group("resume")
             g.attrs["calls"] = resume["calls"]
             g.attrs["iterates"] = resume["iterates"]
+            if "devices" in resume:   # the host devices the batches were split over
+                g.attrs["devices"] = int(resume["devices"])
             if "capacities" in resume:
                 g.attrs["list_capacities"] = json.dumps(
                     [{str(int(size)): int(c) for size, c in sorted(per_depth.items())}
@@ -102,7 +104,8 @@ def read_progress(path: str, state_template, allocate, depths=None) -> dict:
     nbrs) with the states shaped like ``state_template`` and the lists rebuilt by
     ``allocate(state)``, and capacities: per depth the batch runner's list capacity per
     batch size ({members: slots}; None for a file written before it held them: the
-    caller says so with ``checks.capacities_note``).
+    caller says so with ``checks.capacities_note``), devices: the host devices its batches
+    were split over (None: not recorded; ``checks.devices_note``).
     ``depths`` (m, a calibration over several depths): ``state_template`` and ``allocate``
     are then one per depth, and warm is {"depth_<k>": {name: ...}}, each depth's read with
     its own (a file of other depths, or of one depth, is refused).
@@ -144,7 +147,19 @@ def read_progress(path: str, state_template, allocate, depths=None) -> dict:
         return dict(config=str(f.attrs.get("config", "")),
                     overrides=json.loads(f.attrs.get("overrides", "[]")), history=history,
                     calls=calls, iterates=int(g.attrs["iterates"]), warm=warm,
-                    capacities=capacities)
+                    capacities=capacities, devices=_devices(path, g))
+
+
+def _devices(path: str, g) -> int | None:
+    """/resume's devices: how many host devices the batches were split over (None: a file
+    written before it held them)."""
+    if "devices" not in g.attrs:
+        return None
+    value = g.attrs["devices"]
+    if not isinstance(value, (int, np.integer)) or value < 1:
+        shown = value.item() if isinstance(value, np.generic) else value
+        raise BadFile(path, f"its /resume devices = {shown!r} is not a positive whole number")
+    return int(value)
 
 
 def _capacities(path: str, g, depths: int) -> list | None:

@@ -107,5 +107,16 @@ def capacities_note(path: str) -> str:
             "uninterrupted run's in the last digits (round-off)")
 
 
+def devices_note(path: str, saved: int, now: int) -> str:
+    """The one-line note of a calibration resumed on another number of host devices than
+    it ran on: the batches' members are split otherwise, the compiled programs differ, and
+    the round-off that follows grows in a chaotic flow."""
+    return (f"{path} was run with its batches split over {saved} host device"
+            f"{'s' * (saved != 1)}, this run has {now}: the resumed calibration's numbers may "
+            f"differ from an uninterrupted run's beyond the last digits (round-off grown by the "
+            f"flow); for the same answer resume with run.cores = {saved} on a machine with as "
+            "many cores")
+
+
 def _short(err: BaseException) -> str:
     return str(err).splitlines()[0][:200] if str(err) else type(err).__name__

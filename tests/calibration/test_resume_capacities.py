@@ -92,3 +92,38 @@ def test_the_command_restores_the_saved_capacities_or_notes_their_absence(
             "an uninterrupted run's in the last digits (round-off)"]
     else:
         assert restored == capacities and len(err) == 1
+
+
+def test_a_resume_on_another_number_of_host_devices_says_so(tmp_path, capsys):
+    """The progress file records how many host devices the batches were split over; a
+    resume with another count (run.cores, another machine) notes that its numbers may
+    then differ, and a malformed count is refused."""
+    from sphks.batch import default_devices
+    from sphks.calibration.report import write_progress
+    from sphks.config import calibration_settings, load
+
+    cfg, text = load(QUICK_CONFIG)
+    now = len(default_devices())
+    report = tmp_path / "cal.h5"
+    data = {"calls": json.dumps([["evaluate", [{"elevation": -1.0}], []]]), "iterates": 0,
+            "warm": {}, "capacities": [{}]}
+    for saved, notes in ((now, 0), (now + 3, 1)):
+        write_progress(str(report), calibration_settings(cfg), [], dict(data, devices=saved),
+                       config_text=text, overrides=[])
+        with h5py.File(report) as f:
+            assert f["resume"].attrs["devices"] == saved
+        assert main(["calibrate", QUICK_CONFIG, "--resume", str(report), "--quiet"]) == (
+            EXIT_CONFIG)   # the recorded calls do not match: stops before anything runs
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 + notes
+        if notes:
+            assert err[0] == (
+                f"sphks: note: {report} was run with its batches split over {now + 3} host "
+                f"devices, this run has {now}: the resumed calibration's numbers may differ "
+                "from an uninterrupted run's beyond the last digits (round-off grown by the "
+                f"flow); for the same answer resume with run.cores = {now + 3} on a machine "
+                "with as many cores")
+    with h5py.File(report, "a") as f:
+        f["resume"].attrs["devices"] = 0
+    assert main(["calibrate", QUICK_CONFIG, "--resume", str(report), "--quiet"]) == EXIT_CONFIG
+    assert "its /resume devices = 0 is not a positive whole number" in capsys.readouterr().err
