@@ -39,8 +39,48 @@ WINDOW_BLOCKS = 4
 
 GAP_FACTOR = 4.0
 """Bimodality: the replica n split at their largest gap are two modes when the gap exceeds
-this many times the larger of the groups' pooled standard deviation and the replicas'
-typical within-window standard deviation (``bimodal``)."""
+this many times (at least; ``gap_factor``: more for a few replicas) the larger of the
+groups' pooled standard deviation and the replicas' typical within-window standard
+deviation (``bimodal``)."""
+
+FALSE_ALARM = 0.01
+"""The chance that B replicas of one mode (normal scatter) are called bimodal: ``gap_factor``
+sets the gap's threshold so. With a fixed factor of 4 it was 10 % at B = 4, 6 % at 6 and
+2.5 % at 8 (a 2 + 2 split of four values is common, and two pairs give a pooled standard
+deviation of two degrees of freedom only)."""
+
+
+def _gap_statistic(samples: np.ndarray) -> np.ndarray:
+    """Per row of ``samples`` (draws x B): the largest gap of the sorted row over the two
+    groups' pooled standard deviation where both groups hold >= 2 values, else 0."""
+    x = np.sort(samples, axis=1)
+    count = x.shape[1]
+    gaps = np.diff(x, axis=1)
+    cut = np.argmax(gaps, axis=1) + 1
+    s1 = np.concatenate([np.zeros((len(x), 1)), np.cumsum(x, axis=1)], axis=1)
+    s2 = np.concatenate([np.zeros((len(x), 1)), np.cumsum(x * x, axis=1)], axis=1)
+    rows = np.arange(len(x))
+    low_sum, low_sq = s1[rows, cut], s2[rows, cut]
+    high_sum, high_sq = s1[:, -1] - low_sum, s2[:, -1] - low_sq
+    ss = (low_sq - low_sum ** 2 / cut) + (high_sq - high_sum ** 2 / (count - cut))
+    pooled = np.sqrt(np.maximum(ss, 0.0) / (count - 2))
+    valid = (cut >= 2) & (count - cut >= 2) & (pooled > 0)
+    return np.where(valid, gaps[rows, cut - 1] / np.where(pooled > 0, pooled, 1.0), 0.0)
+
+
+_GAP_FACTORS: dict[int, float] = {}
+
+
+def gap_factor(count: int) -> float:
+    """The gap threshold for ``count`` replicas, in pooled standard deviations: the larger
+    of ``GAP_FACTOR`` and the (1 - ``FALSE_ALARM``) quantile of ``_gap_statistic`` over
+    20 000 seeded draws of ``count`` normal values (16.1 at B = 4, 10.0 at 5, 7.4 at 6, 5.1
+    at 8, ``GAP_FACTOR`` from B = 10 on); computed once per count (0.1 s)."""
+    if count not in _GAP_FACTORS:
+        draws = np.random.default_rng(20261221).normal(size=(20000, count))
+        quantile = float(np.quantile(_gap_statistic(draws), 1.0 - FALSE_ALARM))
+        _GAP_FACTORS[count] = max(GAP_FACTOR, quantile)
+    return _GAP_FACTORS[count]
 
 
 def perturb(state: State, replica: int, *, seed: int, spacing: float, length: float) -> State:
@@ -131,7 +171,7 @@ def summarise(values, relative_errors) -> Ensemble:
 
 def bimodal(values, relative_errors) -> bool:
     """Whether replica ``values`` fall into two modes: sorted and split at their largest
-    gap, each side holds at least 2 replicas and the gap exceeds ``GAP_FACTOR`` times the
+    gap, each side holds at least 2 replicas and the gap exceeds ``gap_factor(B)`` times the
     larger of (the two groups' pooled standard deviation, the median within-window standard
     deviation of one replica's n: its relative standard error x sqrt(WINDOW_BLOCKS) x n).
     A single replica apart is an outlier, not a mode; so fewer than 4 replicas are never
@@ -150,7 +190,8 @@ def bimodal(values, relative_errors) -> bool:
     window = float(np.median(errors[np.isfinite(errors)])) * math.sqrt(WINDOW_BLOCKS) * \
         float(np.mean(np.abs(x))) if np.any(np.isfinite(errors)) else 0.0
     scale = max(pooled, window)
-    return bool(gaps[cut - 1] > GAP_FACTOR * scale) if scale > 0 else bool(gaps[cut - 1] > 0)
+    factor = gap_factor(len(x))
+    return bool(gaps[cut - 1] > factor * scale) if scale > 0 else bool(gaps[cut - 1] > 0)
 
 
 def regime_verdict(regimes, values, relative_errors) -> str:

@@ -69,6 +69,23 @@ def test_two_groups_far_apart_are_bimodal_one_spread_is_not():
     assert not bimodal([0.0300, 0.0301, 0.0240], [0.0] * 3)
 
 
+@pytest.mark.parametrize("count", [4, 6, 8])
+def test_a_few_replicas_of_one_mode_are_rarely_called_bimodal(count):
+    """Normal scatter of one mode is called bimodal in about FALSE_ALARM of ensembles at
+    every B (a fixed 4 x pooled-deviation gap called 10 % of 4-replica ensembles so), while
+    two modes 20 % apart with 1 % scatter are still found."""
+    from sphks.calibration.ensemble import FALSE_ALARM, GAP_FACTOR, gap_factor
+
+    rng = np.random.default_rng(7)   # other draws than gap_factor's own
+    calls = [bimodal(rng.normal(0.03, 0.0003, count), [0.0] * count) for _ in range(4000)]
+    assert np.mean(calls) == pytest.approx(FALSE_ALARM, abs=0.006)
+    assert gap_factor(count) >= GAP_FACTOR
+    half = count // 2
+    modes = np.concatenate([rng.normal(0.030, 0.0003, half),
+                            rng.normal(0.036, 0.00036, count - half)])
+    assert bimodal(modes, [0.0] * count)
+
+
 def test_replicas_in_different_regimes_are_ambiguous():
     n = [0.030, 0.0301, 0.0302, 0.0299]
     assert regime_verdict(["confined"] * 4, n, [0.01] * 4) == "single"
