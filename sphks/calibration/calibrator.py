@@ -408,13 +408,11 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
         a_values, a_n, _ = anchor
         corner = _opposite_corner(a_values, names, gradient, 1.0, lo, span)
         log(f"  no uniform flow found below n = {a_n:.5g}; measuring the roughest corner "
-            f"e = {corner['elevation'] * 1e3:.3f} mm, s = {corner['spacing'] * 1e3:.3f} mm")
+            f"{_point(corner, names)}")
         other = evaluate(corner, "corner").manning_n
-        status = (f"unreachable: no uniform flow found below n = {a_n:.4g}: at e = "
-                  f"{a_values['elevation'] * 1e3:.3g} mm, s = {a_values['spacing'] * 1e3:.4g} mm "
-                  f"the flow holds n = {a_n:.4g}, at e = "
-                  f"{runaway_values['elevation'] * 1e3:.3g} mm, s = "
-                  f"{runaway_values['spacing'] * 1e3:.4g} mm it still speeds up after "
+        status = (f"unreachable: no uniform flow found below n = {a_n:.4g}: at "
+                  f"{_point(a_values, names)} the flow holds n = {a_n:.4g}, at "
+                  f"{_point(runaway_values, names)} it still speeds up after "
                   f"settling (n keeps falling); the layouts between are closer than the "
                   f"bisection's resolution (half a difference step)")
         return Outcome(history, dict(a_values), False, status, (a_n, max(a_n, other)),
@@ -469,10 +467,8 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
             ambiguous_at = (dict(values), {p: float(u[p]) for p in names})
             if _distance(single_at[1], ambiguous_at[1]) < resolution:
                 return Outcome(history, dict(single_at[0]), False, (
-                    f"stopped: the layouts between e = {single_at[0]['elevation'] * 1e3:.3g} mm,"
-                    f" s = {single_at[0]['spacing'] * 1e3:.4g} mm (one regime) and e = "
-                    f"{values['elevation'] * 1e3:.3g} mm, s = {values['spacing'] * 1e3:.4g} mm "
-                    f"({measured.verdict}) are closer than the bisection's resolution; the "
+                    f"stopped: the layouts between {_point(single_at[0], names)} (one regime) "
+                    f"and {_point(values, names)} ({measured.verdict}) are closer than the bisection's resolution; the "
                     "target lies where the replicas do not settle in one regime"), None)
             log(f"  {measured.verdict}: going half way back to the last single-regime layout")
             move_to({p: 0.5 * (single_at[1][p] + ambiguous_at[1][p]) for p in names})
@@ -526,7 +522,7 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
             # Stuck on the bounds with the target beyond them: measure the other extreme.
             corner = _opposite_corner(values, names, gradient, r, lo, span)
             log(f"  the target lies beyond the bounds; measuring the opposite corner "
-                f"e = {corner['elevation'] * 1e3:.3f} mm, s = {corner['spacing'] * 1e3:.3f} mm")
+                f"{_point(corner, names)}")
             other = evaluate(corner, "corner").manning_n
             reachable = (min(n, other), max(n, other))
             return Outcome(history, values, False, "unreachable", reachable)
@@ -544,6 +540,14 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     last = history[-1]
     return Outcome(history, values, False, f"not converged after {settings.max_iterations} "
                    f"iterations: n = {last.manning_n:.5g} ({last.relative_error:+.2%})", None)
+
+
+def _point(values: dict, names) -> str:
+    """A point of the loop in words: the wall's k_s (mm) when the wall control moves alone
+    (``names``), else the rows' e and s (mm)."""
+    if tuple(names) == (WALL_CONTROL,):
+        return f"k_s = {roughness_of(values[WALL_CONTROL]) * 1e3:.4g} mm"
+    return f"e = {values['elevation'] * 1e3:.3g} mm, s = {values['spacing'] * 1e3:.4g} mm"
 
 
 def _distance(a: dict, b: dict) -> float:
@@ -1471,8 +1475,7 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
     def where() -> str:
         at = [f"{p} at its {'lower' if float(u[p]) <= 1e-9 else 'upper'} bound"
               for p in names if float(u[p]) <= 1e-9 or float(u[p]) >= 1 - 1e-9]
-        return (f"e = {values['elevation'] * 1e3:.3g} mm, s = {values['spacing'] * 1e3:.4g} mm"
-                + (f" ({', '.join(at)})" if at else ""))
+        return _point(values, names) + (f" ({', '.join(at)})" if at else "")
 
     for iteration in range(settings.max_iterations):
         t0 = wallclock.perf_counter()
@@ -1514,8 +1517,8 @@ def optimise_conditions(evaluate: Callable, settings: Settings, initial: dict, t
             ambiguous_at = (dict(values), {p: float(u[p]) for p in names})
             if _distance(single_at[1], ambiguous_at[1]) < resolution:
                 return Outcome(history, dict(single_at[0]), False, (
-                    f"stopped: the layouts between e = {single_at[0]['elevation'] * 1e3:.3g} "
-                    f"mm, s = {single_at[0]['spacing'] * 1e3:.4g} mm (one regime) and {where()}"
+                    f"stopped: the layouts between {_point(single_at[0], names)} (one regime) "
+                    f"and {where()}"
                     f" (ambiguous) are closer than the bisection's resolution: "
                     f"{misses(labels, n, targets)}"), None)
             log("  ambiguous at a condition: going half way back to the last single-regime "
