@@ -176,7 +176,8 @@ class Result:
                          regime_verdict=c.get("regime_verdict"))
         if self.conditions:
             confirmed["conditions"] = [dict(
-                depth=k.get("condition_depth"), slope=k["slope"], target_n=k["target_n"], confirmed_n=k["manning_n"],
+                depth=k.get("condition_depth"), slope=k["slope"], target_n=k["target_n"],
+                confirmed_n=k["manning_n"],
                 confirmed_interval=[k["interval_low"], k["interval_high"]],
                 relative_error=k["relative_error"], relative_half_width=k["relative_half_width"],
                 confirmed_replicas=[dict(manning_n=n, cavity_regime=r) for n, r in
