@@ -278,10 +278,6 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
                 "shorten the chunks")
 
 
-def _layout(values: dict, dtype) -> RoughnessLayout:
-    return _layout_of(values, dtype)
-
-
 def _layout_of(values: dict, dtype, smooth: bool = False) -> RoughnessLayout:
     """The layout of ``values``; ``smooth``: the cell as built with every row parked below
     the bed (``geometry.cell.layout_params`` with rows = 0: the smooth bed)."""
@@ -742,7 +738,6 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
         check_settings(settings, c)
     cell = cells[0]
     started = wallclock.perf_counter()
-    dtype = cell.case.dtype
     moved = settings.moved(cell.case.model.wall)
     wall_control = moved == (WALL_CONTROL,)
     settings = replace(settings, optimise=moved)  # what the loop moves (and the report says)
@@ -750,8 +745,6 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
     log(f"control: {what} (calibration.control = {settings.control}: target n = "
         f"{settings.target_n:g}, wall {cell.case.model.wall})")
 
-    def _layout(values: dict, dtype) -> RoughnessLayout:   # noqa: F811 (the rows parked)
-        return _layout_of(values, dtype, smooth=wall_control)
     base_params = cell.case.params
     replicas = settings.replicas
     # the conditions: every depth (one cell and batch each) with every slope, depth by
@@ -840,7 +833,7 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
                 continue
             elevation, spacing = per_depth[0][name][:2]
             warm = dict(flow=[WarmStart(*w[name][2:]) for w in per_depth],
-                        layout=_layout({"elevation": elevation, "spacing": spacing}, dtype))
+                        layout=groups[0].layout({"elevation": elevation, "spacing": spacing}))
             if name == "current":
                 current.update(warm)
             else:
