@@ -16,6 +16,7 @@ cavity regime with one mode of n, or are "ambiguous".
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -68,19 +69,14 @@ def _gap_statistic(samples: np.ndarray) -> np.ndarray:
     return np.where(valid, gaps[rows, cut - 1] / np.where(pooled > 0, pooled, 1.0), 0.0)
 
 
-_GAP_FACTORS: dict[int, float] = {}
-
-
+@functools.cache
 def gap_factor(count: int) -> float:
     """The gap threshold for ``count`` replicas, in pooled standard deviations: the larger
     of ``GAP_FACTOR`` and the (1 - ``FALSE_ALARM``) quantile of ``_gap_statistic`` over
     20 000 seeded draws of ``count`` normal values (16.1 at B = 4, 10.0 at 5, 7.4 at 6, 5.1
     at 8, ``GAP_FACTOR`` from B = 10 on); computed once per count (0.1 s)."""
-    if count not in _GAP_FACTORS:
-        draws = np.random.default_rng(20261221).normal(size=(20000, count))
-        quantile = float(np.quantile(_gap_statistic(draws), 1.0 - FALSE_ALARM))
-        _GAP_FACTORS[count] = max(GAP_FACTOR, quantile)
-    return _GAP_FACTORS[count]
+    draws = np.random.default_rng(20261221).normal(size=(20000, count))
+    return max(GAP_FACTOR, float(np.quantile(_gap_statistic(draws), 1.0 - FALSE_ALARM)))
 
 
 def perturb(state: State, replica: int, *, seed: int, spacing: float, length: float) -> State:
