@@ -11,8 +11,9 @@ cores (2026-12-18), which a plain ``sphks run`` does not need.
 import importlib
 
 _HOMES = {
-    "calibrator": ["Iterate", "Measured", "Outcome", "Result", "TargetUnreachable", "calibrate",
+    "calibrator": ["Iterate", "Outcome", "Result", "TargetUnreachable", "calibrate",
                    "check_settings", "optimise"],
+    "records": ["Measured"],
     "gradient": ["Controls", "GradientEstimator", "SteadyGradient", "bed_drag_fn"],
     "steady": ["SteadyFlow", "SteadyRunner"],
 }

@@ -90,7 +90,7 @@ def test_block_standard_error():
 
 
 def test_speeding_up_reads_the_momentum_balance(flow):
-    from sphks.calibration.calibrator import speeding_up
+    from sphks.calibration.measure import speeding_up
 
     _, f = flow
     # the fast start decelerates (S_f > 2 S): not speeding up, steady or not

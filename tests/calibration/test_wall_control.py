@@ -316,7 +316,7 @@ def test_the_difference_sides_of_the_wall_control_run_as_one_batch_each_at_its_k
 
     from sphks.batch import member_params
     from sphks.calibration import layout_cell
-    from sphks.calibration.calibrator import DepthBatch
+    from sphks.calibration.measure import DepthBatch
     from sphks.calibration.resume import WarmStart
     from sphks.config import build_case, calibration_settings, load
     from sphks.driver import Guards
