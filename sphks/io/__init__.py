@@ -9,18 +9,18 @@
 - ``sweep_file``: the sweep file of ``sphks sweep``
 - ``calibration_report``: the report file of ``sphks calibrate`` (resumable)
 - ``xdmf``, ``vtk``: particle files for ParaView; ``table``: CSV tables
-- ``provenance``: package versions and the device, for file headers
+- ``provenance``: package versions and the device, the commit and the command, for file headers
 """
 
 from .checkpoint import CheckpointMismatch, load_checkpoint
 from .checks import BadFile
 from .paths import OutputError
-from .provenance import versions
+from .provenance import origin, versions
 from .pytree import load_pytree, save_pytree
 from .run_file import RunWriter, read_snapshots
 from .vtk import write_vtk
 from .xdmf import write_xdmf
 
 __all__ = ["BadFile", "CheckpointMismatch", "OutputError", "RunWriter", "load_checkpoint",
-           "load_pytree", "read_snapshots", "save_pytree", "versions", "write_vtk",
+           "load_pytree", "origin", "read_snapshots", "save_pytree", "versions", "write_vtk",
            "write_xdmf"]

@@ -1,7 +1,7 @@
-"""Where a result came from: the code's commit and the command that made it.
+"""What produced a file: package versions and the device, the code's commit and the command.
 
-Every result file written from 2026-12-22 on records this block (JSON key ``provenance``,
-HDF5 attributes ``provenance_*``), so a number can be traced to the code and the command.
+Every result file written from 2026-12-22 on records ``origin()`` (JSON key ``provenance``,
+HDF5 attributes), so a number can be traced to the code and the command that made it.
 """
 
 from __future__ import annotations
@@ -10,7 +10,10 @@ import shlex
 import subprocess
 import sys
 from datetime import datetime, timezone
+from importlib import metadata
 from pathlib import Path
+
+import jax
 
 _PACKAGE = Path(__file__).resolve().parent.parent
 
@@ -29,7 +32,7 @@ def code_commit() -> str:
     return commit + ("+dirty" if dirty else "")
 
 
-def provenance(command: list[str] | None = None) -> dict:
+def origin(command: list[str] | None = None) -> dict:
     """{"commit", "command", "written"}: the code's commit (``code_commit``), the command
     line (``command``, default this process's ``sys.argv``, the program named by its file
     name) and the UTC time written."""
@@ -38,3 +41,18 @@ def provenance(command: list[str] | None = None) -> dict:
         argv[0] = Path(argv[0]).name
     return dict(commit=code_commit(), command=shlex.join(argv),
                 written=datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"))
+
+
+def package_version(package: str) -> str:
+    """The installed version of ``package`` ("unknown" when it is not installed)."""
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def versions() -> dict:
+    """Package versions and the device of this process (for reports)."""
+    return {"sphks": package_version("sphks"), "jax": jax.__version__,
+            "jax_md": package_version("jax-md"), "optax": package_version("optax"),
+            "device": str(jax.devices()[0])}
