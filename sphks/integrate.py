@@ -43,7 +43,7 @@ def leapfrog(derivatives: Callable, shift: Callable, update: Callable,
     """The leapfrog of a right-hand side.
 
     derivatives(position, velocity, density, mass, nbrs, params, density_dt=0.0) ->
-    ``physics.rhs.Derivatives`` (the density advanced by density_dt first);
+    ``rhs.Derivatives`` (the density advanced by density_dt first);
     shift(position, dr, traced_box=None): the periodic wrap (``space.periodic_shift``);
     update(position, nbrs, params): the neighbour list brought up to date;
     variable_box: wrap with the traced ``Params.box``.

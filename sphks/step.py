@@ -2,7 +2,7 @@
 
 ``make_simulation`` composes the pieces, each its own module: the neighbour space
 (``space``: minimum image, pair distance, periodic wrap), the neighbour lists and their
-blocked row sums (``neighbours``), the right-hand side (``physics.rhs``) with the wall
+blocked row sums (``neighbours``), the right-hand side (``rhs``) with the wall
 model and turbulence closure that ``Model.wall`` and ``Model.turbulence`` name in their
 registries (``physics.wall_models``, ``physics.closures``), and the leapfrog
 (``integrate``). The choices are values fixed here; the step never tests which it has.
@@ -18,7 +18,7 @@ from .case import Case
 from .integrate import leapfrog
 from .neighbours import neighbour_lists
 from .physics import closures, wall_models
-from .physics.rhs import make_derivatives
+from .rhs import make_derivatives
 from .space import minimum_image, periodic_shift
 
 

@@ -20,7 +20,7 @@ LAYERS = [
     ["sphks.geometry"],                                  # builders, roughness, the layout cell
     ["sphks.io"],                                        # file formats
     # the neighbour space and lists, the right-hand side composed over them, the integrator
-    ["sphks.space", "sphks.neighbours", "sphks.rebuild", "sphks.physics.rhs", "sphks.integrate",
+    ["sphks.space", "sphks.neighbours", "sphks.rebuild", "sphks.rhs", "sphks.integrate",
      "sphks.step"],
     ["sphks.driver", "sphks.batch"],                     # single and batched run loops
     ["sphks.analysis", "sphks.plots", "sphks.validation"],

@@ -1,6 +1,6 @@
 """What the hooks of a wall model or a turbulence closure see.
 
-The right-hand side (``physics.rhs``) runs passes over each fluid particle's neighbour
+The right-hand side (``sphks.rhs``) runs passes over each fluid particle's neighbour
 row, a block of neighbour columns at a time; a block's pairs (i, j), i the row's fluid
 particle and j its neighbour, reach the hooks as ``Pairs``: scalars (c, n), vectors
 (d, c, n), component axis first, particle axis last. Per-particle data a model needs from

@@ -1,5 +1,5 @@
 """The interface of a turbulence closure: a frozen, static object whose hooks the
-right-hand side calls (``physics.rhs``); the base class is no closure at all.
+right-hand side calls (``sphks.rhs``); the base class is no closure at all.
 
 A closure is chosen once, when the step is built (``Model.turbulence`` names it in the
 registry, ``closures.REGISTRY``); the step never asks which one it has. Its hooks:

@@ -1,5 +1,5 @@
 """The interface of a wall model: a frozen, static object whose hooks the right-hand side
-calls (``physics.rhs``); the base class is a wall that does nothing.
+calls (``sphks.rhs``); the base class is a wall that does nothing.
 
 A wall model is chosen once, when the step is built (``Model.wall`` names it in the
 registry, ``wall_models.REGISTRY``); the step never asks which one it has. Its hooks:

@@ -27,13 +27,13 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..neighbours import neighbour_sums
-from . import density as density_terms
-from . import viscosity as viscous_terms
-from .eos import tait_pressure
-from .kernels import kernel as make_kernel
-from .pairs import Flow, Pairs, Passes, join, named_table, zeros_for
-from .vectors import norm2
+from .neighbours import neighbour_sums
+from .physics import density as density_terms
+from .physics import viscosity as viscous_terms
+from .physics.eos import tait_pressure
+from .physics.kernels import kernel as make_kernel
+from .physics.pairs import Flow, Pairs, Passes, join, named_table, zeros_for
+from .physics.vectors import norm2
 
 
 class Derivatives(NamedTuple):
