@@ -10,8 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from .analysis.channel_run import DEPTHS
-from .analysis.hydraulics import n_from_ks_loglaw
+from .hydraulic_laws import DEPTHS, n_from_ks_loglaw
 from .parameters import (Rule, choice, increasing_pair, integer, list_of_numbers, number_range,
                          parameter, positive, subset)
 

@@ -21,10 +21,10 @@ import numpy as np
 from .case import (DENSITY_DIFFUSIONS, DENSITY_SCHEMES, MIXING_LENGTH_STRAINS, TURBULENCE_MODELS,
                    VISCOSITY_MODELS, WALL_MODELS, Model)
 from . import _xla_cpu
-from .analysis.hydraulics import KARMAN, LOG_LAW_CONSTANT, n_from_ks_loglaw
 from .calibration_settings import CALIBRATION, Settings
 from .geometry import BUILDERS, PhysicsOptions
 from .geometry.roughness import PRESETS, RoughnessLayout, preset
+from .hydraulic_laws import KARMAN, LOG_LAW_CONSTANT, n_from_ks_loglaw
 from .parameters import (NUMBER, Key, Rule, choice, declarations, integer, keys_of,
                          finite, list_of_numbers, non_empty_path, numbers, number_range, positive,
                          sweep_keys_of)

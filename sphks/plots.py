@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .analysis.hydraulics import (KARMAN, LOG_LAW_CONSTANT, ks_from_n_loglaw,  # noqa: E402
-                                  ks_from_n_strickler)
+from .hydraulic_laws import (KARMAN, LOG_LAW_CONSTANT, ks_from_n_loglaw,  # noqa: E402
+                             ks_from_n_strickler)
 from .io.atomic import replacing  # noqa: E402
 
 

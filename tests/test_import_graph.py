@@ -1,4 +1,5 @@
-"""The package's layers point down only: no import cycle, no module importing one above it.
+"""The package's layers point down only: no import cycle (between modules or between
+packages), no module importing one above it.
 
 The layers, bottom to top (a module may import its own layer and those below it). A new
 module gets its line here; a module that matches no line fails the test.
@@ -14,7 +15,8 @@ PACKAGE = Path(__file__).parent.parent / "sphks"
 LAYERS = [
     # process settings and the jax-md import shim (no sphks imports at all)
     ["sphks._jax_md", "sphks._xla_cpu", "sphks._compilation_cache", "sphks.process",
-     "sphks.parameters"],                                # and the parameter declarations
+     "sphks.parameters",                                 # and the parameter declarations
+     "sphks.hydraulic_laws"],                            # and the study's ks-n relations
     ["sphks.physics"],                                   # per-pair physics terms
     ["sphks.case"],                                      # Model, Domain, Params, State, Case
     ["sphks.geometry"],                                  # builders, roughness, the layout cell
@@ -23,11 +25,11 @@ LAYERS = [
     ["sphks.space", "sphks.neighbours", "sphks.rebuild", "sphks.rhs", "sphks.integrate",
      "sphks.step"],
     ["sphks.driver", "sphks.batch"],                     # single and batched run loops
-    ["sphks.analysis", "sphks.plots", "sphks.validation"],
     ["sphks.calibration_settings"],                      # plain data
     ["sphks.config"],                                    # TOML -> Case, Settings
-    # workflows
-    ["sphks.analysis.run_file", "sphks.calibration", "sphks.sweep"],
+    # the channel table, a run file's table (with its config), figures
+    ["sphks.analysis", "sphks.plots", "sphks.validation"],
+    ["sphks.calibration", "sphks.sweep"],                # workflows
     ["sphks.cli", "sphks"],                              # the command line, the public API
 ]
 APART = [("sphks.calibration", "sphks.sweep")]   # neither workflow imports the other
@@ -138,6 +140,60 @@ def test_no_import_cycle():
             visit(node, [node])
 
 
+def package_of(module: str) -> str:
+    """The package a module belongs to: sphks.analysis, sphks.physics, sphks.geometry,
+    sphks.io, sphks.calibration; a top-level module (sphks.config, sphks.step, sphks) is
+    its own node."""
+    return ".".join(module.split(".")[:2])
+
+
+def find_cycle(graph: dict) -> list | None:
+    """One cycle of ``graph`` (node -> nodes it imports) as [a, b, ..., a], or None."""
+    state = {}
+
+    def visit(node, trail):
+        state[node] = "open"
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                return trail[trail.index(nxt):] + [nxt]
+            if nxt not in state:
+                found = visit(nxt, trail + [nxt])
+                if found:
+                    return found
+        state[node] = "done"
+        return None
+
+    for node in sorted(graph):
+        if node not in state:
+            found = visit(node, [node])
+            if found:
+                return found
+    return None
+
+
+def package_graph() -> dict:
+    """package -> {imported package: the first (module, line, target) that imports it}."""
+    graph = {}
+    for module, edges in EDGES.items():
+        for target, line, _ in edges:
+            a, b = package_of(module), package_of(target)
+            if a != b:
+                graph.setdefault(a, {}).setdefault(b, (module, line, target))
+    return graph
+
+
+def test_no_import_cycle_between_packages():
+    """A package imports another only one way round: no package reaches itself through
+    others (sphks.analysis -> sphks.config -> sphks.analysis, say), even where every
+    module-level import points down."""
+    graph = package_graph()
+    cycle = find_cycle(graph)
+    if cycle:
+        hops = [f"{a} -> {b} ({graph[a][b][0]}, line {graph[a][b][1]})"
+                for a, b in zip(cycle, cycle[1:])]
+        raise AssertionError("package import cycle: " + "; ".join(hops))
+
+
 def test_the_checks_see_an_upward_import():
     """The checker itself: a made-up upward import and a made-up cycle are caught."""
     assert layer_of("sphks.sweep") > layer_of("sphks.driver")
@@ -145,3 +201,10 @@ def test_the_checks_see_an_upward_import():
     assert ("sphks.driver", "sphks.io") in {(m, t) for m, e in EDGES.items() for t, _, _ in e}
     with pytest.raises(AssertionError, match="in no layer"):
         layer_of("elsewhere.module")
+    assert package_of("sphks.physics.wall_models.log_law") == "sphks.physics"
+    assert package_of("sphks.config") == "sphks.config" and package_of("sphks") == "sphks"
+    made_up = {"sphks.analysis": {"sphks.config"}, "sphks.config": {"sphks.settings"},
+               "sphks.settings": {"sphks.analysis"}, "sphks.io": {"sphks.physics"}}
+    assert find_cycle(made_up) == ["sphks.analysis", "sphks.config", "sphks.settings",
+                                   "sphks.analysis"]
+    assert find_cycle({"sphks.io": {"sphks.physics"}, "sphks.physics": set()}) is None

@@ -11,15 +11,11 @@ from typing import NamedTuple
 import numpy as np
 
 from .cavity import cavity_exchange
-from .hydraulics import (GRAVITY, channel_section, energy_slope, flow_regime, froude_number,
-                         ks_from_n_loglaw, ks_from_n_strickler, manning_n)
+from ..hydraulic_laws import DEPTHS, GRAVITY, ks_from_n_loglaw, ks_from_n_strickler
+from .hydraulics import channel_section, energy_slope, flow_regime, froude_number, manning_n
 from .intervals import LEVEL, block_interval, loglaw_fit_intervals
 from .loglaw import fit_log_law, fit_parabola
 from .verdict import WATER_VISCOSITY, Verdict, profile_verdict
-
-
-# the depths a table's hydraulic quantities can use (and the calibrator's, Settings.depth)
-DEPTHS = ("volume", "surface")
 
 
 class Profile(NamedTuple):

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy import stats  # a dependency of jax
 
-from .hydraulics import KARMAN, LOG_LAW_CONSTANT
+from ..hydraulic_laws import KARMAN, LOG_LAW_CONSTANT
 from .loglaw import LogLawFit
 
 LEVEL = 0.95

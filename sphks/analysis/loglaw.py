@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .hydraulics import KARMAN, LOG_LAW_CONSTANT
+from ..hydraulic_laws import KARMAN, LOG_LAW_CONSTANT
 
 # d is searched below this fraction of the lowest fitted height (ln(z - d) stays finite)
 DISPLACEMENT_SEARCH = 0.99
