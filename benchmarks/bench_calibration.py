@@ -235,7 +235,7 @@ def spread(count=6, spin_up=3.0, average=3.0, seed=1, v0=0.7):
     s = 40 mm): from the cell's initial particles moving at ``v0`` m/s, ``spin_up`` s, then a
     window of ``average`` s extended (up to 3 times) while any replica drifts, as the
     calibrator's first iterate measures; the ensemble of the bed-slope n and of n_f
-    (``ensemble.summarise``), each replica's regime and the verdict. (docs/calibration.md's
+    (``ensemble.summarise``), each replica's regime and the verdict. (docs/calibration_log.md's
     4- and 6-replica measurements of 2026-12-21 ran this with a script of the same steps.)"""
     cfg, case, cell, runner = _quick_cell()
     from sphks.calibration.ensemble import regime_verdict, replicas, summarise

@@ -22,13 +22,6 @@ MOVABLE = PARAMETERS + (WALL_CONTROL,)     # what the loop can move (Settings.mo
 CONTROLS = ("auto", "rows", WALL_CONTROL)  # Settings.control
 LOG_LAW_WALL = "lennard_jones+log_law"     # the wall model whose k_s the wall control moves
 
-# The lowest n at which raised rows hold a uniform flow in the study's 2D cell at S = 0.01:
-# the calibrator to n = 0.012 stopped at its edge of uniform flow, n = 0.01336 at e = 1.25 mm
-# (smoother rows keep speeding up; experiments/README.md, 2026-12-21). The log-law wall alone
-# held uniform flow at n = 0.0089-0.029 in the same cell (docs/wall_shear.md). "auto" takes the
-# wall control below this n.
-ROWS_FLOOR_N = 0.0134
-
 ROUGHNESS_SCALE = 1e-5
 """m: the loop moves the wall control as w = ln(1 + k_s / ROUGHNESS_SCALE) (``log_roughness``),
 so that its steps and differences are relative ones (n grows about with ln k_s) and k_s = 0
@@ -91,7 +84,10 @@ class Settings:
     ``control``: what the loop moves (``moved``): the rows' layout (``optimise``), or the
     log-law wall's roughness k_s alone on the smooth bed (the config's rows parked below
     the bed; wall = "lennard_jones+log_law"); "auto" takes the wall control with that wall
-    when the target is below ``ROWS_FLOOR_N``, the rows otherwise. ``slopes`` and
+    when the target is below ``rows_floor_n``, the rows otherwise: the lowest n at which
+    the rows hold a uniform flow is a property of the cell (its depth, slope, resolution,
+    wall), measured there, so each config of another cell sets its own (the default's
+    measurement: docs/calibration.md, "The rows' floor"). ``slopes`` and
     ``depths``: the conditions calibrated together (``conditions``: depths x slopes), each
     depth its own cell and batch; with ``target_ks`` and ``depths``, ``target_n`` is the
     smallest of the conditions' eq. 7 targets.
@@ -173,9 +169,8 @@ class Settings:
         "or the free surface's mean height (higher where surface particles spread apart at "
         "high Froude numbers)", rule=choice(DEPTHS), section=CALIBRATION)
 
-    # 6: on the quick cell at e = 8 mm (3 s windows after a 3 s spin-up, 2026-12-21) the 95 %
-    # half-width of the bed-slope n was 2.0 % with 4 replicas and 0.98 % with 6, at most half
-    # its 3 % tolerance from 6 on (5 not run), docs/calibration.md
+    # 6: the smallest B measured whose 95 % half-width of the quick cell's bed-slope n is at
+    # most half its 3 % tolerance (docs/calibration_log.md, "The ensemble on the quick cell")
     replicas: int = parameter(
         6, doc="replicas B of every steady measurement, run as one batch (their mean is the "
         "n; their spread its interval); 1: one trajectory, the windows' own error only",
@@ -206,8 +201,14 @@ class Settings:
         "auto", doc="what the calibration moves: the rows (e, s as calibration.optimise), "
         "the log-law wall roughness k_s alone on the smooth bed (the rows parked; needs "
         "model.wall = \"lennard_jones+log_law\"), or auto: the wall roughness with that wall "
-        f"when the target is below the rows' edge of uniform flow (n = {ROWS_FLOOR_N:g}, the "
-        "study's 2D cell), the rows otherwise", rule=choice(CONTROLS), section=CALIBRATION)
+        "when the target is below calibration.rows_floor_n, the rows otherwise",
+        rule=choice(CONTROLS), section=CALIBRATION)
+    rows_floor_n: float = parameter(
+        0.0134, doc="the lowest n at which the cell's raised rows hold a uniform flow, below "
+        "which control = \"auto\" takes the wall roughness: a measured property of the cell "
+        "(the default: the study's 2D cell at S = 0.01, docs/calibration.md \"The rows' "
+        "floor\"; measure and set it for another cell)", unit="s/m^(1/3)",
+        rule=number_range(0.0, 1.0, lo_open=True), section=CALIBRATION)
     wall_roughness_bounds: tuple[float, float] = parameter(
         (0.0, 0.2), doc="[low, high] of the log-law wall roughness k_s (within [0, 0.2])",
         unit="m", rule=increasing_pair(), section=CALIBRATION)
@@ -230,7 +231,7 @@ class Settings:
         """The parameters the loop moves with wall model ``wall`` (``control`` resolved)."""
         wall_law = wall == LOG_LAW_WALL
         if self.control == WALL_CONTROL or (self.control == "auto" and wall_law
-                                              and self.target_n < ROWS_FLOOR_N):
+                                              and self.target_n < self.rows_floor_n):
             return (WALL_CONTROL,)
         return tuple(self.optimise)
 

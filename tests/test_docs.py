@@ -9,7 +9,8 @@ from sphks.config import reference_markdown
 ROOT = Path(__file__).parent.parent
 RESULTS, EXPERIMENTS = ROOT / "benchmarks" / "RESULTS.md", ROOT / "experiments" / "README.md"
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), RESULTS, EXPERIMENTS]
-DATED_LOGS = [RESULTS, EXPERIMENTS, ROOT / "docs" / "history.md"]
+DATED_LOGS = [RESULTS, EXPERIMENTS, ROOT / "docs" / "history.md",
+              ROOT / "docs" / "calibration_log.md"]
 MARKDOWN_LINK = re.compile(r"\]\(([^)\s]+)\)")
 # work labelled by its order instead of its date and commit, or a file outside the repository
 # (each written in two parts, so that a search of the tree for the words finds only real uses)

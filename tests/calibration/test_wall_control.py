@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 
 from sphks.calibration import Measured, Settings, optimise
-from sphks.calibration_settings import (LOG_LAW_WALL, ROUGHNESS_SCALE, ROWS_FLOOR_N,
-                                        log_roughness, roughness_of)
+from sphks.calibration_settings import LOG_LAW_WALL, ROUGHNESS_SCALE, log_roughness, roughness_of
 from sphks.cli import EXIT_CONFIG, QUICK_CONFIG, main
 
 SMOOTH_N = 0.0089   # n of the smooth log-law wall in the study cell (docs/wall_shear.md)
@@ -76,17 +75,22 @@ def test_a_target_below_the_smooth_wall_is_unreachable_with_the_range():
 
 
 def test_auto_takes_the_wall_control_below_the_rows_floor_with_the_log_law_wall():
-    below, above = 0.9 * ROWS_FLOOR_N, 1.1 * ROWS_FLOOR_N
+    floor = Settings.__dataclass_fields__["rows_floor_n"].default   # the study cell's
+    assert floor == 0.0134
+    below, above = 0.9 * floor, 1.1 * floor
 
-    def moved(target, wall=LOG_LAW_WALL, control="auto"):
+    def moved(target, wall=LOG_LAW_WALL, control="auto", **more):
         return Settings(target_n=target, elevation_bounds=(0.0, 0.012),
-                        spacing_bounds=(0.03, 0.06), control=control).moved(wall)
+                        spacing_bounds=(0.03, 0.06), control=control, **more).moved(wall)
 
     assert moved(below) == ("wall_roughness",)
     assert moved(above) == ("elevation", "spacing")
     assert moved(below, wall="lennard_jones") == ("elevation", "spacing")
     assert moved(above, control="wall_roughness") == ("wall_roughness",)
     assert moved(below, control="rows") == ("elevation", "spacing")
+    # another cell's floor, set in its config (calibration.rows_floor_n)
+    assert moved(above, rows_floor_n=1.2 * floor) == ("wall_roughness",)
+    assert moved(below, rows_floor_n=0.8 * floor) == ("elevation", "spacing")
 
 
 @pytest.mark.parametrize("sets, key", [
