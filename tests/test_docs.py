@@ -59,3 +59,40 @@ def test_docs_are_dated_and_cite_nothing_outside_the_repository():
             if UNDATED_OR_OUTSIDE.search(line):
                 found.append(f"{path.relative_to(ROOT)}:{number}: {line.strip()[:80]}")
     assert not found, "\n".join(found)
+
+
+RESULTS_DIR = ROOT / "experiments" / "results"
+INDEX = RESULTS_DIR / "INDEX.md"
+
+
+def index_patterns() -> list[str]:
+    """The first column's paths of experiments/results/INDEX.md's table: a file, a glob
+    (``STEM.*``, ``STEM*``) or a folder (``name/``), relative to experiments/results."""
+    patterns = []
+    for line in INDEX.read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if not line.startswith("|") or cells[0] in ("file", "") or set(cells[0]) <= set("-"):
+            continue
+        patterns += re.findall(r"`([^`]+)`", cells[0])
+    return patterns
+
+
+def _covers(pattern: str, name: str) -> bool:
+    import fnmatch
+    if pattern.endswith("/"):
+        return name.startswith(pattern)
+    return fnmatch.fnmatchcase(name, pattern) if "*" in pattern else name == pattern
+
+
+def test_every_result_has_a_row_in_the_index_and_every_row_a_result():
+    names = sorted(p.relative_to(RESULTS_DIR).as_posix() for p in RESULTS_DIR.rglob("*")
+                   if p.is_file() and p != INDEX)
+    patterns = index_patterns()
+    assert len(patterns) > 10
+    unlisted = [n for n in names if not any(_covers(p, n) for p in patterns)]
+    assert not unlisted, "experiments/results files without a row in INDEX.md: " + ", ".join(unlisted)
+    empty = [p for p in patterns if not any(_covers(p, n) for n in names)]
+    assert not empty, "INDEX.md rows naming no file: " + ", ".join(empty)
+    for line in INDEX.read_text().splitlines():   # six columns: file .. status
+        if line.startswith("| `"):
+            assert line.count(" | ") == 5, line[:80]
