@@ -15,7 +15,8 @@ the ``sphks`` command calls and a script may call before its first JAX computati
 
 The calibration names (``calibrate``, ``Settings``, ``SteadyRunner``, ...) load with
 ``sphks.calibration`` on first use (PEP 562): it brings optax and the gradient machinery,
-0.19 s of a 3.5 s ``import sphks`` measured on 2 shared CPU cores (2026-12-18).
+which a plain ``sphks run`` does not need (its share of the import time:
+docs/performance.md).
 """
 
 from . import _jax_md

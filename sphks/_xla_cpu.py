@@ -30,7 +30,8 @@ concerns the CPU platform (a GPU's devices are unchanged).
 The fourth is how long a host device may wait for the others at a collective (the
 sharded batch's reductions): XLA aborts the whole process, with no message a user can act
 on and no checkpoint written, when one device arrives 40 s after the rest, which a loaded
-machine produces (a suite run on 2 busy cores with 4 host devices aborted so, 2026-12-21).
+machine produces (a suite run on 2 busy cores with 4 host devices aborted so:
+benchmarks/RESULTS.md).
 ``--xla_cpu_collective_call_terminate_timeout_seconds`` (and its "stuck" warning) are set
 to an hour unless the user set them, with the same jaxlib guard as the first setting.
 """

@@ -90,7 +90,8 @@ def test_every_result_has_a_row_in_the_index_and_every_row_a_result():
     patterns = index_patterns()
     assert len(patterns) > 10
     unlisted = [n for n in names if not any(_covers(p, n) for p in patterns)]
-    assert not unlisted, "experiments/results files without a row in INDEX.md: " + ", ".join(unlisted)
+    assert not unlisted, ("experiments/results files without a row in INDEX.md: "
+                          + ", ".join(unlisted))
     empty = [p for p in patterns if not any(_covers(p, n) for n in names)]
     assert not empty, "INDEX.md rows naming no file: " + ", ".join(empty)
     for line in INDEX.read_text().splitlines():   # six columns: file .. status

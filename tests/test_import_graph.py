@@ -34,8 +34,8 @@ LAYERS = [
 ]
 APART = [("sphks.calibration", "sphks.sweep")]   # neither workflow imports the other
 # Function-local imports of the package's own modules are allowed only here: the command
-# line loads a subcommand's modules when it runs it (sphks.plots brings matplotlib, 1.0 s;
-# sphks.calibration optax, 0.19 s: measured on 2 shared cores, 2026-12-18).
+# line loads a subcommand's modules when it runs it (sphks.plots brings matplotlib,
+# sphks.calibration optax: their import times in docs/performance.md).
 LOCAL_IMPORTS_ALLOWED = {"sphks.cli"}
 
 

@@ -1,5 +1,5 @@
 """Each wall model's effective bed: the plane where the tangential velocity of a laminar
-film extrapolates to zero, measured once (experiments/effective_bed.py, 2026-12-18) and
+film extrapolates to zero, measured once (experiments/effective_bed.py; docs/analysis.md) and
 used as the default origin of a smooth channel's profile and depth.
 
 A film over the wall at the reference study's resolution (dx = 0.02 m, h_c = dx/2,

@@ -17,8 +17,8 @@ where a dataset should be, a missing key."""
 
 
 SHEAR_ACCUMULATORS = ("shear_force", "shear_impulse")
-"""The ``State`` leaves that record a wall-shear law's force (added 2026-12-21): checkpoints
-and sweep files written before lack them."""
+"""The ``State`` leaves that record a wall-shear law's force: checkpoints and sweep files
+written before the leaves existed lack them."""
 
 
 class FileNote(UserWarning):

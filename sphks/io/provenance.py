@@ -1,7 +1,8 @@
 """What produced a file: package versions and the device, the code's commit and the command.
 
-Every result file written from 2026-12-22 on records ``origin()`` (JSON key ``provenance``,
-HDF5 attributes), so a number can be traced to the code and the command that made it.
+A result file records ``origin()`` (JSON key ``provenance``, HDF5 attributes), so that a
+number can be traced to the code and the command that made it; files written before
+``origin()`` existed lack it.
 """
 
 from __future__ import annotations
