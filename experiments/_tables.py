@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 
 
 def write_tables(rows: list[dict], columns: tuple[str, ...], stem: str) -> str:
@@ -19,6 +20,16 @@ def write_tables(rows: list[dict], columns: tuple[str, ...], stem: str) -> str:
     with open(stem + ".md", "w") as f:
         f.write(table)
     return table
+
+
+def write_json(path: str, result: dict, **dump) -> None:
+    """``result`` as the JSON file ``path``, with what produced it under "provenance"
+    (``sphks.io.provenance.origin()``: the code's commit, the command line, when written);
+    ``dump``: ``json.dump``'s keywords (indent, default)."""
+    from sphks.io.provenance import origin   # jax: after the script has set up its process
+
+    with open(path, "w") as f:
+        json.dump(dict(result, provenance=origin()), f, **dump)
 
 
 def write_markdown(path: str, lines: list[str]) -> None:

@@ -22,7 +22,6 @@ Writes experiments/results/adjoint_windows{TAG}.json and .png.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import time
@@ -34,6 +33,7 @@ from sphks.calibration import GradientEstimator, layout_cell
 from sphks.calibration.gradient import controls_at
 from sphks.calibration.steady import SteadyRunner
 from sphks.config import build_case, load
+from _tables import write_json
 
 sphks.setup_process(compilation_cache=False)  # XLA's CPU flags, before any JAX computation
 
@@ -121,8 +121,7 @@ def main() -> None:
                   wall_seconds=time.perf_counter() - t0)
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     stem = os.path.join(HERE, "results", f"adjoint_windows{args.tag}")
-    with open(stem + ".json", "w") as f:
-        json.dump(result, f, indent=1)
+    write_json(stem + ".json", result, indent=1)
     plot(result, stem + ".png")
     print(table(result))
 

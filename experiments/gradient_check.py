@@ -23,7 +23,6 @@ holds the last one).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import time
@@ -35,6 +34,7 @@ from sphks.calibration import GradientEstimator, layout_cell
 from sphks.calibration.steady import SteadyRunner
 from sphks.config import build_case, load
 from sphks.geometry.roughness import RoughnessLayout
+from _tables import write_json
 
 sphks.setup_process(compilation_cache=False)  # XLA's CPU flags, before any JAX computation
 
@@ -129,8 +129,7 @@ def main() -> None:
                                           * float(case.params.gravity[0]) / cell.reference_length),
                   wall_seconds=time.perf_counter() - t0)
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    with open(os.path.join(HERE, "results", "gradient_check.json"), "w") as f:
-        json.dump(result, f, indent=2)
+    write_json(os.path.join(HERE, "results", "gradient_check.json"), result, indent=2)
     print(table(result))
 
 

@@ -37,7 +37,7 @@ import sphks
 
 from sphks.analysis.hydraulics import manning_n
 from sphks.geometry.roughness import PRESETS
-from _tables import millimetres
+from _tables import millimetres, write_json
 from sphks.plots import plot_against_discharge, plot_ks_against_n
 
 sphks.setup_process(compilation_cache=False)  # XLA's CPU flags, before any JAX computation
@@ -161,8 +161,7 @@ def steady_sensitivity(resume: str, end_time: float, window: float, overrides, v
     out["halving_alpha"] = out["alpha0.001"]["manning_n"] / out["alpha0.002"]["manning_n"] - 1.0
     out["start"] = dict(file=os.path.relpath(resume, HERE), continued_s=end_time,
                         window_s=window)
-    with open(os.path.join(RESULTS, "reference_study_sensitivity_steady.json"), "w") as f:
-        json.dump(out, f, indent=2)
+    write_json(os.path.join(RESULTS, "reference_study_sensitivity_steady.json"), out, indent=2)
     print(json.dumps(out, indent=2))
 
 
@@ -265,8 +264,7 @@ def main() -> None:
             path = os.path.join(RESULTS, f"{n}{t}.h5")
             if os.path.exists(path):
                 out[t.strip("_")] = analyse(path, n, args.window)["manning_n"]
-        with open(stem + "_sensitivity.json", "w") as f:
-            json.dump(out, f, indent=2)
+        write_json(stem + "_sensitivity.json", out, indent=2)
         print(json.dumps(out, indent=2))
 
 

@@ -20,7 +20,6 @@ velocity profile (NAME_profiles.png). Tables: experiments/results/wall_targets/.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -36,6 +35,7 @@ import jax.numpy as jnp  # noqa: E402
 from scipy.optimize import brentq  # noqa: E402
 
 import sphks  # noqa: E402
+from _tables import write_json  # noqa: E402
 
 RESULTS = os.path.join(HERE, "results", "wall_targets")
 SLOPES = {"S0005": 0.005, "S001": 0.01, "S002": 0.02}
@@ -169,9 +169,9 @@ def main(argv=None) -> int:
             target, slope, ks, rows = find(name, args.end_time, log)
             if ks is not None:
                 rows += confirm(name, ks, slope, args.end_time, log)
-            with open(os.path.join(RESULTS, f"{name}.json"), "w") as j:
-                json.dump(dict(target=target, slope=slope, wall_roughness=ks, rows=rows), j,
-                          indent=1, default=str)
+            write_json(os.path.join(RESULTS, f"{name}.json"),
+                       dict(target=target, slope=slope, wall_roughness=ks, rows=rows), indent=1,
+                       default=str)
     return 0
 
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import os
+import sys
+from pathlib import Path
 
 import h5py
 import jax
@@ -122,8 +125,24 @@ def test_run_writer_success_leaves_complete_file(tmp_path, case):
     with h5py.File(path, "r") as f:
         assert f.attrs["format"] == "sphks-run"
         assert f.attrs["config"] == "x = 1"
+        assert set(json.loads(f.attrs["provenance"])) == {"commit", "command", "written"}
         assert int(f.attrs["n_fluid"]) == case.n_fluid == 25
         assert f["snapshots/position"].shape == (1, 25, 2)
         np.testing.assert_array_equal(f["snapshots/position"][0], np.asarray(case.state.position))
         loaded = load_pytree(f["state"], _zeros_like(case.state))
     np.testing.assert_array_equal(np.asarray(loaded.velocity), np.asarray(case.state.velocity))
+
+
+def test_an_experiments_json_records_what_produced_it(tmp_path, monkeypatch):
+    """experiments/_tables.write_json: the result and, under "provenance", ``origin()``."""
+    monkeypatch.syspath_prepend(str(Path(__file__).parent.parent / "experiments"))
+    monkeypatch.setattr(sys, "argv", ["experiments/gradient_check.py", "--windows", "8"])
+    from _tables import write_json
+
+    path = tmp_path / "result.json"
+    write_json(str(path), {"manning_n": 0.0201}, indent=1)
+    data = json.loads(path.read_text())
+    assert data["manning_n"] == 0.0201
+    assert set(data["provenance"]) == {"commit", "command", "written"}
+    assert data["provenance"]["command"] == "gradient_check.py --windows 8"
+

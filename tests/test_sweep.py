@@ -140,6 +140,9 @@ def test_sweep_command_writes_a_member_table_and_the_figures(quick_sweep):
         assert column in rows[0].split(",")
     with h5py.File(out) as f:
         assert f.attrs["format"] == "sphks-sweep"
+        # what produced it: sphks.io.provenance.origin()
+        provenance = json.loads(f.attrs["provenance"])
+        assert set(provenance) == {"commit", "command", "written"} and provenance["commit"]
         assert list(f["members/slope"][()]) == [0.01, 0.02]
         assert f["snapshots/position"].shape[1] == 2          # the member axis
         assert np.all(f["analysis/manning_n"][()] > 0)

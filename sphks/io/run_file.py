@@ -52,7 +52,7 @@ from ..physics.eos import tait_pressure
 from .atomic import replacing
 from .checkpoint import write_checkpoint
 from .checks import reading
-from .provenance import package_version
+from .provenance import origin, package_version
 from .pytree import save_pytree
 
 FORMAT = "sphks-run"
@@ -111,6 +111,7 @@ class RunWriter:
         attrs["dtype"] = str(case.dtype)
         attrs["device"] = str(jax.devices()[0])
         attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat()
+        attrs["provenance"] = json.dumps(origin())   # the code's commit and the command
         attrs["config"] = self.config_text
         attrs.create("overrides", np.array(self.overrides, dtype=object),
                      dtype=h5py.string_dtype())

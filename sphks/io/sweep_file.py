@@ -19,6 +19,7 @@ import numpy as np
 
 from .atomic import replacing
 from .checks import FileNote, absent_accumulators, absent_note, open_hdf5, reading
+from .provenance import origin
 from .pytree import load_pytree, save_pytree
 from .table import write_csv
 
@@ -38,6 +39,7 @@ def write_sweep_file(stem: str, info: dict, result, rows: list[dict], config_tex
     columns = list(rows[0])
     with replacing(h5_path) as partial, h5py.File(partial, "w") as f:
         f.attrs["format"] = FORMAT
+        f.attrs["provenance"] = json.dumps(origin())   # the code's commit and the command
         f.attrs["config"] = config_text
         f.attrs["overrides"] = json.dumps(list(overrides))
         f.attrs["info"] = json.dumps(info, default=list)
