@@ -294,7 +294,8 @@ class BatchRunner:
     def run(self, members: list[Member], end_time: float, *, ramp_time: float = 0.0,
             snapshot_every: int = 1, growth: float = 1.5, max_reallocations: int = 4,
             on_chunk: Callable | None = None, start: State | None = None,
-            guards: Guards = Guards(), reinitialise: bool = False) -> SweepResult:
+            guards: Guards = Guards(), reinitialise: bool = False,
+            on_states: Callable | None = None) -> SweepResult:
         """Advance every member for ``end_time`` s (whole chunks).
 
         ``start``: the members' stacked states to continue from (``resume_states``), all at
@@ -308,6 +309,8 @@ class BatchRunner:
         batch with ``SimulationUnstable``, "member k (...): " and the single run's message;
         the exception's ``partial`` is the ``SweepResult`` up to the last good chunk (its
         ``final``: the states to resume from).
+        ``on_states(states, nbrs)``: given the members' stacked states and lists (padding
+        dropped) at the start (after any reinitialisation) and after every chunk.
         """
         cell = self.cell
         count = len(members)
@@ -333,6 +336,13 @@ class BatchRunner:
         if start is None or reinitialise:  # a continued state carries its own derivatives
             states = compiled.init(self._shard(states, batch), nbrs, params)
         states = self._shard(states, batch)
+
+        def members_of(tree):
+            """``tree`` without the padding's members."""
+            return tree if batch == count else jax.tree_util.tree_map(lambda x: x[:count], tree)
+
+        if on_states is not None:
+            on_states(members_of(states), members_of(nbrs))
         times, bulk, impulse, snap_t, snap_x, snap_v = [], [], [], [], [], []
         reallocations = 0
         chunk, retries = 0, 0
@@ -349,7 +359,7 @@ class BatchRunner:
                 bulk_velocity=series(bulk, ()), wall_impulse=series(impulse, (d,)),
                 snapshot_time=np.asarray(snap_t), positions=series(snap_x, (n, d)),
                 velocities=series(snap_v, (n, d)), masses=np.asarray(states.mass)[keep],
-                final=jax.tree_util.tree_map(lambda x: x[:count], states),
+                final=members_of(states),
                 reallocations=reallocations)
 
         def stop(message: str):
@@ -396,6 +406,8 @@ class BatchRunner:
                 snap_t.append(t)
                 snap_x.append(np.asarray(states.position))
                 snap_v.append(np.asarray(states.velocity))
+            if on_states is not None:
+                on_states(members_of(states), members_of(nbrs))
             if on_chunk is not None:
                 on_chunk(chunk, n_chunks)
         return result()
