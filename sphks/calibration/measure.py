@@ -72,8 +72,9 @@ class DepthBatch:
     its members, each of its slopes' B replicas (condition by condition), run as one batch.
     A calibration has one per depth of ``calibration.depths`` (each cell built from the
     same config with geometry.depth set to it), else one; a layout's measurement runs
-    them in turn. A flow of the batch is an ``EnsembleFlow`` (one ``SteadyFlow`` when the
-    batch has one member: one trajectory with its neighbour list).
+    them in turn. Every measurement is one batch (one member: a batch of one); its flow is
+    an ``EnsembleFlow`` of the members' ``SteadyFlow``s, or with one member that member's
+    ``SteadyFlow`` (one trajectory, unbatched, with its list and samples).
 
     ``slopes``: the bed slopes of its conditions; ``slope``: the runner's own (geometry.slope,
     used when the batch has one slope); ``smooth``: the rows parked (the wall control)."""
@@ -111,21 +112,11 @@ class DepthBatch:
         e_from = float(layout_from.elevation)
         return e_from, max(1, math.ceil(abs(values["elevation"] - e_from) / self.max_jump))
 
-    def move(self, values: dict, state, layout_from, nbrs):
-        """Carry ``state`` to the layout ``values``: the cell is restretched at once, the
-        rows are raised or lowered in steps of at most ``max_jump`` with one chunk after
-        each, so that a row never lands deep inside the fluid's wall range."""
-        layout = self.layout(values)
-        e_from, stages = self._stages(values, layout_from)
-        state = self.cell.restretch(state, layout_from, layout)
-        for k in range(1, stages):
-            stage = dict(values, elevation=e_from + (values["elevation"] - e_from) * k / stages)
-            state, nbrs = self.runner.relax(
-                state, self.cell.params(self.layout(stage), self.base_of(values)), nbrs)
-        return state, layout, nbrs
-
-    def move_batch(self, values: dict, states, layout_from):
-        """``move`` for stacked member states (the stages as one batch each)."""
+    def move(self, values: dict, states, layout_from):
+        """Carry the members' stacked ``states`` to the layout ``values``: the cell is
+        restretched at once, the rows are raised or lowered in steps of at most
+        ``max_jump`` with one chunk (one batch) after each, so that a row never lands deep
+        inside the fluid's wall range."""
         layout = self.layout(values)
         e_from, stages = self._stages(values, layout_from)
         states = jax.vmap(lambda s: self.cell.restretch(s, layout_from, layout))(states)
@@ -137,53 +128,40 @@ class DepthBatch:
         return states, layout
 
     def measure(self, values: dict, state, layout_from, nbrs, spin_up: float):
-        """The flow at ``values`` from ``state`` (the members' stacked states when the batch
-        has several: an ``EnsembleFlow``), and its layout (spin_up in s)."""
-        settings = self.settings
-        if self.size > 1:
-            states, layout = self.move_batch(values, state, layout_from)
-            flows = self.runner.measure_batch(states, [layout] * self.size, self.base_of(values),
-                                              spin_up=spin_up, average=settings.average,
-                                              slopes=self.member_slopes)
-            return EnsembleFlow(tuple(flows)), layout
-        state, layout, nbrs = self.move(values, state, layout_from, nbrs)
-        flow = self.runner.measure(state, self.cell.params(layout, self.base_of(values)), nbrs,
-                                   spin_up=spin_up, average=settings.average)
-        return flow, layout
+        """The flow at ``values`` from ``state`` (the members' stacked states, or one
+        member's state), and its layout (spin_up in s). ``nbrs``: the warm start's list,
+        not needed (every batch allocates its members' lists)."""
+        states, layout = self.move(values, _stacked(state), layout_from)
+        flows = self.runner.measure_batch(states, [layout] * self.size, self.base_of(values),
+                                          spin_up=spin_up, average=self.settings.average,
+                                          slopes=self.member_slopes)
+        return _flow_of(flows), layout
 
     def _replicas(self, state, first: int):
+        """Replicas ``first`` .. ``first + B - 1`` of ``state``, stacked (one replica:
+        ``state`` itself)."""
+        if self.replicas == 1:
+            return stack([state])
         return stacked_replicas(state, self.replicas, seed=self.settings.seed,
                                 spacing=float(self.cell.case.info.spacing),
                                 length=float(self.cell.reference_length), first=first)
 
     def fresh(self, state, first: int):
         """The replicas ``first`` .. ``first + B - 1`` of a fresh ``state`` (reference
-        cell), stacked, once per slope; ``state`` itself when the batch has one member."""
-        if self.replicas == 1:
-            return stack([state] * len(self.slopes)) if self.several else state
-        one = self._replicas(state, first)
-        if not self.several:
-            return one
-        return jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * len(self.slopes)), one)
+        cell), stacked, once per slope (one replica: ``state`` itself)."""
+        return _joined([self._replicas(state, first)] * len(self.slopes))
 
     def confirmation_start(self, velocities):
-        """The confirmation's fresh starts: each condition's B replicas (B .. 2B - 1) moving
-        at its own velocity (m/s), stacked (one member: its state)."""
-        states = [moving_at(self.cell.case.state, v) for v in velocities]
-        if self.size == 1:
-            return states[0]
-        return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[
-            stack([s]) if self.replicas == 1 else self._replicas(s, self.replicas)
-            for s in states])
+        """The confirmation's fresh starts: each condition's B replicas (B .. 2B - 1; one
+        replica: the state itself) moving at its own velocity (m/s), stacked."""
+        return _joined([self._replicas(moving_at(self.cell.case.state, v), self.replicas)
+                        for v in velocities])
 
     def split(self, flow) -> list:
         """Each condition's flow of a batch's flow (an ``EnsembleFlow`` of its B replicas;
         with B = 1 its ``SteadyFlow``)."""
-        if not self.several:
-            return [flow]
         r = self.replicas
-        return [EnsembleFlow(flow.flows[k * r:(k + 1) * r]) if r > 1 else flow.flows[k]
-                for k in range(len(self.slopes))]
+        return [_flow_of(_members(flow)[k * r:(k + 1) * r]) for k in range(len(self.slopes))]
 
     def conditions(self, flow) -> list[Measured]:
         """Each condition's ``Measured`` of a batch's flow, in slope order."""
@@ -194,19 +172,36 @@ class DepthBatch:
         """The finite differences' sides as one vmapped batch of sides x members, each
         warm-started from ``flow`` (at ``layout_from``): each side's flow."""
         layouts = [self.layout(v) for v in sides]
-        if self.size == 1:
-            states = stack([self.cell.restretch(flow.state, layout_from, lay) for lay in layouts])
-        else:
-            states = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[
-                jax.vmap(lambda s, lay=lay: self.cell.restretch(s, layout_from, lay))(flow.state)
-                for lay in layouts])
+        start = _stacked(flow.state)
+        states = _joined([jax.vmap(lambda s, lay=lay: self.cell.restretch(s, layout_from, lay))(
+            start) for lay in layouts])
         members = [lay for lay in layouts for _ in range(self.size)]
         flows = self.runner.measure_batch(
             states, members, self.base_of(sides[0]), spin_up=self.settings.spin_up,
             average=self.settings.average,
             slopes=self.member_slopes * len(sides) if self.several else None,
             roughness=[roughness_of(v[WALL_CONTROL]) for v in sides for _ in range(self.size)])
-        if self.size == 1:
-            return list(flows)
-        return [EnsembleFlow(tuple(flows[k * self.size:(k + 1) * self.size]))
-                for k in range(len(sides))]
+        return [_flow_of(flows[k * self.size:(k + 1) * self.size]) for k in range(len(sides))]
+
+
+def _stacked(state):
+    """The members' stacked states of ``state``: itself, or one member's state as a batch
+    of one (what a one-member batch's flow holds, ``_flow_of``)."""
+    return state if state.position.ndim == 3 else stack([state])
+
+
+def _joined(states: list):
+    """Stacked members' states, one batch after another, as one batch."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *states)
+
+
+def _flow_of(flows) -> SteadyFlow | EnsembleFlow:
+    """The flow of a batch's members: an ``EnsembleFlow``, or one member's ``SteadyFlow``
+    (one trajectory, unbatched: its state, list and samples, which the adjoint gradient
+    and the progress file's warm start read)."""
+    return flows[0] if len(flows) == 1 else EnsembleFlow(tuple(flows))
+
+
+def _members(flow) -> tuple:
+    """The members' ``SteadyFlow``s of a flow (``_flow_of``)."""
+    return flow.flows if isinstance(flow, EnsembleFlow) else (flow,)

@@ -1,10 +1,12 @@
 """Run a layout cell to uniform flow and measure it: V, H, tau_b, S_f and Manning n.
 
-The forward half of the calibrator. ``SteadyRunner`` compiles one chunk of steps once and
-reuses it for every layout (the layout enters through traced ``Params``), runs a spin-up,
-then averages over a window, extending the window while the bulk velocity or the kinetic
-energy still drift (``analysis.channel_run.steady_state``), and keeps a few (state,
-neighbour list) pairs from the window as starting points of the gradient windows.
+The forward half of the calibrator. ``SteadyRunner`` compiles one vmapped chunk of steps
+once per batch size and reuses it for every layout (the layouts enter through traced
+``Params``); a measurement is a batch of members (one trajectory: a batch of one). It runs
+a spin-up, then averages over a window, extending the window while any member's bulk
+velocity or kinetic energy still drift (``analysis.channel_run.steady_state``), and keeps
+a few (state, neighbour list) pairs of each member from the window as starting points of
+the gradient windows.
 """
 
 from __future__ import annotations
@@ -22,12 +24,11 @@ from ..analysis.bed import effective_bed
 from ..analysis.channel_run import analyze_channel, free_surface_level, steady_state, volume_depth
 from ..analysis.hydraulics import channel_section, energy_slope, manning_n
 from ..analysis.verdict import wall_viscosity
-from ..batch import BatchRunner, Member
+from ..batch import BatchRunner, Member, member_params
 from ..calibration_settings import DEPTHS
 from ..case import Params, State
-from ..driver import Guards, advance_fn, run
+from ..driver import Guards
 from ..geometry.cell import LayoutCell
-from ..geometry.channel import tilted_gravity
 from ..geometry.roughness import roughness_layer_top
 from ..step import make_simulation
 
@@ -61,8 +62,8 @@ class SteadyFlow(NamedTuple):
     rows over the window (``analysis.cavity.cavity_exchange``, cavities below the roughness
     layer's top); ``summary`` gives its ``cavity_*`` columns. profile_shape,
     profile_verdict_reasons: the profile verdict of the window (``analysis.verdict``, as
-    ``sphks analyze`` gives it: "log-law", "parabolic" or "neither"; "" for the members of
-    a batch, whose velocities are not kept).
+    ``sphks analyze`` gives it: "log-law", "parabolic" or "neither"; "" with the reason
+    when the window is too short or the cell too shallow for the fits).
     """
 
     manning_n: float
@@ -110,13 +111,16 @@ def kinetic_energy(state: State) -> jax.Array:
 
 
 class SteadyRunner:
-    """Runs ``cell`` to steady uniform flow for any layout, compiling once.
+    """Runs ``cell`` to steady uniform flow for any layouts, compiling once: every
+    measurement is one batch of members (``batch.BatchRunner``), a single trajectory a
+    batch of one.
 
     slope: bed slope S (for n). steps_per_chunk: steps between host samples. depth: which
     depth enters R and n: "volume" (the mass's depth at rest density: V times it is the
     unit discharge) or "surface" (the free surface's mean height).
-    tolerance: steady-state drift tolerance. n_samples: (state, nbrs) pairs kept.
+    tolerance: steady-state drift tolerance. n_samples: (state, nbrs) pairs kept per member.
     max_extensions: how many times the averaging window may be extended while drifting.
+    sim: the cell's unbatched ``Simulation`` (the adjoint gradient's windows run on it).
     """
 
     def __init__(self, cell: LayoutCell, *, slope: float, steps_per_chunk: int = 250,
@@ -127,8 +131,6 @@ class SteadyRunner:
         self.steps_per_chunk = steps_per_chunk
         self.tolerance, self.n_samples, self.max_extensions = tolerance, n_samples, max_extensions
         self.guards = guards
-        self.advance = jax.jit(advance_fn(self.sim, steps_per_chunk))
-        self.init = jax.jit(self.sim.init)
         self.dt = float(cell.case.params.dt)
         self.spacing = float(cell.case.info.spacing)
         self.breadth = float(cell.case.info.breadth) or None
@@ -140,74 +142,11 @@ class SteadyRunner:
     def chunks(self, seconds: float) -> int:
         return max(1, math.ceil(seconds / (self.dt * self.steps_per_chunk)))
 
-    def start(self, state: State, params: Params, nbrs=None):
-        """(state with derivatives at ``params``, a list for it)."""
-        if nbrs is None:
-            nbrs = self.sim.allocate(state, params)
-        else:
-            nbrs = self.sim.update(state.position, nbrs, params)
-            if bool(nbrs.did_buffer_overflow):
-                nbrs = self.sim.allocate(state, params)
-        return self.init(state, nbrs, params), nbrs
-
-    def relax(self, state: State, params: Params, nbrs=None, chunks: int = 1):
-        """(state, nbrs) after ``chunks`` chunks at ``params`` (no measurement)."""
-        state, nbrs = self.start(state, params, nbrs)
-        state, nbrs, _ = run(self.cell.case, chunks, self.steps_per_chunk, state=state,
-                             params=params, nbrs=nbrs, sim=self.sim, advance=self.advance,
-                             guards=self.guards)
-        return state, nbrs
-
-    def measure(self, state: State, params: Params, nbrs=None, *, spin_up: float,
-                average: float, on_chunk: Callable | None = None) -> SteadyFlow:
-        """Spin up for ``spin_up`` s, then average over ``average`` s (extended while drifting)."""
-        state, nbrs = self.start(state, params, nbrs)
-        started_at = float(state.time)
-        if spin_up > 0:
-            state, nbrs, _ = run(self.cell.case, self.chunks(spin_up), self.steps_per_chunk,
-                                 state=state, params=params, nbrs=nbrs, sim=self.sim,
-                                 advance=self.advance, guards=self.guards, on_chunk=on_chunk)
-        n_avg = self.chunks(average)
-        times, velocity, energy, impulse, keep = [], [], [], [], []
-
-        def record(report):
-            s = report.state
-            times.append(float(s.time))
-            velocity.append(float(bulk_velocity(s)))
-            energy.append(float(kinetic_energy(s)))
-            impulse.append(np.asarray(s.wall_impulse))
-            keep.append((s, report.nbrs))
-            if on_chunk is not None:
-                on_chunk(report)
-
-        record(_Report(state, nbrs))
-        extensions = 0
-        while True:
-            state, nbrs, _ = run(self.cell.case, n_avg, self.steps_per_chunk, state=state,
-                                 params=params, nbrs=nbrs, sim=self.sim, advance=self.advance,
-                                 guards=self.guards, on_chunk=record)
-            window = slice(len(times) - n_avg - 1, None)
-            drift = steady_state(np.asarray(times[window]), np.asarray(velocity[window]),
-                                 np.asarray(energy[window]), self.tolerance)
-            if drift.steady or extensions >= self.max_extensions:
-                break
-            extensions += 1
-        picks = np.linspace(0, len(times[window]) - 2, self.n_samples).round().astype(int)
-        samples = tuple(keep[window][i] for i in picks)
-        positions = np.stack([np.asarray(s.position) for s, _ in keep[window]])
-        velocities = np.stack([np.asarray(s.velocity) for s, _ in keep[window]])
-        shape, reasons = self._profile_verdict(times[window], positions, velocities,
-                                               impulse[window], np.asarray(state.mass), params)
-        return self._flow(times[window], velocity[window], impulse[window], positions,
-                          drift, params, float(jnp.sum(state.mass)),
-                          simulated=float(state.time) - started_at, state=state, nbrs=nbrs,
-                          samples=samples, profile_shape=shape, profile_verdict_reasons=reasons)
-
-    def _profile_verdict(self, times, positions, velocities, impulse, mass,
-                         params: Params) -> tuple[str, str]:
-        """(profile_shape, its reasons) of a window, by ``analysis.analyze_channel`` over
-        the whole window (the wall model's effective bed as the origin, the fits from the
-        roughness layer's top, as ``sphks analyze`` does)."""
+    def _profile_verdict(self, times, positions, velocities, impulse, mass, params: Params,
+                         slope: float) -> tuple[str, str]:
+        """(profile_shape, its reasons) of a window at bed slope ``slope``, by
+        ``analysis.analyze_channel`` over the whole window (the wall model's effective bed
+        as the origin, the fits from the roughness layer's top, as ``sphks analyze`` does)."""
         model = self.cell.case.model
         positions = np.asarray(positions) - np.eye(positions.shape[-1])[-1] * self.cell.bed_level
         offset, origin = effective_bed(model, spacing=self.spacing,
@@ -221,7 +160,7 @@ class SteadyRunner:
         try:
             table = analyze_channel(
                 t, positions, velocities, mass, np.zeros((len(t), positions.shape[-1])),
-                slope=self.slope, length=float(params.box[0]), spacing=self.spacing,
+                slope=slope, length=float(params.box[0]), spacing=self.spacing,
                 breadth=self.breadth, window=float(t[-1] - t[0]), tolerance=self.tolerance,
                 wall_impulse=np.asarray(impulse), depth=self.depth, fit_from=top,
                 kinematic_viscosity=wall_viscosity(
@@ -269,24 +208,29 @@ class SteadyRunner:
 
     def relax_batch(self, states: State, layouts: list, base: Params, chunks: int = 1,
                     slopes=None) -> State:
-        """``relax`` for stacked states, one layout each: ``chunks`` chunks as one batch
-        (derivatives recomputed at the layouts first), no measurement. ``slopes``: each
+        """The members' stacked ``states`` after ``chunks`` chunks as one batch, one layout
+        each (derivatives recomputed at the layouts first), no measurement. ``slopes``: each
         member's bed slope (default: the runner's ``slope`` for all)."""
         member = self._members(layouts, base, slopes)
         return self.batch.run(member, chunks * self.dt * self.steps_per_chunk, start=states,
                               guards=self.guards, reinitialise=True).final
 
     def measure_batch(self, states: State, layouts: list, base: Params, *, spin_up: float,
-                      average: float, slopes=None, roughness=None) -> list[SteadyFlow]:
-        """``measure`` for several layouts at once: one vmapped batch (``batch.BatchRunner``).
+                      average: float, slopes=None, roughness=None,
+                      on_chunk: Callable | None = None) -> list[SteadyFlow]:
+        """Spin up for ``spin_up`` s, then average over ``average`` s (extended while any
+        member drifts), every member of one vmapped batch (``batch.BatchRunner``; a single
+        trajectory is a batch of one).
 
         states: the members' stacked starting states (one time), already carried to their
         layouts; layouts: their ``RoughnessLayout``s; base: the parameters the layouts go
         into; slopes: each member's bed slope S (its gravity and its n; default: the
         runner's ``slope`` for all); roughness: each member's wall k_s, m (the log-law
-        wall's; default: the base's for all). The window is extended (for every member) while any
-        member drifts. The flows carry their final state but no list and no samples (they
-        are not warm starts).
+        wall's; default: the base's for all). A member's parameters are
+        ``batch.member_params``, what its run used. Each member's ``SteadyFlow`` carries its
+        own final state and list, its samples (unbatched (state, nbrs) pairs spread over
+        the window) and its profile verdict. ``on_chunk(states)``: given the members'
+        stacked states at the window's start and at each of its chunk ends.
         """
         member = self._members(layouts, base, slopes, roughness)
         chunk = self.dt * self.steps_per_chunk
@@ -295,32 +239,45 @@ class SteadyRunner:
             states = self.batch.run(member, self.chunks(spin_up) * chunk, start=states,
                                     guards=self.guards, reinitialise=True).final
         pieces = [_Window.of(states)]   # the window starts at the spin-up's last state
+        kept = []   # the (states, nbrs) of the window's entries, as ``pieces`` has them
+        repeated = [False]   # an extension's start: the last run's end, already kept
+
+        def keep(states, nbrs):
+            if repeated[0]:
+                repeated[0] = False
+                return
+            kept.append((states, nbrs))
+            if on_chunk is not None:
+                on_chunk(states)
+
         n_avg = self.chunks(average)
         for extension in range(self.max_extensions + 1):
+            repeated[0] = extension > 0
             run = self.batch.run(member, n_avg * chunk, start=states, guards=self.guards,
-                                 reinitialise=spin_up <= 0 and extension == 0)
+                                 reinitialise=spin_up <= 0 and extension == 0, on_states=keep)
             states = run.final
             pieces.append(_Window.of_run(run))
             window = _Window.joined(pieces, n_avg + 1)
+            del kept[:-(n_avg + 1)]
             drifts = [steady_state(window.time, window.bulk_velocity[:, k],
                                    window.kinetic_energy[:, k], self.tolerance)
                       for k in range(len(member))]
             if all(d.steady for d in drifts):
                 break
+        picks = np.linspace(0, len(window.time) - 2, self.n_samples).round().astype(int)
         flows = []
-        dtype, dimension = self.cell.case.dtype, int(base.gravity.shape[0])
-        for k, layout in enumerate(layouts):
-            # the member's own slope tilts its gravity (as ``batch.member_params`` does):
-            # its weight drives it, whatever slope ``base`` was built with
-            params = self.cell.params(layout, base).set(gravity=jnp.asarray(
-                tilted_gravity(member[k].slope, dimension), dtype), wall_roughness=jnp.asarray(
-                member[k].wall_roughness, base.wall_roughness.dtype))
-            final = jax.tree_util.tree_map(lambda x, k=k: x[k], states)
+        for k, m in enumerate(member):
+            params = member_params(self.cell, m)
+            final, nbrs = (_member(x, k) for x in kept[-1])
+            shape, reasons = self._profile_verdict(
+                window.time, window.positions[:, k], window.velocities[:, k],
+                window.wall_impulse[:, k], window.masses[k], params, m.slope)
             flows.append(self._flow(
                 window.time, window.bulk_velocity[:, k], window.wall_impulse[:, k],
                 window.positions[:, k], drifts[k], params, float(np.sum(window.masses[k])),
-                slope=member[k].slope, simulated=float(final.time) - started, state=final,
-                nbrs=None, samples=()))
+                slope=m.slope, simulated=float(final.time) - started, state=final, nbrs=nbrs,
+                samples=tuple((_member(kept[i][0], k), _member(kept[i][1], k)) for i in picks),
+                profile_shape=shape, profile_verdict_reasons=reasons))
         return flows
 
     def _flow(self, times, velocity, impulse, positions, drift, params: Params, mass: float,
@@ -382,13 +339,14 @@ class SteadyRunner:
 
 class _Window(NamedTuple):
     """Chunk-end series of a batch: time (T,) s, bulk_velocity and kinetic_energy (T, B),
-    wall_impulse (T, B, d), fluid positions (T, B, N, d), masses (B, N)."""
+    wall_impulse (T, B, d), fluid positions and velocities (T, B, N, d), masses (B, N)."""
 
     time: np.ndarray
     bulk_velocity: np.ndarray
     kinetic_energy: np.ndarray
     wall_impulse: np.ndarray
     positions: np.ndarray
+    velocities: np.ndarray
     masses: np.ndarray
 
     @staticmethod
@@ -398,14 +356,14 @@ class _Window(NamedTuple):
                        np.asarray(jax.vmap(bulk_velocity)(states))[None],
                        np.asarray(jax.vmap(kinetic_energy)(states))[None],
                        np.asarray(states.wall_impulse)[None], np.asarray(states.position)[None],
-                       np.asarray(states.mass))
+                       np.asarray(states.velocity)[None], np.asarray(states.mass))
 
     @staticmethod
     def of_run(run) -> "_Window":
         """The window of a ``SweepResult`` with a snapshot every chunk."""
         energy = 0.5 * np.einsum("bn,tbnd->tb", run.masses, run.velocities**2)
         return _Window(run.time, run.bulk_velocity, energy, run.wall_impulse, run.positions,
-                       run.masses)
+                       run.velocities, run.masses)
 
     @staticmethod
     def joined(pieces, length: int) -> "_Window":
@@ -422,6 +380,6 @@ def _standard_error(values) -> float:
     return float(np.std(values, ddof=1) / np.sqrt(len(values)) / abs(np.mean(values)))
 
 
-class _Report(NamedTuple):
-    state: State
-    nbrs: object
+def _member(tree, k: int):
+    """Member ``k`` of a stacked pytree (states, lists), unbatched."""
+    return jax.tree_util.tree_map(lambda x: x[k], tree)

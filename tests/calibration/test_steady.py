@@ -13,6 +13,7 @@ import pytest
 
 from sphks import Model, PhysicsOptions, RoughnessLayout, channel
 from sphks.calibration import layout_cell
+from sphks.batch import stack
 from sphks.calibration.steady import SteadyRunner, bulk_velocity
 
 SLOPE = 0.01
@@ -35,7 +36,9 @@ def runner():
 def flow(runner):
     case = runner.cell.case
     dt = float(case.params.dt)
-    return case, runner.measure(case.state, case.params, spin_up=100 * dt, average=200 * dt)
+    # one trajectory: a batch of one
+    return case, runner.measure_batch(stack([case.state]), [runner.cell.reference], case.params,
+                                      spin_up=100 * dt, average=200 * dt)[0]
 
 
 def test_energy_slope_is_the_momentum_balance(flow):
@@ -105,9 +108,8 @@ def test_speeding_up_reads_the_momentum_balance(flow):
 
 def test_a_batch_of_layouts_measures_what_each_does_alone(flow, runner):
     # the calibrator's finite-difference sides run as one vmapped batch: each member's
-    # SteadyFlow must equal the one-by-one measurement from the same warm start
+    # SteadyFlow must equal the one-by-one measurement (a batch of one) from the same start
     from sphks import RoughnessLayout
-    from sphks.sweep import stack
 
     case, f = flow
     cell = runner.cell
@@ -115,8 +117,8 @@ def test_a_batch_of_layouts_measures_what_each_does_alone(flow, runner):
     layouts = [RoughnessLayout(jnp.asarray(e, jnp.float64), jnp.asarray(s, jnp.float64))
                for e, s in ((0.005, 0.04), (0.007, 0.044))]
     starts = [cell.restretch(f.state, cell.reference, lay) for lay in layouts]
-    alone = [runner.measure(s, cell.params(lay, case.params), spin_up=40 * dt,
-                            average=60 * dt) for s, lay in zip(starts, layouts)]
+    alone = [runner.measure_batch(stack([s]), [lay], case.params, spin_up=40 * dt,
+                                  average=60 * dt)[0] for s, lay in zip(starts, layouts)]
     batch = runner.measure_batch(stack(starts), layouts, case.params, spin_up=40 * dt,
                                  average=60 * dt)
     for a, b in zip(alone, batch):
@@ -145,15 +147,15 @@ def test_depth_is_the_volume_the_mass_fills(flow):
 @pytest.mark.parametrize("depth", ["volume", "surface"])
 def test_analysis_and_the_calibrator_report_the_same_energy_slope(runner, flow, depth):
     from sphks.analysis.channel_run import analyze_channel
-    from sphks.calibration.steady import SteadyRunner
+    from sphks.calibration.steady import SteadyRunner, _member
 
     case, f = flow
     dt = float(case.params.dt)
     seen = []
     measured = SteadyRunner(runner.cell, slope=SLOPE, steps_per_chunk=20, n_samples=2,
-                            max_extensions=0, depth=depth).measure(
-        f.state, case.params, f.nbrs, spin_up=0.0, average=100 * dt,
-        on_chunk=lambda report: seen.append(report.state))
+                            max_extensions=0, depth=depth).measure_batch(
+        stack([f.state]), [runner.cell.reference], case.params, spin_up=0.0, average=100 * dt,
+        on_chunk=lambda states: seen.append(_member(states, 0)))[0]
     offset = np.asarray(dict(case.info)["origin_offset"])
     time = np.array([float(s.time) for s in seen])
     table = analyze_channel(
