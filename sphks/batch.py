@@ -189,11 +189,14 @@ class BatchRunner:
         self.cell = cell
         # Vmapped members sum all neighbour columns at once: under vmap the CPU's blocked
         # neighbour sums (neighbours.neighbour_sums) run batched gathers per block, and the batched
-        # sweep and calibration tests took 1.6-1.8x as long as with one block.
+        # sweep and calibration tests took 1.6-1.8x as long as with one block. A batch of one
+        # member has no batched gathers: it sums in the backend's blocks (``single``), as an
+        # unbatched run does (in one block it took 1.5x as long on a CPU).
         self.sim = make_simulation(cell.case, neighbour_block=WHOLE_ROWS)
+        self.single = make_simulation(cell.case)
         self.steps_per_chunk = steps_per_chunk
         self.devices = list(devices) if devices is not None else default_devices()
-        self._by_count: dict[int, _Compiled] = {}
+        self._by_count: dict[tuple[int, bool], _Compiled] = {}
         # the largest list capacity a batch of each size has had: later lists keep it, so a
         # calibration's many short runs (spin-up, window, extensions, the rows' stages) reuse
         # one compiled chunk instead of compiling one per capacity (a new shape)
@@ -217,9 +220,11 @@ class BatchRunner:
         return self.devices[:max(1, min(count, len(self.devices)))]
 
     def _compiled(self, count: int) -> _Compiled:
-        """The chunk, init and health check for a (padded) batch of ``count`` members."""
+        """The chunk, init and health check for a (padded) batch of ``count`` members (one
+        member: on ``single``, the backend's neighbour blocks)."""
         n_dev = len(self.devices_for(count))
-        if n_dev not in self._by_count:
+        key = (n_dev, count == 1)
+        if key not in self._by_count:
             mesh = Mesh(np.asarray(self.devices[:n_dev]), ("members",))
 
             def per_device(fn):
@@ -231,14 +236,15 @@ class BatchRunner:
                                              out_specs=members))
 
             cell = self.cell
+            sim = self.single if count == 1 else self.sim
             # escapes are judged against the reference cell's walls (a member's parked row
             # slots lie below its bed and would hide a particle that crossed it)
-            self._by_count[n_dev] = _Compiled(
-                mesh, per_device(batched_advance(self.sim, self.steps_per_chunk)),
-                per_device(jax.vmap(self.sim.init)),
+            self._by_count[key] = _Compiled(
+                mesh, per_device(batched_advance(sim, self.steps_per_chunk)),
+                per_device(jax.vmap(sim.init)),
                 per_device(jax.vmap(lambda state: health(state, cell.case.params,
                                                          cell.case.domain.periodic))))
-        return self._by_count[n_dev]
+        return self._by_count[key]
 
     def _shard(self, tree, count: int):
         """``tree``'s leading (member) axis split over the devices of a batch of ``count``."""
@@ -254,14 +260,15 @@ class BatchRunner:
 
     @property
     def advance(self) -> Callable:
-        """The compiled chunk of a batch on all the runner's devices: (states, nbrs, params)
-        -> (states, nbrs)."""
-        return self._compiled(len(self.devices)).advance
+        """The compiled chunk of a batch (of several members) on all the runner's devices:
+        (states, nbrs, params) -> (states, nbrs)."""
+        return self._compiled(max(len(self.devices), 2)).advance
 
     @property
     def init(self) -> Callable:
-        """The stacked members' ``Simulation.init`` on all the runner's devices."""
-        return self._compiled(len(self.devices)).init
+        """The stacked members' ``Simulation.init`` on all the runner's devices (several
+        members)."""
+        return self._compiled(max(len(self.devices), 2)).init
 
     def chunk(self, states, nbrs, params):
         """One compiled chunk of a stacked, sharded (padded) batch: (states, nbrs)."""
