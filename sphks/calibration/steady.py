@@ -239,36 +239,46 @@ class SteadyRunner:
             states = self.batch.run(member, self.chunks(spin_up) * chunk, start=states,
                                     guards=self.guards, reinitialise=True).final
         pieces = [_Window.of(states)]   # the window starts at the spin-up's last state
-        kept = []   # the (states, nbrs) of the window's entries, as ``pieces`` has them
-        repeated = [False]   # an extension's start: the last run's end, already kept
+        # the window: the last n_avg + 1 entries (the window's start, n_avg chunk ends), the
+        # samples its entries at ``picks``; an extension moves it on by n_avg entries, so
+        # only the entries at those places of n_avg are kept ((states, nbrs) by entry)
+        n_avg = self.chunks(average)
+        picks = np.linspace(0, n_avg - 1, self.n_samples).round().astype(int)
+        kept, entry = {}, [0]
+        last = [None]   # the last entry's (states, nbrs)
+        repeated = [False]   # an extension's start: the last run's end, already an entry
 
         def keep(states, nbrs):
             if repeated[0]:
                 repeated[0] = False
                 return
-            kept.append((states, nbrs))
+            if entry[0] % n_avg in picks:
+                kept[entry[0]] = (states, nbrs)
+            last[0] = (states, nbrs)
+            entry[0] += 1
             if on_chunk is not None:
                 on_chunk(states)
 
-        n_avg = self.chunks(average)
         for extension in range(self.max_extensions + 1):
             repeated[0] = extension > 0
-            run = self.batch.run(member, n_avg * chunk, start=states, guards=self.guards,
-                                 reinitialise=spin_up <= 0 and extension == 0, on_states=keep)
+            # n_avg chunks (half a chunk short of their time: whole chunks, rounded up)
+            run = self.batch.run(member, (n_avg - 0.5) * chunk, start=states,
+                                 guards=self.guards, reinitialise=spin_up <= 0 and extension == 0,
+                                 on_states=keep)
             states = run.final
             pieces.append(_Window.of_run(run))
             window = _Window.joined(pieces, n_avg + 1)
-            del kept[:-(n_avg + 1)]
+            first = entry[0] - (n_avg + 1)   # the window's first entry
+            kept = {j: v for j, v in kept.items() if j >= first}
             drifts = [steady_state(window.time, window.bulk_velocity[:, k],
                                    window.kinetic_energy[:, k], self.tolerance)
                       for k in range(len(member))]
             if all(d.steady for d in drifts):
                 break
-        picks = np.linspace(0, len(window.time) - 2, self.n_samples).round().astype(int)
         flows = []
         for k, m in enumerate(member):
             params = member_params(self.cell, m)
-            final, nbrs = (_member(x, k) for x in kept[-1])
+            final, nbrs = (_member(x, k) for x in last[0])
             shape, reasons = self._profile_verdict(
                 window.time, window.positions[:, k], window.velocities[:, k],
                 window.wall_impulse[:, k], window.masses[k], params, m.slope)
@@ -276,7 +286,8 @@ class SteadyRunner:
                 window.time, window.bulk_velocity[:, k], window.wall_impulse[:, k],
                 window.positions[:, k], drifts[k], params, float(np.sum(window.masses[k])),
                 slope=m.slope, simulated=float(final.time) - started, state=final, nbrs=nbrs,
-                samples=tuple((_member(kept[i][0], k), _member(kept[i][1], k)) for i in picks),
+                samples=tuple((_member(kept[first + i][0], k), _member(kept[first + i][1], k))
+                              for i in picks),
                 profile_shape=shape, profile_verdict_reasons=reasons))
         return flows
 
