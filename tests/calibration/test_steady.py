@@ -129,6 +129,17 @@ def test_a_batch_of_layouts_measures_what_each_does_alone(flow, runner):
         # the same cavities: the rows in use at each layout, the same particles in them
         assert b.cavity.top == pytest.approx(a.cavity.top, rel=1e-9)
         assert (b.cavity.exits, b.cavity.mean_count) == (a.cavity.exits, a.cavity.mean_count)
+        # every member gets what one trajectory gets: its profile verdict and its samples,
+        # unbatched (state, nbrs) pairs from the same places of the window
+        assert (b.profile_shape, b.profile_verdict_reasons) == (a.profile_shape,
+                                                                a.profile_verdict_reasons)
+        assert b.profile_verdict_reasons
+        assert len(b.samples) == len(a.samples) == runner.n_samples
+        for (state, nbrs), (alone_state, _) in zip(b.samples, a.samples):
+            assert state.position.shape == case.state.position.shape and nbrs.idx.ndim == 2
+            assert float(state.time) == pytest.approx(float(alone_state.time), rel=1e-12)
+            np.testing.assert_allclose(np.asarray(state.position),
+                                       np.asarray(alone_state.position), rtol=0, atol=1e-9)
     # the two layouts differ: the batch did not measure one member twice
     assert batch[0].friction_n != pytest.approx(batch[1].friction_n, rel=1e-3)
 
