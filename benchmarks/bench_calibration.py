@@ -22,7 +22,7 @@ quick: the wall time of the README's main command, end to end, in a subprocess.
 
 ensemble: B = 1, 4, 8, 16 replicas of the quick cell (``calibration.ensemble.replicas``,
 seed 0, from the cell's initial particles) as one batch (``SteadyRunner.measure_batch``)
-against one replica alone (``SteadyRunner.measure``), same process: particle-steps per
+against one replica alone (a batch of one), same process: particle-steps per
 second, wall time per steady measurement (after a first, compiling call of each B), and
 the 95 % half-width of the bed-slope n (``ensemble.summarise``) with the half-width reached
 per minute of wall time (half-width x sqrt(wall minutes): the width one minute of such runs
@@ -114,10 +114,17 @@ def _quick_cell(**runner_options):
     return cfg, case, cell, runner
 
 
+def _alone(runner, state, layout, base, **options):
+    """The ``SteadyFlow`` of one trajectory from ``state`` at ``layout``: a batch of one."""
+    from sphks.batch import stack
+
+    return runner.measure_batch(stack([state]), [layout], base, **options)[0]
+
+
 def differences(spin_up=1.0, average=1.0):
     """The four central-difference sides of the quick cell (e +- 1.8 mm, s +- 2.25 mm around
     the reference layout, warm-started from a 2 s flow): one by one with the calibrator's
-    compiled single-member runner against one vmapped batch (``measure_batch``), first
+    compiled batch of one against one vmapped batch of the four (``measure_batch``), first
     call (compiling the batched chunk) and second call, same process."""
     cfg, case, cell, runner = _quick_cell()
     import jax.numpy as jnp
@@ -126,14 +133,14 @@ def differences(spin_up=1.0, average=1.0):
     from sphks.geometry.roughness import RoughnessLayout
 
     base = case.params
-    flow = runner.measure(case.state, base, spin_up=2.0, average=0.5)   # compiles the chunk
+    flow = _alone(runner, case.state, cell.reference, base, spin_up=2.0, average=0.5)
     e0, s0 = float(cell.reference.elevation), float(cell.reference.spacing)
     sides = [(e0 - 0.0018, s0), (e0 + 0.0018, s0), (e0, s0 - 0.00225), (e0, s0 + 0.00225)]
     layouts = [RoughnessLayout(jnp.asarray(e, case.dtype), jnp.asarray(sp, case.dtype))
                for e, sp in sides]
     starts = [cell.restretch(flow.state, cell.reference, lay) for lay in layouts]
     t0 = time.perf_counter()
-    alone = [runner.measure(st, cell.params(lay, base), spin_up=spin_up, average=average)
+    alone = [_alone(runner, st, lay, base, spin_up=spin_up, average=average)
              for st, lay in zip(starts, layouts)]
     t_alone = time.perf_counter() - t0
     timings = []
@@ -164,9 +171,9 @@ def ensemble(sizes=(1, 4, 8, 16), spin_up=0.5, average=0.5):
 
     base, layout = case.params, cell.reference
     spacing, length = float(case.info.spacing), float(cell.reference_length)
-    runner.measure(case.state, base, spin_up=0.0, average=0.05)   # compiles the single chunk
+    _alone(runner, case.state, layout, base, spin_up=0.0, average=0.05)   # compiles B = 1
     t0 = time.perf_counter()
-    alone = runner.measure(case.state, base, spin_up=spin_up, average=average)
+    alone = _alone(runner, case.state, layout, base, spin_up=spin_up, average=average)
     t_alone = time.perf_counter() - t0
     steps = alone.simulated / float(case.params.dt)
     rows = [dict(replicas=1, mode="alone", wall_s=t_alone,
@@ -198,20 +205,19 @@ def ensemble(sizes=(1, 4, 8, 16), spin_up=0.5, average=0.5):
 
 def chunks(sizes=(1, 2, 6)):
     """Cost per chunk of B replicas as one ``measure_batch`` against one replica through
-    ``SteadyRunner.relax``, same process: each B timed over one call of 8 spin-up chunks and
+    ``SteadyRunner.relax_batch`` (a batch of one), same process: each B timed over one call of 8 spin-up chunks and
     one window chunk after a first, compiling call, its list allocations and any recompile
     they cause included, as in a calibration (a window extended while the flow drifts makes
     a row's per-chunk time an upper bound)."""
     cfg, case, cell, runner = _quick_cell()
+    from sphks.batch import stack
     from sphks.calibration.ensemble import replicas
 
     particles = case.n_fluid + case.n_boundary
     chunk_steps = runner.steps_per_chunk
-    params = cell.params(cell.reference, case.params)
-    state, nbrs = runner.start(case.state, params)
-    state, nbrs = runner.relax(state, params, nbrs, chunks=1)   # compiles the chunk
+    state = runner.relax_batch(stack([case.state]), [cell.reference], case.params)  # compiles
     t0 = time.perf_counter()
-    runner.relax(state, params, nbrs, chunks=8)
+    runner.relax_batch(state, [cell.reference], case.params, chunks=8)
     single = (time.perf_counter() - t0) / 8
     rows = [dict(replicas=1, mode="single", ms_per_chunk=1e3 * single,
                  particle_steps_per_s=particles * chunk_steps / single)]
