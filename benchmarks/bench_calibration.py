@@ -205,10 +205,10 @@ def ensemble(sizes=(1, 4, 8, 16), spin_up=0.5, average=0.5):
 
 def chunks(sizes=(1, 2, 6)):
     """Cost per chunk of B replicas as one ``measure_batch`` against one replica through
-    ``SteadyRunner.relax_batch`` (a batch of one), same process: each B timed over one call of 8 spin-up chunks and
-    one window chunk after a first, compiling call, its list allocations and any recompile
-    they cause included, as in a calibration (a window extended while the flow drifts makes
-    a row's per-chunk time an upper bound)."""
+    ``SteadyRunner.relax_batch`` (a batch of one), same process: each B timed over one call
+    of 8 spin-up chunks and one window chunk after a first, compiling call, its list
+    allocations and any recompile they cause included, as in a calibration (a window
+    extended while the flow drifts makes a row's per-chunk time an upper bound)."""
     cfg, case, cell, runner = _quick_cell()
     from sphks.batch import stack
     from sphks.calibration.ensemble import replicas

@@ -161,7 +161,7 @@ class DepthBatch:
         """Each condition's flow of a batch's flow (an ``EnsembleFlow`` of its B replicas;
         with B = 1 its ``SteadyFlow``)."""
         r = self.replicas
-        return [_flow_of(_members(flow)[k * r:(k + 1) * r]) for k in range(len(self.slopes))]
+        return [_flow_of(_member_flows(flow)[k * r:(k + 1) * r]) for k in range(len(self.slopes))]
 
     def conditions(self, flow) -> list[Measured]:
         """Each condition's ``Measured`` of a batch's flow, in slope order."""
@@ -202,6 +202,6 @@ def _flow_of(flows) -> SteadyFlow | EnsembleFlow:
     return flows[0] if len(flows) == 1 else EnsembleFlow(tuple(flows))
 
 
-def _members(flow) -> tuple:
+def _member_flows(flow) -> tuple:
     """The members' ``SteadyFlow``s of a flow (``_flow_of``)."""
     return flow.flows if isinstance(flow, EnsembleFlow) else (flow,)
