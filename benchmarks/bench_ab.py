@@ -17,6 +17,14 @@ alternations of each measurement). The measurements:
   gradient  jax.grad of the fluid momentum after 200 steps of the same case with respect
             to all Params (``bench_engine.py gradient``): s, the median of 3 after compiling.
 
+    python benchmarks/bench_ab.py OLD_TREE NEW_TREE --calibration [--rounds 5]
+
+times the calibrator's measurement of one layout instead, in both trees in one process:
+``DepthBatch.measure`` of configs/quick_wall.toml's cell (its 2 replicas, and 1) from a fresh
+start, 0.5 s of spin-up and 0.5 s of average, after a first compiling call: s per
+measurement, each tree's median over the rounds, and the bed-slope n of each replica (the
+same numbers in both trees are the behaviour kept).
+
 XLA runs on ``SPHKS_CPU_THREADS`` threads (default here 1: quieter on a shared machine).
 """
 
@@ -128,7 +136,81 @@ def same_process(trees, rounds):
                               gradient_s_all=program["gradient_s"])))
 
 
+def _depth_batch(package):
+    """The tree's ``DepthBatch`` class (calibration.measure, else calibration.calibrator)."""
+    import importlib
+
+    for home in ("measure", "calibrator"):
+        try:
+            module = importlib.import_module(f"{package.__name__}.calibration.{home}")
+        except ImportError:
+            continue
+        if hasattr(module, "DepthBatch"):
+            return module.DepthBatch
+    raise SystemExit(f"{package.__file__}: no DepthBatch")
+
+
+def calibration_measure(trees, rounds):
+    """Both trees' ``DepthBatch.measure`` in this process, timed alternately."""
+    import dataclasses
+    import importlib
+    import tempfile
+
+    folder = tempfile.mkdtemp(prefix="sphks-ab-")
+    names = []
+    for k, tree in enumerate(trees):
+        names.append(f"sphks_ab{k}")
+        os.symlink(os.path.join(os.path.abspath(tree), "sphks"), os.path.join(folder, names[-1]))
+    sys.path.insert(0, folder)
+    config = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "configs",
+                          "quick_wall.toml")
+    programs = []
+    for name in names:
+        package = importlib.import_module(name)
+        cfg_module = importlib.import_module(f"{name}.config")
+        cell_module = importlib.import_module(f"{name}.geometry.cell")
+        settings_module = importlib.import_module(f"{name}.calibration_settings")
+        cfg, _ = cfg_module.load(config)
+        cell = cell_module.layout_cell(cfg_module.build_case(cfg, variable_box=True))
+        base = cfg_module.calibration_settings(cfg)
+        for replicas in (2, 1):
+            settings = dataclasses.replace(base, replicas=replicas, average=0.5, spin_up=0.5)
+            group = _depth_batch(package)(cell, settings, (cfg["geometry"]["slope"],),
+                                          slope=cfg["geometry"]["slope"],
+                                          guards=importlib.import_module(
+                                              f"{name}.driver").Guards(), smooth=True)
+            values = {"elevation": float(cell.reference.elevation),
+                      "spacing": float(cell.reference.spacing),
+                      settings_module.WALL_CONTROL: settings_module.log_roughness(
+                          float(cell.case.params.wall_roughness))}
+
+            def run(group=group, values=values, cell=cell):
+                flow, _ = group.measure(values, group.fresh(cell.case.state, 0),
+                                        cell.reference, None, 0.5)
+                flows = getattr(flow, "flows", (flow,))
+                return [float(f.manning_n) for f in flows]
+
+            run()   # compiles
+            programs.append(dict(tree=name, replicas=replicas, run=run, seconds=[], n=None))
+    for r in range(rounds):
+        for program in programs if r % 2 == 0 else programs[::-1]:
+            started = time.perf_counter()
+            program["n"] = program["run"]()
+            program["seconds"].append(time.perf_counter() - started)
+    for program in programs:
+        tree = trees[names.index(program["tree"])]
+        print(json.dumps(dict(tree=tree, replicas=program["replicas"], rounds=rounds,
+                              cpu_threads=os.environ.get("SPHKS_CPU_THREADS", "all"),
+                              seconds_median=statistics.median(program["seconds"]),
+                              seconds_all=program["seconds"], replica_n=program["n"])))
+
+
 def main(argv):
+    if "--calibration" in argv:
+        rounds = int(argv[argv.index("--rounds") + 1]) if "--rounds" in argv else 5
+        calibration_measure([a for a in argv if not a.startswith("--") and not a.isdigit()][:2],
+                            rounds)
+        return
     if "--same-process" in argv:
         os.environ.setdefault("SPHKS_CPU_THREADS", "1")
         rounds = int(argv[argv.index("--rounds") + 1]) if "--rounds" in argv else 9
