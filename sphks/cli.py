@@ -628,194 +628,42 @@ def _sweep(args) -> int:
 def _calibration_overrides(args) -> list[str]:
     """The --set overrides with the --target-n, --target-ks, --slope and --depth flags
     appended (a list of slopes as calibration.slopes, of depths as calibration.depths)."""
-    overrides = list(args.overrides)
-    for flag, key in ((args.target_n, "calibration.target_n"),
-                      (args.target_ks, "calibration.target_ks"),
-                      (args.slope, "calibration.slopes" if isinstance(args.slope, tuple)
-                       else "geometry.slope"),
-                      (args.depth, "calibration.depths" if isinstance(args.depth, tuple)
-                       else "geometry.depth")):
-        if flag is not None:
-            value = list(flag) if isinstance(flag, tuple) else flag
-            overrides.append(f"{key}={value!r}")
-    return overrides
+    from .calibration.job import calibration_overrides
+
+    return calibration_overrides(args.overrides, target_n=args.target_n,
+                                 target_ks=args.target_ks, slope=args.slope, depth=args.depth)
 
 
 def _calibrate(args) -> int:
-    import jax
-
-    from .calibration import TargetUnreachable, calibrate, check_settings, layout_cell
-    from .calibration.report import control_text, report_paths, write_progress, write_report
-    from .calibration_settings import WALL_CONTROL
-    from .batch import default_devices, set_cores
-    from .calibration.resume import ResumeMismatch
-    from .config import build_case, calibration_settings
+    from .calibration.job import final_lines, job_from_config, run
     from .driver import SimulationUnstable
-    from .io import versions as package_versions
-    from .io.calibration_report import read_progress
-    from .io.checks import capacities_note, devices_note
-    from .resources import replicas_limit
 
     path = args.config or QUICK_CONFIG
-    if args.target_n is not None and args.target_ks is not None:
-        raise ConfigError("--target-ks", args.target_ks, "give --target-n or --target-ks, "
-                          "not both (--target-ks sets every condition's target n by eq. 7)")
     if args.config is None and not os.path.isfile(path):
         raise ConfigError("config", None, "give a config file (the default configs/quick.toml "
                           "is only found in a source checkout)")
-    overrides = _calibration_overrides(args)
-    cfg, text = _load_checked(path, overrides)
-    if args.target_n is not None and cfg["calibration"]["target_ks"] is not None:
-        raise ConfigError("--target-n", args.target_n, "the config sets calibration.target_ks "
-                          f"= {cfg['calibration']['target_ks']!r}, which sets the target n; "
-                          "give one of them")
-    set_cores(cfg["run"]["cores"])   # the batched sides' devices
-    settings = calibration_settings(cfg)
-    conditions = len(settings.slopes or ()) or 1   # per depth: its batch's slopes
-    depths = settings.depths or (cfg["geometry"]["depth"],)
-    # each depth's cell: the same config with geometry.depth set to it
-    cfgs = [cfg] if settings.depths is None else [
-        _load_checked(path, overrides + [f"geometry.depth={h!r}"])[0] for h in depths]
-    deepest = max(range(len(depths)), key=lambda k: depths[k])   # the largest batch
-    too_many = replicas_limit(cfgs[deepest], settings.replicas * conditions)
-    if too_many is not None:
-        raise ConfigError("calibration.replicas", settings.replicas, too_many + (
-            f" (with {conditions} slopes every layout runs slopes x replicas = "
-            f"{conditions * settings.replicas} members: the limit is on that product)"
-            if conditions > 1 else "") + (
-            f" (counted for the largest depth's batch, H = {depths[deepest]:g} m: the "
-            "depths' batches run in turn)" if settings.depths else ""))
-    output, flag = _output_of(args, cfg["calibration"]["output"], "calibration.output")
-    paths = report_paths(output, args.pdf)
-    if args.resume:
-        check_outputs(flag, paths, inputs=(path,))   # the report is continued in place
-    else:
-        check_outputs(flag, paths, inputs=(path,), overwrite=args.overwrite)
-    cells = [layout_cell(build_case(c, variable_box=True)) for c in cfgs]
-    cell = cells[0]
-    case = cell.case
-    try:
-        for c in cells:
-            check_settings(settings, c)   # what needs the built case (its time step)
-    except ValueError as err:
-        print(f"sphks: config error: {err}", file=sys.stderr)
-        return EXIT_CONFIG
-    resume = None
-    if args.resume:
-        members = settings.replicas * conditions
-
-        def template(c):
-            """A warm start's state at ``c`` (several members: their stacked states)."""
-            if members == 1:
-                return c.case.state
-            return jax.tree_util.tree_map(lambda x: jax.numpy.stack([x] * members),
-                                          c.case.state)
-
-        if settings.depths:   # each depth's warm starts under its own group
-            resume = read_progress(args.resume, [template(c) for c in cells],
-                                   [lambda state, c=c: _allocate(c, state) for c in cells],
-                                   depths=settings.depths)
-        else:
-            resume = read_progress(args.resume, template(cell),
-                                   lambda state: _allocate(cell, state))
-        for what, mine, theirs in (("config", text, resume["config"]),
-                                   ("--set overrides and flags", overrides, resume["overrides"])):
-            if mine != theirs:
-                raise BadFile(args.resume, f"was written with a different {what}; resume with "
-                              "the same config, flags and --set overrides")
-        if resume["capacities"] is None:
-            warnings.warn(capacities_note(args.resume), FileNote, stacklevel=1)
-        devices = len(default_devices())
-        if resume["devices"] is not None and resume["devices"] != devices:
-            warnings.warn(devices_note(args.resume, resume["devices"], devices), FileNote,
-                          stacklevel=1)
+    job = job_from_config(path, args.overrides, target_n=args.target_n,
+                          target_ks=args.target_ks, slope=args.slope, depth=args.depth,
+                          output=args.output, resume=args.resume, pdf=args.pdf,
+                          overwrite=args.overwrite)
+    finished = [0]
+    args.saved = lambda: (
+        f"{finished[0]} finished iterates are in {job.paths[0]}; continue with: sphks "
+        f"calibrate {' '.join(_argv_of(args))} --resume {job.paths[0]}" if finished[0] else
+        "no iterate had finished; nothing was written")
     log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr,
                                                                       flush=True))
-    slopes = ", ".join(f"{v:g}" for v in settings.slopes or (cfg["geometry"]["slope"],))
-    moved = WALL_CONTROL if settings.moved(case.model.wall) == (WALL_CONTROL,) else "rows"
-    ks = (f" (ks = {settings.target_ks:g} m by eq. 7)" if settings.target_ks is not None
-          else "")
-    targets = sorted({(k.depth, k.target_n) for k in settings.conditions(
-        cfg["geometry"]["depth"], cfg["geometry"]["slope"])})
-    target = (f"target n = {settings.target_n:.5g}" if len({t for _, t in targets}) == 1 else
-              "targets n = " + ", ".join(f"{t:.5g} (H = {h:g} m)" for h, t in targets))
-    particles = "; ".join(
-        f"{'' if len(cells) == 1 else f'H = {h:g} m: '}{c.case.n_fluid} fluid + "
-        f"{c.case.n_boundary} boundary particles, dt = {float(c.case.params.dt):.3e} s"
-        for h, c in zip(depths, cells))
-    log(f"sphks calibrate: {target}{ks}, slope{'s' * (conditions > 1)} {slopes}, "
-        f"depth{'s' * (len(depths) > 1)} {', '.join(f'{h:g}' for h in depths)} m; "
-        f"{particles}; {settings.bounds_text(moved)}")
-    log(f"  each finished iterate is saved to {paths[0]}; after an interruption continue "
-        f"with --resume {paths[0]}")
-    versions = package_versions()
-    provenance = dict(config_text=text, overrides=overrides, versions=versions)
-    finished = [resume["iterates"] if resume else 0]
-
-    def on_progress(history, data):
-        write_progress(output, settings, history, data, **provenance)
-        finished[0] = len(history)
-
-    args.saved = lambda: (
-        f"{finished[0]} finished iterates are in {paths[0]}; continue with: sphks calibrate "
-        f"{' '.join(_argv_of(args))} --resume {paths[0]}" if finished[0] else
-        "no iterate had finished; nothing was written")
-    guards = _guards(cfg)
     try:
-        result = calibrate(cells if settings.depths else cell, settings,
-                           slope=cfg["geometry"]["slope"], log=log,
-                           guards=guards, on_progress=on_progress, resume=resume)
-    except ResumeMismatch as err:
-        raise BadFile(args.resume, f"its iterates do not follow from this config ({err})") from None
-    except TargetUnreachable as err:
-        written = write_report(err.result, output, pdf=args.pdf, **provenance)
-        print(f"sphks: calibration stopped: {err}; history in {written[0]}", file=sys.stderr)
-        return EXIT_UNREACHABLE
+        done = run(job, log=log, on_progress=lambda count: finished.__setitem__(0, count))
     except SimulationUnstable as err:
         print(f"sphks: calibration stopped, a run went unstable: {err}", file=sys.stderr)
         return EXIT_UNSTABLE
-    written = write_report(result, output, pdf=args.pdf, **provenance)
-    c = result.confirmation
-    if result.conditions:
-        _print_conditions(result)
-        print("\n".join(written))
-        return 0 if result.converged else EXIT_NOT_CONVERGED
-    control = control_text(result)
-    print(f"{result.status}\n{control}; n = {result.achieved_n:.5f} (target "
-          f"{settings.target_n:.5f}, last iterate); confirmation ({c['replicas']} fresh "
-          f"start{'s' * (c['replicas'] > 1)}): n = {c['manning_n']:.5f} [{c['interval_low']:.5f}"
-          f", {c['interval_high']:.5f}] ({c['relative_error']:+.2%}; "
-          f"{'confirmed' if result.converged else 'not confirmed'}; replicas "
-          f"{c['regime_verdict']})")
-    print("\n".join(written))
-    return 0 if result.converged else EXIT_NOT_CONVERGED
-
-
-def _print_conditions(result) -> None:
-    """The final lines of a calibration of several conditions: the status, the layout, and
-    each condition's last iterate and confirmation (n with its 95 % interval)."""
-    from .calibration.calibrator import condition_label, confirmation_problems
-    from .calibration.report import control_text
-
-    last = result.history[-1]
-    print(f"{result.status}\n{control_text(result)}")
-    for k, n in zip(result.conditions, last.condition_n):
-        problems = confirmation_problems(k, result.settings.tolerance)
-        state = ("confirmed" if result.converged else "not confirmed" if problems else
-                 "this condition within the tolerance")
-        label = condition_label(k["slope"], k["condition_depth"] if result.settings.depths
-                                else None)
-        print(f"{label}: target {k['target_n']:.5f}; last iterate n = {n:.5f}; "
-              f"confirmation ({k['replicas']} fresh start{'s' * (k['replicas'] > 1)}): n = "
-              f"{k['manning_n']:.5f} [{k['interval_low']:.5f}, {k['interval_high']:.5f}] "
-              f"({k['relative_error']:+.2%}; {state}; replicas {k['regime_verdict']})")
-
-
-def _allocate(cell, state):
-    """A neighbour list for ``state`` in ``cell`` (the template a stored list fills)."""
-    from .step import make_simulation
-
-    return make_simulation(cell.case).allocate(state, cell.case.params)
+    if done.unreachable is not None:
+        print(f"sphks: calibration stopped: {done.unreachable}; history in {done.written[0]}",
+              file=sys.stderr)
+        return EXIT_UNREACHABLE
+    print("\n".join(final_lines(done)))
+    return 0 if done.converged else EXIT_NOT_CONVERGED
 
 
 def _argv_of(args) -> list[str]:

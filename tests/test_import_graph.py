@@ -25,7 +25,8 @@ LAYERS = [
     ["sphks.driver", "sphks.batch"],                     # single and batched run loops
     ["sphks.analysis", "sphks.plots", "sphks.validation"],
     ["sphks.calibration_settings"],                      # plain data
-    ["sphks.config"],                                    # TOML -> Case, Settings
+    # TOML -> Case, Settings; what a config needs of the machine (memory, step counts)
+    ["sphks.config", "sphks.resources"],
     # workflows
     ["sphks.analysis.run_file", "sphks.calibration", "sphks.sweep"],
     ["sphks.cli", "sphks"],                              # the command line, the public API

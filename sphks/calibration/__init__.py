@@ -4,8 +4,10 @@ Manning n, and the optimiser that hits a target n. The cell itself (``LayoutCell
 ``sphks.calibration_settings``'; both are named here too.
 
 The names below load with their module on first use (PEP 562): the calibrator brings optax
-and the gradient machinery, 0.19 s of a 3.5 s ``import sphks`` measured on 2 shared CPU
-cores (2026-12-18), which a plain ``sphks run`` does not need.
+and the gradient machinery (about 0.2 s of a 3.5 s ``import sphks`` on two shared cores),
+which a plain ``sphks run`` does not need. ``job_from_config`` and ``run`` are what
+``sphks calibrate`` does (``calibration.job``): a config checked into a ``Job``, and the
+job run, its report written.
 """
 
 import importlib
@@ -13,6 +15,7 @@ import importlib
 _HOMES = {
     "calibrator": ["Iterate", "Outcome", "Result", "TargetUnreachable", "calibrate",
                    "check_settings", "optimise"],
+    "job": ["Job", "job_from_config", "run"],
     "records": ["Measured"],
     "gradient": ["Controls", "GradientEstimator", "SteadyGradient", "bed_drag_fn"],
     "steady": ["SteadyFlow", "SteadyRunner"],

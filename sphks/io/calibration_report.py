@@ -98,6 +98,22 @@ def _write_warm(g, warm: dict) -> None:
             save_neighbors(w.create_group("neighbors"), nbrs)
 
 
+def _check_in_progress(path: str, f) -> None:
+    status = str(f.attrs.get("status", ""))
+    if not status.startswith(IN_PROGRESS) or "resume" not in f:
+        raise BadFile(path, f"is a finished calibration ({status}); nothing to resume")
+
+
+def read_progress_header(path: str) -> dict:
+    """An unfinished report's config (TOML text) and overrides (the list of --set
+    strings), its arrays not read: a report of another config is refused by them before
+    its warm starts are shaped. ``checks.BadFile`` as ``read_progress``."""
+    with reading(path, REPORT_FILE, FORMAT, ("history",)) as f:
+        _check_in_progress(path, f)
+        return dict(config=str(f.attrs.get("config", "")),
+                    overrides=json.loads(f.attrs.get("overrides", "[]")))
+
+
 def read_progress(path: str, state_template, allocate, depths=None) -> dict:
     """What an unfinished report holds: config, overrides, history (field -> list), calls
     (the recorded measurements, a list), iterates, warm: name -> (elevation, spacing, state,
@@ -111,9 +127,7 @@ def read_progress(path: str, state_template, allocate, depths=None) -> dict:
     its own (a file of other depths, or of one depth, is refused).
     ``checks.BadFile`` for a finished report or one that is not a report."""
     with reading(path, REPORT_FILE, FORMAT, ("history",)) as f:
-        status = str(f.attrs.get("status", ""))
-        if not status.startswith(IN_PROGRESS) or "resume" not in f:
-            raise BadFile(path, f"is a finished calibration ({status}); nothing to resume")
+        _check_in_progress(path, f)
         g = f["resume"]
         absent = set()
         stored = sorted(float(g[name].attrs["depth"]) for name in g if "depth" in g[name].attrs)

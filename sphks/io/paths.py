@@ -44,15 +44,40 @@ def _first_existing_folder(path: str) -> str:
     return folder
 
 
+def check_given_output(flag: str, path: str) -> None:
+    """Raise ``OutputError`` for an output location that is empty or a folder (an existing
+    one, or a path ending in a separator), as ``check_output`` does: also for the output a
+    command derives its files from (``calibrate -o DIR`` would write ``DIR.h5`` beside the
+    folder, ``sweep -o DIR`` ``DIR.h5`` and ``DIR.csv``)."""
+    if not path or not path.strip():
+        raise OutputError(flag, path, "an empty path; give a file name")
+    if path.endswith(os.sep) or os.path.isdir(path):
+        raise OutputError(flag, path, "is a folder; give a file path")
+
+
+def resumed_output(resume: str | None, output: str | None, configured: str, key: str
+                   ) -> tuple[str, str]:
+    """(output path, the flag or key it came from) of a command that continues the file it
+    resumes: ``resume`` (--resume), else ``output`` (--output), else the config's ``key``
+    (``configured``). An ``output`` other than the ``resume`` file is refused: the resumed
+    file is the output."""
+    if resume is not None:
+        if output is not None and not _same(output, resume):
+            raise OutputError("--output", output, f"--resume {resume} continues that file in "
+                              "place (it is the output); leave --output out, or give the "
+                              "same path")
+        return resume, "--resume"
+    if output is not None:
+        return output, "--output"
+    return configured, key
+
+
 def check_output(flag: str, path: str, *, inputs: tuple[str, ...] = (),
                  overwrite: bool = True) -> None:
     """Raise ``OutputError`` unless ``path`` can be written now: not empty, not a folder,
     not one of ``inputs``, inside a folder that is one (or can be created) and is writable,
     and (unless ``overwrite``) not an existing file."""
-    if not path or not path.strip():
-        raise OutputError(flag, path, "an empty path; give a file name")
-    if path.endswith(os.sep) or os.path.isdir(path):
-        raise OutputError(flag, path, "is a folder; give a file path")
+    check_given_output(flag, path)
     for given in inputs:
         if given and _same(path, given):
             raise OutputError(flag, path, f"is an input of this command ({given}); writing it "
