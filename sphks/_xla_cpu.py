@@ -30,7 +30,7 @@ concerns the CPU platform (a GPU's devices are unchanged).
 The fourth is how long a host device may wait for the others at a collective (the
 sharded batch's reductions): XLA aborts the whole process, with no message a user can act
 on and no checkpoint written, when one device arrives 40 s after the rest, which a loaded
-machine produces (a suite run on 2 busy cores with 4 host devices aborted so, 2026-12-21).
+machine produces (a suite run on 2 busy cores with 4 host devices aborted so).
 ``--xla_cpu_collective_call_terminate_timeout_seconds`` (and its "stuck" warning) are set
 to an hour unless the user set them, with the same jaxlib guard as the first setting.
 """
@@ -66,11 +66,16 @@ def _jaxlib_version() -> tuple[int, ...]:
 _OWN_NPROC = "_SPHKS_SET_PJRT_NPROC"  # marks a PJRT_NPROC that sphks set, not the user
 
 
-def thread_count(text: str) -> int:
-    """The whole number of threads in ``text`` (0: all cores); ValueError otherwise."""
+def thread_count(text: str, most: int | None = None) -> int:
+    """The whole number of threads in ``text`` (0: all cores), at most ``most`` (the
+    command gives ``cores()``: XLA hangs starting a host device per thread asked for);
+    ValueError otherwise."""
     if not text.strip().isdigit():
         raise ValueError(f"{text!r} is not a whole number of threads (0: all cores)")
-    return int(text)
+    count = int(text)
+    if most is not None and count > most:
+        raise ValueError(f"{text!r}: at most {most}, the cores this machine has (0: all)")
+    return count
 
 
 def set_threads(count: int) -> None:

@@ -19,7 +19,8 @@ from .analysis.channel_run import DEPTHS, INTERVAL_COLUMNS
 from .analysis.run_file import analyze_run
 from .config import ConfigError, PhysicsWarning
 from .io.checks import BadFile, FileNote
-from .io.paths import OutputError, check_output, check_outputs, derived
+from .io.paths import (OutputError, check_given_output, check_output, check_outputs, derived,
+                        resumed_output)
 from .process import setup_process
 
 EXIT_CONFIG = 2
@@ -237,7 +238,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _thread_count(text: str) -> int:
     try:
-        return _xla_cpu.thread_count(text)
+        return _xla_cpu.thread_count(text, most=_xla_cpu.cores())
     except ValueError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
 
@@ -264,6 +265,13 @@ def _joined_lists(argv: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(_joined_lists(sys.argv[1:] if argv is None else list(argv)))
+    threads = os.environ.get(_xla_cpu.THREADS, "").strip()
+    if threads:   # refused as the flag is (the library's setup_process warns and ignores it)
+        try:
+            _xla_cpu.thread_count(threads, most=_xla_cpu.cores())
+        except ValueError as err:
+            print(f"sphks: error: ${_xla_cpu.THREADS}: {err}", file=sys.stderr)
+            return EXIT_CONFIG
     setup_process(args.cpu_threads)  # before JAX starts its backends
     args.saved = lambda: "nothing was written"   # what an interrupted command leaves
     try:
@@ -461,10 +469,10 @@ def _guards(cfg: dict):
 
 def _output_of(args, configured: str, key: str, resume_is_output: bool = True
                ) -> tuple[str, str]:
-    """(output path, the flag or key it came from): --resume (for run and calibrate, which
-    continue that file), else --output, else the config's ``key``."""
-    if resume_is_output and args.resume is not None:
-        return args.resume, "--resume"
+    """(output path, the flag or key it came from): --resume (for run, which continues
+    that file; another --output is refused), else --output, else the config's ``key``."""
+    if resume_is_output:
+        return resumed_output(args.resume, args.output, configured, key)
     if args.output is not None:
         return args.output, "--output"
     return configured, key
@@ -539,6 +547,7 @@ def _sweep(args) -> int:
     set_cores(cfg["run"]["cores"])
     sw, geo = cfg["sweep"], cfg["geometry"]
     output, flag = _output_of(args, sw["output"], "sweep.output", resume_is_output=False)
+    check_given_output(flag, output)   # a folder is no sweep file's stem
     inputs = (args.config, args.resume)
     check_outputs(flag, [derived(output, ".h5"), derived(output, ".csv")], inputs=inputs,
                   overwrite=args.overwrite)

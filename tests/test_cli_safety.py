@@ -237,3 +237,88 @@ def test_ctrl_c_prints_one_line_saying_how_to_resume_and_exits_130(tmp_path):
     assert len(stderr.strip().splitlines()) == 2   # the run's header line, then this one
     assert checkpoint.exists() and not out.exists()
     assert not list(tmp_path.glob("*.partial"))
+
+
+@pytest.mark.parametrize("command", ["run", "calibrate", "sweep"])
+def test_an_existing_folder_is_no_output_of_any_command(tmp_path, monkeypatch, capsys,
+                                                        command):
+    """``-o DIR`` with DIR a folder: refused by every command with run's message, not
+    turned into DIR.h5 (and DIR.csv) beside the folder."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "outdir").mkdir()
+    config = PERIODIC_BOX if command == "run" else QUICK
+    extra = TINY if command == "run" else ["--quiet"]
+    assert main([command, str(config), *extra, "-o", str(tmp_path / "outdir")]) == EXIT_CONFIG
+    line = _one_error(capsys, f"sphks: output error: --output = '{tmp_path / 'outdir'}': ")
+    assert line.endswith("is a folder; give a file path")
+    assert [p.name for p in tmp_path.iterdir()] == ["outdir"]
+    assert list((tmp_path / "outdir").iterdir()) == []
+
+
+@pytest.mark.parametrize("command", ["run", "calibrate"])
+def test_resume_with_another_output_is_refused(tmp_path, monkeypatch, capsys, command):
+    """``--resume X.h5 -o Y.h5``: X is continued in place, so another -o is refused (not
+    ignored); -o X itself is allowed."""
+    monkeypatch.chdir(tmp_path)
+    config = PERIODIC_BOX if command == "run" else QUICK
+    resumed, other = tmp_path / "x.h5", tmp_path / "y.h5"
+    assert main([command, str(config), "--quiet", "--resume", str(resumed), "-o",
+                 str(other)]) == EXIT_CONFIG
+    line = _one_error(capsys, f"sphks: output error: --output = '{other}': --resume "
+                              f"{resumed} continues that file in place")
+    assert "leave --output out, or give the same path" in line
+    assert list(tmp_path.iterdir()) == []
+    # the same path: past the output check, to what is wrong with X (it does not exist)
+    assert main([command, str(config), "--quiet", "--resume", str(resumed), "-o",
+                 str(resumed)]) == EXIT_CONFIG
+    line = _one_error(capsys, "sphks: ")
+    assert "--output" not in line.split(":")[1]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_resuming_another_configs_report_says_so_before_reading_its_arrays(tmp_path, capsys):
+    """A progress report of 2 replicas resumed with the config's replicas: refused as
+    written with other overrides, not by the shape of its stacked warm starts."""
+    import jax
+    import jax.numpy as jnp
+
+    from sphks.calibration.report import write_progress
+    from sphks.config import build_case, calibration_settings, load
+
+    sets = ["calibration.replicas=2"]
+    cfg, text = load(str(QUICK), sets)
+    state = build_case(cfg).state
+    stacked = jax.tree_util.tree_map(lambda x: jnp.stack([x] * 2), state)
+    report = tmp_path / "cal.h5"
+    write_progress(str(report), calibration_settings(cfg), [],
+                   {"calls": "[]", "iterates": 0,
+                    "warm": {"calm": (0.01, 0.04, stacked, None)}},
+                   config_text=text, overrides=sets)
+    before = report.read_bytes()
+    assert main(["calibrate", str(QUICK), "--quiet", "--resume", str(report)]) == EXIT_CONFIG
+    line = _one_error(capsys, f"sphks: input file error: {report}: was written with a "
+                              "different --set overrides and flags")
+    assert "shape" not in line
+    assert report.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["cal.h5"]
+
+
+def test_too_many_cpu_threads_are_refused(tmp_path, monkeypatch, capsys):
+    """``--cpu-threads`` and ``$SPHKS_CPU_THREADS`` above the machine's cores (XLA hangs
+    starting that many host devices) or not a count: one line naming the flag or the
+    variable, the value and what is allowed, exit 2."""
+    from sphks import _xla_cpu
+
+    monkeypatch.chdir(tmp_path)
+    most = _xla_cpu.cores()
+    with pytest.raises(SystemExit) as stop:
+        main(["--cpu-threads", "100000", "validate", str(QUICK)])
+    assert stop.value.code == EXIT_CONFIG
+    line = _one_error(capsys, "sphks: error: argument --cpu-threads: '100000': ")
+    assert f"at most {most}, the cores this machine has (0: all)" in line
+    for value, why in (("abc", "'abc' is not a whole number of threads (0: all cores)"),
+                       ("100000", f"'100000': at most {most}, the cores this machine has")):
+        monkeypatch.setenv("SPHKS_CPU_THREADS", value)
+        assert main(["validate", str(QUICK)]) == EXIT_CONFIG
+        line = _one_error(capsys, "sphks: error: $SPHKS_CPU_THREADS: ")
+        assert why in line
+    assert capsys.readouterr().out == "" and list(tmp_path.iterdir()) == []
