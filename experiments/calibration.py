@@ -7,14 +7,15 @@
     nice -n 10 python3 experiments/calibration.py --preset wall_study \\
         --targets 0.014 0.016 0.020 --name study --set calibration.replicas=2
 
-For each target it runs, each in its own process and one after the other,
-``sphks calibrate CONFIG --target-n N --slope S -o STEM.h5 [--set KEY=VALUE ...]``
+For each target it runs, one after the other in this process (``sphks.calibration``'s
+``job_from_config`` and ``run``, what
+``sphks calibrate CONFIG --target-n N --slope S -o STEM.h5 [--set KEY=VALUE ...]`` does),
 twice: the **ensemble** calibration (the config's ``calibration.replicas``, or what ``--set``
 gives) and the **single**-trajectory calibration (the same command with
 ``--set calibration.replicas=1`` last, everything else the same). ``--modes`` picks one or
 both. Reports (STEM.json, .md, _convergence.png; the .h5 is not committed) and each run's
-output (STEM.log: the command with the repository's relative paths on its first line, the
-command's lines, ``exit N`` last) go to experiments/results/calibration_ensemble/, STEM =
+output (STEM.log: the equivalent command with the repository's relative paths on its first
+line, the command's lines, ``exit N`` last) go to experiments/results/calibration_ensemble/, STEM =
 NAME_nXXXX_MODE (XXXX = target x 10^4). The table, one row per target (the ensemble's
 exit/status, confirmed mean +- 95 % half-width, relative error, replicas, each replica's
 regime, final k_s (k_s/H) or layout, iterations, wall time; beside it the single
@@ -39,9 +40,11 @@ import argparse
 import json
 import math
 import os
-import subprocess
 import sys
 import time
+import warnings
+
+from sphks.process import setup_process
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -69,7 +72,8 @@ def wall_study_sets(target: float, slope: float) -> list[str]:
 
 
 def command(config: str, target: float, slope: str, stem: str, sets: list[str]) -> list[str]:
-    """The calibrate command's words after ``python3`` (relative paths)."""
+    """The words after ``python3`` of the command the calibration equals (relative paths;
+    the first line of its log)."""
     words = ["-m", "sphks.cli", "calibrate", config, "--target-n", f"{target:g}",
              "--slope", slope, "-o", stem + ".h5", "--overwrite"]
     for item in sets:
@@ -88,8 +92,52 @@ def finished(log: str) -> int | None:
     return None
 
 
-def run(words: list[str], stem: str, reuse: bool) -> tuple[int, float]:
-    """Run one calibration (python3 WORDS) writing STEM.log; returns (exit, wall s)."""
+def calibrate_once(config: str, target: float, slope: str, stem: str,
+                   sets: list[str], write) -> int:
+    """One calibration in this process (``sphks.calibration.job``), its lines (the
+    command's: progress, warnings, errors, the result) to ``write``; returns the exit
+    status ``sphks calibrate`` gives."""
+    from sphks.calibration import job_from_config, run
+    from sphks.calibration.job import final_lines
+    from sphks.cli import EXIT_CONFIG, EXIT_NOT_CONVERGED, EXIT_UNREACHABLE, EXIT_UNSTABLE
+    from sphks.config import ConfigError, PhysicsWarning
+    from sphks.driver import SimulationUnstable
+    from sphks.io.checks import BadFile, FileNote
+    from sphks.io.paths import OutputError
+
+    def warning(message, category, *rest, **kw):
+        kind = ("warning" if issubclass(category, PhysicsWarning) else
+                "note" if issubclass(category, FileNote) else category.__name__)
+        write(f"sphks: {kind}: {message}")
+
+    slopes = tuple(float(v) for v in slope.split(",")) if "," in slope else float(slope)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = warning
+        try:
+            job = job_from_config(os.path.join(ROOT, config), sets, target_n=target,
+                                  slope=slopes, output=os.path.join(ROOT, stem + ".h5"),
+                                  overwrite=True)
+            done = run(job, log=write)
+        except (ConfigError, OutputError, BadFile) as err:
+            kind = ("config" if isinstance(err, ConfigError) else
+                    "output" if isinstance(err, OutputError) else "input file")
+            write(f"sphks: {kind} error: {err}")
+            return EXIT_CONFIG
+        except SimulationUnstable as err:
+            write(f"sphks: calibration stopped, a run went unstable: {err}")
+            return EXIT_UNSTABLE
+    if done.unreachable is not None:
+        write(f"sphks: calibration stopped: {done.unreachable}; history in {done.written[0]}")
+        return EXIT_UNREACHABLE
+    for line in final_lines(done):
+        write(line)
+    return 0 if done.converged else EXIT_NOT_CONVERGED
+
+
+def run(words: list[str], stem: str, reuse: bool, calibration) -> tuple[int, float]:
+    """Run one calibration (``calibration(write)``, the one ``python3 WORDS`` runs) writing
+    STEM.log; returns (exit, wall s)."""
     log = stem + ".log"
     if reuse and finished(log) is not None:
         with open(log) as f:
@@ -103,10 +151,17 @@ def run(words: list[str], stem: str, reuse: bool) -> tuple[int, float]:
         f.write("python3 " + " ".join(w if " " not in w and '"' not in w else f"'{w}'"
                                       for w in words) + "\n")
         f.flush()
-        code = subprocess.run([sys.executable] + words, stdout=f, stderr=subprocess.STDOUT,
-                              cwd=ROOT).returncode
+
+        def write(line: str) -> None:
+            f.write(line + "\n")
+            f.flush()
+
+        code = calibration(write)
         seconds = time.perf_counter() - t0
         f.write(f"wall {seconds:.1f} s\nexit {code}\n")
+    import jax
+
+    jax.clear_caches()   # the next calibration's programs are its own, as in a new process
     return code, seconds
 
 
@@ -232,6 +287,7 @@ def main(argv=None) -> int:
     parser.add_argument("--reuse", action="store_true",
                         help="keep runs whose log already ends with 'exit N'")
     args = parser.parse_args(argv)
+    setup_process()   # XLA's CPU settings, as the command applies them, before JAX starts
     config = args.config or (STUDY_CONFIG if args.preset else os.path.join("configs",
                                                                            "quick_wall.toml"))
     cell = "study" if args.preset == "wall_study" else os.path.basename(config)
@@ -252,8 +308,10 @@ def main(argv=None) -> int:
         for mode in args.modes:
             stem = os.path.join(RESULTS, f"{args.name}_n{round(target * 1e4):04d}_{mode}")
             sets = base + (["calibration.replicas=1"] if mode == "single" else [])
-            code, seconds = run(command(config, target, args.slope, stem, sets),
-                                os.path.join(ROOT, stem), args.reuse)
+            code, seconds = run(
+                command(config, target, args.slope, stem, sets), os.path.join(ROOT, stem),
+                args.reuse, lambda write, t=target, st=stem, se=sets:
+                calibrate_once(config, t, args.slope, st, se, write))
             row[mode] = summary(stem, code, seconds, depth)
             print(json.dumps({k: v for k, v in row[mode].items() if k != "conditions"}),
                   flush=True)
