@@ -254,3 +254,33 @@ def test_existing_report_is_kept_without_overwrite(tmp_path, capsys):
     assert "cal.md" in err and "--overwrite" in err
     assert (tmp_path / "cal.md").read_text() == "mine"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.md"]
+
+
+def test_a_job_is_checked_and_built_without_the_command_line(tmp_path, monkeypatch):
+    """``sphks.calibration.job_from_config``: the flags as keywords, one cell per depth, the
+    overrides the report records, the report's paths; bad input raises the command's
+    ValueError (ConfigError, OutputError) and nothing is written."""
+    import dataclasses
+
+    from sphks.calibration import Job, job_from_config
+    from sphks.config import ConfigError
+    from sphks.io.paths import OutputError
+
+    monkeypatch.chdir(tmp_path)
+    job = job_from_config(QUICK_CONFIG, ["calibration.replicas=1"], target_n=0.03,
+                          depth=(0.08, 0.1), output=str(tmp_path / "cal.h5"))
+    assert isinstance(job, Job) and job.depths == (0.08, 0.1) and len(job.cells) == 2
+    assert [float(c.case.info.depth) for c in job.cells] == [0.08, 0.1]
+    assert job.overrides == ("calibration.replicas=1", "calibration.target_n=0.03",
+                             "calibration.depths=[0.08, 0.1]")
+    assert job.paths[0] == str(tmp_path / "cal.h5") and job.settings.target_n == 0.03
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        job.output = "elsewhere.h5"
+    with pytest.raises(ConfigError, match=r"^--target-ks = 0.001: give --target-n or"):
+        job_from_config(QUICK_CONFIG, target_n=0.03, target_ks=0.001)
+    with pytest.raises(ValueError, match=r"^calibration.replicas = 0: "):
+        job_from_config(QUICK_CONFIG, ["calibration.replicas=0"])
+    (tmp_path / "reports").mkdir()
+    with pytest.raises(OutputError, match="is a folder; give a file path"):
+        job_from_config(QUICK_CONFIG, output=str(tmp_path / "reports"))
+    assert [p.name for p in tmp_path.iterdir()] == ["reports"]
