@@ -101,8 +101,8 @@ def _parser() -> argparse.ArgumentParser:
         f"calibration target out of reach, {EXIT_NOT_CONVERGED} calibration not converged or "
         f"not confirmed, {EXIT_INTERRUPTED} interrupted (Ctrl-C).")
     parser.add_argument("--cpu-threads", type=_thread_count, default=None, metavar="N",
-                        help="CPU threads for XLA (default: $SPHKS_CPU_THREADS, else all "
-                        "cores; 0: all). One thread can be faster for 2D cases of a few "
+                        help="CPU threads for XLA, at most the machine's cores (default: "
+                        "$SPHKS_CPU_THREADS, else all cores; 0: all). One thread can be faster for 2D cases of a few "
                         "thousand particles on small machines; see docs/performance.md.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -117,7 +117,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bar (default: shown on stderr)")
     run.add_argument("--resume", metavar="RUN.h5", default=None,
                      help="continue the interrupted run RUN.h5 from its checkpoint RUN.ckpt.h5 "
-                     "(same config and --set overrides); RUN.h5 is the output")
+                     "(same config and --set overrides); RUN.h5 is the output (another "
+                     "--output is refused)")
     run.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
 
     ana = sub.add_parser("analyze", help="the channel table of a run: H, R, V, q, Fr, u*, d, ks, n",
@@ -205,7 +206,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="continue the interrupted calibration whose report is REPORT.h5 "
                      "from its last finished iterate (same config, flags and --set "
                      "overrides); the answer equals an uninterrupted calibration's, and "
-                     "REPORT.h5 is the output")
+                     "REPORT.h5 is the output (another --output is refused)")
     cal.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
 
     swp = sub.add_parser(
