@@ -201,8 +201,8 @@ def conditions(tmp_path_factory):
     above), the depths in turn; the target sits within the 50 % tolerance of every
     condition's first n (-14 % to +14 % on this machine: no differences are needed), and
     the fresh starts confirm, or not. 24 s for the CLI run against 23 s for two slopes at
-    one depth with 2 replicas each (the fixture before depth lists), 2026-12-21, this
-    2-core machine shared (load about 4.5)."""
+    one depth with 2 replicas each (the fixture before depth lists), on 2 shared cores
+    (load about 4.5)."""
     out = tmp_path_factory.mktemp("conditions") / "cal.h5"
     stdout, stderr = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
