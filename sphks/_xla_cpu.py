@@ -67,11 +67,16 @@ def _jaxlib_version() -> tuple[int, ...]:
 _OWN_NPROC = "_SPHKS_SET_PJRT_NPROC"  # marks a PJRT_NPROC that sphks set, not the user
 
 
-def thread_count(text: str) -> int:
-    """The whole number of threads in ``text`` (0: all cores); ValueError otherwise."""
+def thread_count(text: str, most: int | None = None) -> int:
+    """The whole number of threads in ``text`` (0: all cores), at most ``most`` (the
+    command gives ``cores()``: XLA hangs starting a host device per thread asked for);
+    ValueError otherwise."""
     if not text.strip().isdigit():
         raise ValueError(f"{text!r} is not a whole number of threads (0: all cores)")
-    return int(text)
+    count = int(text)
+    if most is not None and count > most:
+        raise ValueError(f"{text!r}: at most {most}, the cores this machine has (0: all)")
+    return count
 
 
 def set_threads(count: int) -> None:

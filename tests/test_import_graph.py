@@ -26,7 +26,8 @@ LAYERS = [
      "sphks.step"],
     ["sphks.driver", "sphks.batch"],                     # single and batched run loops
     ["sphks.calibration_settings"],                      # plain data
-    ["sphks.config"],                                    # TOML -> Case, Settings
+    # TOML -> Case, Settings; what a config needs of the machine (memory, step counts)
+    ["sphks.config", "sphks.resources"],
     # the channel table, a run file's table (with its config), figures
     ["sphks.analysis", "sphks.plots", "sphks.validation"],
     ["sphks.calibration", "sphks.sweep"],                # workflows
