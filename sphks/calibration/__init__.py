@@ -4,16 +4,19 @@ Manning n, and the optimiser that hits a target n. The cell itself (``LayoutCell
 ``sphks.calibration_settings``'; both are named here too.
 
 The names below load with their module on first use (PEP 562): the calibrator brings optax
-and the gradient machinery, 0.19 s of a 3.5 s ``import sphks`` measured on 2 shared CPU
-cores (2026-12-18), which a plain ``sphks run`` does not need.
+and the gradient machinery, which a plain ``sphks run`` does not need.
 """
 
 import importlib
 
 _HOMES = {
-    "calibrator": ["Iterate", "Outcome", "Result", "TargetUnreachable", "calibrate",
-                   "check_settings", "optimise"],
-    "records": ["Measured"],
+    "calibrator": ["TargetUnreachable", "calibrate", "check_settings"],
+    "records": ["Iterate", "Measured", "Outcome", "Result", "Verdict"],
+    "loop": ["combined", "gauss_newton_step", "optimise"],
+    "differences": ["conditions_of"],
+    "confirm": ["confirmation_problems", "confirmation_step", "confirmation_summary",
+                "judge_confirmation"],
+    "lines": ["condition_label", "condition_labels", "iterate_line", "misses"],
     "gradient": ["Controls", "GradientEstimator", "SteadyGradient", "bed_drag_fn"],
     "steady": ["SteadyFlow", "SteadyRunner"],
 }

@@ -1,9 +1,17 @@
-"""The calibration's records: what one measurement of a layout gives the loop."""
+"""The calibration's records: what one measurement of a layout gives the loop
+(``Measured``), a regime verdict (``Verdict``), one iterate of the history (``Iterate``),
+what the loop ends with (``Outcome``) and what a calibration produced (``Result``)."""
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, NamedTuple
+
+if TYPE_CHECKING:
+    from ..calibration_settings import Settings
+    from ..geometry.roughness import RoughnessLayout
+    from .steady import SteadyFlow
 
 
 class Measured(NamedTuple):
@@ -38,4 +46,143 @@ class Measured(NamedTuple):
     @property
     def ambiguous(self) -> bool:
         """The replicas settled in different cavity regimes or their n are bimodal."""
-        return self.verdict.startswith("ambiguous")
+        return Verdict.of(self.verdict).ambiguous
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """An ensemble's regime verdict (``ensemble.regime_verdict``): "single", or
+    "ambiguous: why" (its replicas in different cavity regimes, or their n bimodal); the
+    text is what the reports and lines show."""
+
+    text: str = ""
+
+    @classmethod
+    def of(cls, text) -> Verdict:
+        """The verdict of a text as records hold it ("" or None: no verdict)."""
+        return cls(str(text or ""))
+
+    @property
+    def ambiguous(self) -> bool:
+        return self.text.startswith("ambiguous")
+
+
+class Iterate(NamedTuple):
+    """One iterate of the history (SI units; gradients in 1/m, NaN when not computed).
+
+    runaway: the layout held no uniform flow (still speeding up below the target after a
+    settling spin-up)."""
+
+    iteration: int
+    elevation: float
+    spacing: float
+    manning_n: float
+    relative_error: float
+    n_error: float
+    uniform_n: float
+    bulk_velocity: float
+    depth: float
+    energy_slope: float
+    steady: bool
+    runaway: bool
+    dn_de: float
+    dn_ds: float
+    gradient_source: str
+    wall_seconds: float
+    simulated: float
+    cavity_regime: str = ""                 # analysis.cavity: confined, flushing, no cavities
+    cavity_exchange_rate: float = math.nan  # 1/s
+    n_half_width: float = math.nan          # the 95 % interval's half-width / n
+    replica_n: tuple = ()                   # each replica's n (the steered one)
+    replica_regimes: str = ""               # each replica's cavity regime, comma-separated
+    regime_verdict: str = ""                # ensemble.regime_verdict: single or ambiguous: why
+    # several conditions (calibration.slopes, depths; ``conditions``): the fields above are
+    # the condition furthest from its target; these give each condition's, in the order of
+    # ``Settings.conditions`` (depth by depth, each depth's slopes)
+    condition_slope: tuple = ()             # bed slope S
+    condition_depth: tuple = ()             # flow depth H, m (calibration.depths only)
+    condition_target_n: tuple = ()          # its target n
+    condition_n: tuple = ()                 # its n (the steered one)
+    condition_error: tuple = ()             # (n - target) / target
+    condition_half_width: tuple = ()        # its 95 % half-width / n
+    condition_bulk_velocity: tuple = ()     # its V, m/s
+    condition_verdict: str = ""             # each condition's regime verdict, " | "-separated
+    wall_roughness: float = 0.0             # m, the log-law wall's k_s (Settings.control)
+    dn_dks: float = math.nan                # 1/m, dn/dk_s when the wall control moves
+
+
+class Outcome(NamedTuple):
+    """The optimiser's result: history, last layout, whether it converged and why.
+
+    reachable: (low, high) n when the target is out of reach; edge: True when the low end
+    is the edge of uniform flow (``values`` is then the edge's layout), False when both
+    ends were measured at the bounds.
+    """
+
+    history: list
+    values: dict
+    converged: bool
+    status: str
+    reachable: tuple | None
+    edge: bool = False
+
+
+@dataclass(frozen=True)
+class Result:
+    """What a calibration produced (see ``report.write_report``); built once (a later
+    stage makes a new one with ``dataclasses.replace``)."""
+
+    settings: Settings
+    history: list[Iterate]
+    layout: RoughnessLayout
+    achieved_n: float
+    converged: bool
+    status: str
+    confirmation: dict = field(default_factory=dict)
+    reachable: tuple[float, float] | None = None
+    flow: SteadyFlow | None = None
+    wall_seconds: float = 0.0
+    conditions: list = field(default_factory=list)   # several conditions: each one's
+    # confirmation (``confirmation_summary`` with its slope and target_n); ``confirmation``
+    # is then the condition furthest from its target
+    depth_flows: tuple = ()         # several depths: each depth's last flow (``flow`` None)
+    control: str = "rows"           # what moved: "rows" or "wall_roughness" (Settings.moved)
+    wall_roughness: float = 0.0     # m, the log-law wall's k_s of the result
+
+    def layout_dict(self) -> dict:
+        """What the bed is: the rows' e and s (m); with the wall control the rows are
+        parked below the bed (a smooth bed, e and s None) and the wall's k_s (m) is the
+        answer."""
+        if self.control == "wall_roughness":
+            return dict(rows="parked", elevation=None, spacing=None,
+                        wall_roughness=self.wall_roughness)
+        return dict(rows="raised", elevation=self.layout.elevation, spacing=self.layout.spacing)
+
+    def as_dict(self) -> dict:
+        """The result as plain data (the report's JSON): target, the confirmation
+        ensemble's mean n, interval, replicas' n and regimes (also under
+        ``confirmation``), the layout, the history."""
+        c = self.confirmation
+        confirmed = dict(target_n=self.settings.target_n, confirmed_n=c.get("manning_n"),
+                         confirmed_interval=[c.get("interval_low"), c.get("interval_high")],
+                         confirmed_replicas=[dict(manning_n=n, cavity_regime=r) for n, r in
+                                             zip(c.get("replica_n", []),
+                                                 c.get("replica_regimes", []))],
+                         regime_verdict=c.get("regime_verdict"))
+        if self.conditions:
+            confirmed["conditions"] = [dict(
+                depth=k.get("condition_depth"), slope=k["slope"], target_n=k["target_n"],
+                confirmed_n=k["manning_n"],
+                confirmed_interval=[k["interval_low"], k["interval_high"]],
+                relative_error=k["relative_error"], relative_half_width=k["relative_half_width"],
+                confirmed_replicas=[dict(manning_n=n, cavity_regime=r) for n, r in
+                                    zip(k["replica_n"], k["replica_regimes"])],
+                regime_verdict=k["regime_verdict"], confirmation=k) for k in self.conditions]
+        return dict(confirmed, settings=asdict(self.settings),
+                    history=[it._asdict() for it in self.history],
+                    layout=self.layout_dict(),
+                    achieved_n=self.achieved_n, converged=self.converged, status=self.status,
+                    confirmation=self.confirmation,
+                    reachable=None if self.reachable is None else list(self.reachable),
+                    wall_seconds=self.wall_seconds, control=self.control,
+                    wall_roughness=self.wall_roughness)

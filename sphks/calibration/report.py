@@ -20,7 +20,9 @@ from ..calibration_settings import WALL_CONTROL
 from ..io.atomic import replacing, write_text
 from ..io.calibration_report import IN_PROGRESS, write_report_file
 from ..io.paths import derived
-from .calibrator import Iterate, Result, condition_labels, confirmation_problems
+from .confirm import confirmation_problems
+from .lines import condition_labels
+from .records import Iterate, Result
 
 
 def report_paths(output: str, pdf: bool = False) -> list[str]:

@@ -388,7 +388,8 @@ def test_a_depths_batch_splits_its_replicas_by_slope_and_the_depths_combine():
     conditions of both depths combine into one answer: the worst condition's, with every
     condition's own in order, depth by depth (what the optimiser and the report see)."""
     from sphks.calibration import layout_cell
-    from sphks.calibration.calibrator import combined, conditions_of
+    from sphks.calibration.differences import conditions_of
+    from sphks.calibration.loop import combined
     from sphks.calibration.measure import DepthBatch
     from sphks.calibration.ensemble import EnsembleFlow
     from sphks.config import build_case, calibration_settings, load

@@ -15,7 +15,8 @@ import pytest
 from scipy import optimize
 
 from sphks.calibration import Measured, Settings, optimise
-from sphks.calibration.calibrator import combined, conditions_of, gauss_newton_step
+from sphks.calibration.differences import conditions_of
+from sphks.calibration.loop import combined, gauss_newton_step
 from sphks.calibration.resume import Replay
 
 E_BOUNDS, S_BOUNDS = (0.0, 0.012), (0.03, 0.06)

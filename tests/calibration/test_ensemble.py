@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sphks.calibration.calibrator import Iterate, Result, confirmation_problems, judge_confirmation
+from sphks.calibration.confirm import confirmation_problems, judge_confirmation
+from sphks.calibration.records import Iterate, Result
 from sphks.calibration.ensemble import (
     POSITION_NOISE, bimodal, perturb, regime_verdict, replicas, summarise, t_quantile)
 from sphks.calibration_settings import Settings
@@ -173,7 +174,7 @@ def test_an_ensembles_warm_start_is_saved_and_read_back_for_resume(tmp_path):
 
 
 def test_the_iterate_line_shows_each_replica_and_the_verdict():
-    from sphks.calibration.calibrator import _iterate_line
+    from sphks.calibration.lines import _iterate_line
 
     it = Iterate(0, 0.008, 0.04, 0.0301, 0.003, 0.01, 0.03, 0.6, 0.1, 0.01, True, False,
                  math.nan, math.nan, "none", 12.0, 6.0, "confined", 0.5, 0.021,

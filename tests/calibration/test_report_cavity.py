@@ -4,7 +4,8 @@ confirmation's profile verdict; reports written before the cavity columns still 
 import json
 import math
 
-from sphks.calibration.calibrator import Iterate, Result, _recorded
+from sphks.calibration.calibrator import _recorded
+from sphks.calibration.records import Iterate, Result
 from sphks.calibration.report import _clean, markdown
 from sphks.calibration_settings import Settings
 from sphks.geometry.roughness import RoughnessLayout

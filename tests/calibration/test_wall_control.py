@@ -142,7 +142,8 @@ def test_the_law_gradient_steps_without_difference_runs():
 def test_the_report_and_progress_lines_show_k_s_when_the_wall_moves(tmp_path):
     # a synthetic calibration of the wall control (the loop on n(k_s) above): the report's
     # table, bounds, history, plot panel and iterate lines give k_s, not the parked rows
-    from sphks.calibration.calibrator import Result, _iterate_line
+    from sphks.calibration.lines import _iterate_line
+    from sphks.calibration.records import Result
     from sphks.calibration.report import control_series, control_text, markdown
     from sphks.geometry.roughness import RoughnessLayout
 
@@ -187,7 +188,7 @@ def test_the_report_and_progress_lines_show_k_s_when_the_wall_moves(tmp_path):
 
 def _iterate(k_s, dn_dks):
     """An iterate of the wall control at ``k_s`` (m) on the power law ``power_n``."""
-    from sphks.calibration.calibrator import Iterate
+    from sphks.calibration.records import Iterate
 
     required = [f for f in Iterate._fields if f not in Iterate._field_defaults]
     values = dict.fromkeys(required, 0.0)
@@ -208,7 +209,7 @@ def _confirmed(n, target, half=0.005, verdict="single"):
 
 
 def test_a_confirmation_off_the_target_steps_k_s_by_newton_on_ln_n():
-    from sphks.calibration.calibrator import confirmation_step
+    from sphks.calibration.confirm import confirmation_step
 
     settings = Settings(target_n=0.020, elevation_bounds=(0.0, 0.012), spacing_bounds=(0.03, 0.06),
                         tolerance=0.03, control="wall_roughness")
@@ -260,7 +261,7 @@ def test_a_confirmation_with_earlier_rounds_fits_the_hdf5_report(tmp_path):
 
 
 def test_the_progress_line_of_several_slopes_shows_k_s_when_the_wall_moves():
-    from sphks.calibration.calibrator import iterate_line
+    from sphks.calibration.lines import iterate_line
 
     it = _iterate(0.0137, 0.3)._replace(
         elevation=0.008, spacing=0.04, condition_slope=(0.005, 0.01), condition_n=(0.0199, 0.0201),
@@ -272,7 +273,7 @@ def test_the_progress_line_of_several_slopes_shows_k_s_when_the_wall_moves():
 
 
 def test_a_difference_in_the_wall_control_is_logged_in_k_s_with_dn_dw_without_a_unit():
-    from sphks.calibration.calibrator import _difference_text
+    from sphks.calibration.lines import _difference_text
 
     w = (log_roughness(0.0023), log_roughness(0.044))
     text = _difference_text("wall_roughness", w, (0.014079, 0.027194), 0.004414)
@@ -285,7 +286,7 @@ def test_a_difference_in_the_wall_control_is_logged_in_k_s_with_dn_dw_without_a_
 def test_a_one_sided_difference_in_the_wall_control_names_the_side_in_k_s():
     """The smoother side's flow still speeds up: the difference is one-sided, from the
     iterate to the other side, and the log names the dropped side by its k_s."""
-    from sphks.calibration.calibrator import _difference_gradient
+    from sphks.calibration.differences import _difference_gradient
 
     settings = wall_settings(0.012)
     low, high = settings.bounds("wall_roughness")
