@@ -108,7 +108,7 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     ``evaluate_many(list_of_values, "difference")``, if given, measures all the sides of
     the central differences at once (a batched run) and returns their ``Measured`` in
     order. ``on_iterate(history)`` runs after every finished iterate (the report is saved
-    there).
+    there), before its line is logged: a line in the log is an iterate in the report.
 
     Runaway layouts (one condition): an iterate whose flow is still speeding up below the
     target is settled once; if it still speeds up, the layout has no uniform flow within
@@ -203,16 +203,16 @@ class _Loop:
             f"not converged after {self.settings.max_iterations} iterations: {miss}"), None)
 
     def iterate(self, iteration: int) -> Outcome | None:
-        """Measure the current layout, record it (logged, then saved) and apply the rules."""
+        """Measure the current layout, record it (saved, then logged) and apply the rules."""
         t0 = wallclock.perf_counter()
         at = self.judge(self.evaluate(dict(self.values), self.purpose),
                         settled=self.purpose == "settle")
         source = self.gradient(at) if at.action == "step" else "none"
         self.history.append(self.record(iteration, at, source, wallclock.perf_counter() - t0))
+        self.on_iterate(self.history)   # saved before its line says it is done
         wall = tuple(self.names) == (WALL_CONTROL,)
         self.log(_iterate_line(self.history[-1], self.settings.target_n, wall=wall) if self.one
                  else iterate_line(self.history[-1], wall=wall))
-        self.on_iterate(self.history)
         return self.decide(at)
 
     def judge(self, measured: Measured, settled: bool) -> _Judged:

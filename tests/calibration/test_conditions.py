@@ -189,3 +189,18 @@ def test_a_layout_ambiguous_at_one_condition_never_converges():
                for it in out.history)
     assert all(it.condition_verdict.split(" | ")[1].startswith("ambiguous") ==
                (it.elevation > 0.0095) for it in out.history)
+
+
+def test_each_iterate_of_several_conditions_is_saved_before_its_line_is_logged():
+    targets = (0.028, 0.0288)
+    saved, logged = [], []
+
+    def log(line):
+        if line.startswith("iter "):
+            assert saved and saved[-1] == int(line.split()[1]) + 1, (line, saved)
+            logged.append(line)
+
+    out = optimise(Conditions(targets=targets), settings(), START, targets=targets,
+                   slopes=SLOPES, log=log, on_iterate=lambda history: saved.append(len(history)))
+    assert out.converged, out.status
+    assert len(logged) == len(out.history) == len(saved)

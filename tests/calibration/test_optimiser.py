@@ -277,3 +277,20 @@ def test_a_target_within_one_regime_converges_past_an_ambiguous_overshoot():
     assert out.converged, out.status
     assert out.history[-1].regime_verdict == "single"
     assert out.values["elevation"] >= AMBIGUOUS_BELOW
+
+
+def test_each_iterate_is_saved_before_its_line_is_logged():
+    """``on_iterate`` (the report's save) runs before the iterate's line: a kill once the
+    line is out leaves that iterate in the report."""
+    saved, lines = [], []
+
+    def log(line):
+        if line.startswith("iter "):
+            iteration = int(line.split()[1])
+            assert saved and saved[-1] == iteration + 1, (line, saved)
+        lines.append(line)
+
+    out = optimise(Recorder(), settings(), {"elevation": 0.008, "spacing": 0.04}, log=log,
+                   on_iterate=lambda history: saved.append(len(history)))
+    assert out.converged, out.status
+    assert sum(line.startswith("iter ") for line in lines) == len(out.history) == len(saved)
