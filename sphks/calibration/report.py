@@ -88,29 +88,7 @@ def markdown(result: Result) -> str:
         f"| wall time | {result.wall_seconds:.0f} s |",
     ]
     if result.confirmation:
-        c = result.confirmation
-        count = c.get("replicas", 1)
-        lines += [
-            f"| confirmed n (mean of {count} fresh start{'s' * (count > 1)}; bed slope) | "
-            f"{c['manning_n']:.5f} ({c['relative_error']:+.2%} from the target) |",
-            f"| its 95 % interval | {_interval_cell(c)} |",
-            f"| confirmation replicas: n (regime) | {_replicas_cell(c)} |",
-            f"| confirmation regime verdict | {c.get('regime_verdict', '-')} |",
-            f"| confirmation n with the energy slope S_f | {c['friction_n']:.5f} |",
-            f"| confirmation V, H, S_f | {c['bulk_velocity']:.4f} m/s, {c['depth']:.4f} m, "
-            f"{c['energy_slope']:.5f} |",
-            f"| confirmation steady | {c['steady']} (V drift {c['velocity_drift']:.2%}) |",
-            f"| confirmation free surface / volume depth | {c.get('dilation', float('nan')):.3f} |",
-        ]
-        if c.get("profile_shape"):
-            lines.append(f"| confirmation profile verdict | {c['profile_shape']} "
-                         f"({c.get('profile_verdict_reasons', '')}) |")
-        if c.get("cavity_regime"):
-            lines.append(f"| confirmation cavity regime | {_cavity_cell(c)} |")
-        for k, r in enumerate(c.get("rounds", ()), 1):   # confirmations before the last
-            lines.append(f"| earlier confirmation {k} (then a Newton step on ln n) | k_s = "
-                         f"{r['wall_roughness'] * 1e3:.4g} mm: n = {r['manning_n']:.5f} "
-                         f"({r['relative_error']:+.2%}), V = {r['bulk_velocity']:.4f} m/s |")
+        lines += _confirmation_rows(result.confirmation)
     if result.reachable is not None:
         lines.append(f"| reachable n within the bounds | {result.reachable[0]:.5f} .. "
                      f"{result.reachable[1]:.5f} |")
@@ -143,6 +121,41 @@ def markdown(result: Result) -> str:
                  "each condition's iterates follow the table.", ""]
                 if result.history and result.history[0].condition_slope else []),
               header, "|" + "---|" * (header.count("|") - 1)]
+    lines += _history_rows(result, wall)
+    return "\n".join(lines) + "\n"
+
+
+def _confirmation_rows(c: dict) -> list[str]:
+    """The confirmation's rows of the markdown's table (``confirmation_summary``)."""
+    count = c.get("replicas", 1)
+    lines = [
+        f"| confirmed n (mean of {count} fresh start{'s' * (count > 1)}; bed slope) | "
+        f"{c['manning_n']:.5f} ({c['relative_error']:+.2%} from the target) |",
+        f"| its 95 % interval | {_interval_cell(c)} |",
+        f"| confirmation replicas: n (regime) | {_replicas_cell(c)} |",
+        f"| confirmation regime verdict | {c.get('regime_verdict', '-')} |",
+        f"| confirmation n with the energy slope S_f | {c['friction_n']:.5f} |",
+        f"| confirmation V, H, S_f | {c['bulk_velocity']:.4f} m/s, {c['depth']:.4f} m, "
+        f"{c['energy_slope']:.5f} |",
+        f"| confirmation steady | {c['steady']} (V drift {c['velocity_drift']:.2%}) |",
+        f"| confirmation free surface / volume depth | {c.get('dilation', float('nan')):.3f} |",
+    ]
+    if c.get("profile_shape"):
+        lines.append(f"| confirmation profile verdict | {c['profile_shape']} "
+                     f"({c.get('profile_verdict_reasons', '')}) |")
+    if c.get("cavity_regime"):
+        lines.append(f"| confirmation cavity regime | {_cavity_cell(c)} |")
+    for k, r in enumerate(c.get("rounds", ()), 1):   # confirmations before the last
+        lines.append(f"| earlier confirmation {k} (then a Newton step on ln n) | k_s = "
+                     f"{r['wall_roughness'] * 1e3:.4g} mm: n = {r['manning_n']:.5f} "
+                     f"({r['relative_error']:+.2%}), V = {r['bulk_velocity']:.4f} m/s |")
+    return lines
+
+
+def _history_rows(result: Result, wall: bool) -> list[str]:
+    """The markdown's history: a row per iterate (what moved: k_s when ``wall``, else e and
+    s), then with several conditions each condition's iterates."""
+    lines = []
     for it in result.history:
         at = (f"{it.wall_roughness * 1e3:.4g}" if wall else
               f"{it.elevation * 1e3:.3f} | {it.spacing * 1e3:.3f}")
@@ -173,7 +186,7 @@ def markdown(result: Result) -> str:
                     f"{it.condition_n[k]:.5f} | {it.condition_half_width[k]:.1%} | "
                     f"{it.condition_error[k]:+.2%} | {it.condition_bulk_velocity[k]:.4f} | "
                     f"{verdicts[k] or '-'} |")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def _conditions_table(result: Result) -> list[str]:
