@@ -166,7 +166,7 @@ class _Loop:
         self.names = settings.optimise
         self.lo = {p: settings.bounds(p)[0] for p in MOVABLE}
         self.span = {p: settings.bounds(p)[1] - settings.bounds(p)[0] for p in MOVABLE}
-        self.resolution = 0.5 * settings.fd_step   # layouts closer than this (in u) are one
+        self.resolution = 0.5 * settings.fd_step   # layouts closer (in u) are not told apart
         self.optimiser = optax.chain(optax.inject_hyperparams(optax.sgd)(learning_rate=1.0),
                                      optax.clip(settings.max_step))
         self.values = {p: float(initial.get(p, 0.0)) for p in MOVABLE}
