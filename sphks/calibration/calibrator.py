@@ -194,9 +194,11 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
                "measured at the bounds' corners")
         allowed = (f"the wall roughness k_s in {list(settings.wall_roughness_bounds)} m gives"
                    if wall_control else "the layouts allowed give")
+        what = (f"target n = {settings.target_n:g} is" if len(conditions) == 1 else
+                "the conditions' targets are")   # several: the range of the one running away
         raise TargetUnreachable(
-            f"target n = {settings.target_n:g} is not reachable within the bounds: {allowed} "
-            f"n from {low:.4g} to {high:.4g} ({why})", result)
+            f"{what} not reachable within the bounds: {allowed} n from {low:.4g} to "
+            f"{high:.4g} ({why})", result)
     # The confirmation: an ensemble of fresh starts from the cell's initial particles
     # (nothing carried over from the iterates; replicas B .. 2B - 1, none of the first
     # iterate's), its fluid set moving at the last iterate's bulk velocity, close to the

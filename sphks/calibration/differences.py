@@ -68,7 +68,7 @@ def differences(evaluate, evaluate_many, settings, names, values: dict, n, previ
                 side = steps[p][0] if m_lo.accelerating else steps[p][1]
                 where = (f"k_s = {roughness_of(side) * 1e3:.4g} mm" if p == WALL_CONTROL
                          else f"{side:.4g}")
-                note = f" (n({where}) speeds up: one-sided)" if labels is None else ""
+                note = f" (n({where}) speeds up: one-sided)"
                 if m_lo.accelerating:
                     lo_value, n_lo = values[p], n[c]
                 else:

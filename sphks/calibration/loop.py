@@ -17,16 +17,20 @@ The rules, in the order the loop applies them to a measured iterate:
 - converged: every condition within the tolerance, and no condition's replicas ambiguous;
 - settle: a condition's flow still speeding up below its target is settled once (a long
   spin-up, purpose "settle"); still speeding up after it, the layout runs away;
-- runaway: one condition bisects towards the last layout above the target that held a
-  uniform flow (the anchor), and stops at the edge of uniform flow, the anchor's n the low
-  end of the reachable range, once the two are closer than the resolution (half a
-  difference step); several conditions stop (no one reachable range to bisect for);
+- runaway: the loop bisects towards the anchor, the last layout at which no condition sped
+  up and each condition that runs away was above its target, and stops at the edge of
+  uniform flow once the two are closer than the resolution (half a difference step):
+  "unreachable", the anchor's n of the (first) condition that runs away the low end of its
+  reachable range, the roughest corner's the high end; without an anchor it steps on;
+  later steps go at most half way towards the last runaway layout;
 - retreat: an ambiguous layout bisects back towards the last single-regime layout and stops
   when the two are closer than the resolution; later steps go at most half way towards the
   last ambiguous (and the last runaway) layout;
-- the step: one condition stuck on the bounds settles a drifting flow there, else measures
-  the opposite corner and stops "unreachable" with the range; several conditions stop when
-  the Gauss-Newton step to the best layout within the bounds is shorter than the resolution
+- the step, where it cannot get closer to the targets: a layout whose flow still drifts is
+  settled first (a stop rests on settled flows); one residual's unclipped Gauss-Newton step
+  meets its target exactly, so it stops only against the bounds: stuck on them, the loop
+  measures the opposite corner and stops "unreachable" with the range; several conditions
+  stop when the step to the best layout within the bounds is shorter than the resolution
   while a condition stays off by more than the tolerance (the misfit at its minimum; a stop
   rests on measured differences, not on a secant estimate).
 """
@@ -110,13 +114,14 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     order. ``on_iterate(history)`` runs after every finished iterate (the report is saved
     there), before its line is logged: a line in the log is an iterate in the report.
 
-    Runaway layouts (one condition): an iterate whose flow is still speeding up below the
-    target is settled once; if it still speeds up, the layout has no uniform flow within
+    Runaway layouts: an iterate whose flow (at some condition) is still speeding up below
+    the target is settled once; if it still speeds up, the layout has no uniform flow within
     reach (a bed too smooth to hold the flow; n only falls the longer it runs). The loop
-    then never steps onto or past it again: it bisects between it and the last layout above
-    the target that was not running away (and limits any later step towards it to half the
-    way), and stops with "unreachable: no uniform flow found below n = ..." once the two are
-    closer than half a finite-difference step.
+    then never steps onto or past it again: it bisects between it and the anchor, the last
+    layout at which no condition sped up and each condition that runs away was above its
+    target (and limits any later step towards it to half the way), and stops with
+    "unreachable: no uniform flow found below n = ..." once the two are closer than half a
+    finite-difference step.
     """
     several = targets is not None and len(targets) > 1
     loop = _Loop(evaluate, settings, initial, tuple(targets) if several else (settings.target_n,),
@@ -148,7 +153,7 @@ class _Judged(NamedTuple):
     converged: bool
     speeding: list          # per condition: still speeding up below its target
     runaway: bool
-    action: str             # done, settle, stop, bisect, retreat or step
+    action: str             # done, settle, bisect, retreat or step
 
 
 class _Loop:
@@ -177,10 +182,11 @@ class _Loop:
         self.gradients = None    # per condition: dn_c/dp (1/m)
         self.previous = None     # (values, n per condition) of the previous iterate (secant)
         self.purpose = "iterate"  # of the next evaluation
-        # (values, n, u) of the last iterate above the target(s), none speeding up (the
-        # anchor of the bisection towards the edge of uniform flow)
-        self.anchor = None
-        self.runaway_at = None    # (values, u) of the last layout without a uniform flow
+        # (values, n per condition, u) of every iterate at which no condition sped up (the
+        # candidates for the anchor of the bisection towards the edge of uniform flow)
+        self.calm_at = []
+        self.runaway_at = None    # (values, u, speeding) of the last layout without a uniform
+        # flow, speeding: per condition, whether it still sped up below its target there
         self.single_at = None     # (values, u) of the last iterate in one regime at every condition
         self.ambiguous_at = None  # (values, u) of the last iterate whose replicas do not
 
@@ -190,6 +196,14 @@ class _Loop:
     def move_to(self, new_u) -> None:
         self.u = {p: jnp.asarray(new_u[p]) for p in self.names}
         self.values.update({p: self.lo[p] + self.span[p] * float(self.u[p]) for p in self.names})
+
+    def anchor_for(self, speeding) -> tuple | None:
+        """The anchor of a bisection away from a layout whose conditions ``speeding`` run
+        away: the last layout at which no condition sped up and each of those was above its
+        target ((values, n per condition, u)); None when there is none."""
+        runaway = np.asarray(speeding, bool)
+        return next((a for a in reversed(self.calm_at)
+                     if np.all(a[1][runaway] > self.targets[runaway])), None)
 
     def run(self) -> Outcome:
         for iteration in range(self.settings.max_iterations):
@@ -228,8 +242,7 @@ class _Loop:
                     for c, t in zip(conds, self.targets)]
         runaway = any(speeding) and (settled or not self.settings.settle_spin_up > 0)
         action = ("done" if converged else "settle" if any(speeding) and not runaway
-                  else "stop" if runaway and not self.one
-                  else "bisect" if runaway and self.anchor is not None
+                  else "bisect" if runaway and self.anchor_for(speeding) is not None
                   else "retreat" if ambiguous and self.single_at is not None else "step")
         return _Judged(measured, conds, n, errors, settled, ambiguous, converged, speeding,
                        runaway, action)
@@ -238,7 +251,7 @@ class _Loop:
         """The gradients at a layout the loop steps from (``self.gradients``); their source."""
         if at.settled and self.gradients is not None:
             return "kept"   # same layout: the gradients stay
-        if self.one and self.settings.gradient in ("adjoint", "log_law"):
+        if self.settings.gradient in ("adjoint", "log_law"):   # one condition (Settings)
             self.gradients = [self.adjoint(dict(self.values), at.conditions[0].manning_n)]
             return self.settings.gradient
         self.gradients, source = self.differences(at, self.previous, self.gradients)
@@ -270,9 +283,6 @@ class _Loop:
             condition_half_width=tuple(c.half_width for c in conds),
             condition_bulk_velocity=tuple(c.bulk_velocity for c in conds),
             condition_verdict=" | ".join(c.verdict or "-" for c in conds))
-        if self.one:   # dn/dw dw/dk_s, dw/dk = 1/(K + k)
-            each["dn_dks"] = (g.get(WALL_CONTROL, math.nan) / (ROUGHNESS_SCALE + k_s)
-                              if g else math.nan)
         return Iterate(
             iteration=iteration, elevation=values["elevation"], spacing=values["spacing"],
             manning_n=m.manning_n, relative_error=at.errors[worst], n_error=m.n_error,
@@ -284,6 +294,8 @@ class _Loop:
             cavity_regime=m.cavity_regime, cavity_exchange_rate=m.cavity_exchange_rate,
             n_half_width=m.half_width, replica_n=tuple(m.replica_n),
             replica_regimes=m.replica_regimes, regime_verdict=m.verdict, wall_roughness=k_s,
+            # dn/dw dw/dk_s, dw/dk = 1/(K + k)
+            dn_dks=g.get(WALL_CONTROL, math.nan) / (ROUGHNESS_SCALE + k_s) if g else math.nan,
             **each)
 
     def decide(self, at: _Judged) -> Outcome | None:
@@ -309,25 +321,20 @@ class _Loop:
                      f"{_named(self.labels, at.speeding)}: settling this layout ({spin_up:g} s)")
             self.purpose = "settle"
             return None
-        if at.action == "stop":
-            return Outcome(self.history, self.values, False, (
-                f"stopped: no uniform flow at {self.where()} for "
-                f"{_named(self.labels, at.speeding)} (still speeding up after settling); one "
-                f"layout cannot meet every condition here: {self.misses(at.n)}"), None)
         if at.runaway:
-            self.runaway_at = (dict(self.values), self.scaled())
+            self.runaway_at = (dict(self.values), self.scaled(), at.speeding)
             self.log(f"  no uniform flow at this layout (V = {at.measured.bulk_velocity:.3f} "
                      "m/s and rising after settling)")
         if at.action == "bisect":
-            if _distance(self.anchor[2], self.runaway_at[1]) < self.resolution:
-                return self.edge(self.runaway_at[0])
-            self.move_to({p: 0.5 * (self.anchor[2][p] + self.runaway_at[1][p])
-                          for p in self.names})
+            anchor = self.anchor_for(at.speeding)
+            if _distance(anchor[2], self.runaway_at[1]) < self.resolution:
+                return self.edge()
+            self.move_to({p: 0.5 * (anchor[2][p] + self.runaway_at[1][p]) for p in self.names})
             self.log("  bisecting towards the last layout with a uniform flow")
             self.purpose = "bisect"
             return None
-        if not any(at.speeding) and np.all(at.n > self.targets):
-            self.anchor = (dict(self.values), at.conditions[0].manning_n, self.scaled())
+        if not any(at.speeding):
+            self.calm_at.append((dict(self.values), np.array(at.n), self.scaled()))
         self.previous = (dict(self.values), at.n)
         return self.step(at)
 
@@ -379,6 +386,11 @@ class _Loop:
             return Outcome(self.history, self.values, False,
                            "stopped: the gradient of n vanished", None)
         if not self.one and step.stalled:
+            if self.unsettled(at):   # a stop rests on settled flows
+                self.log(f"  the step stalls while the flow still drifts: settling this "
+                         f"layout ({self.settings.settle_spin_up:g} s) before judging it")
+                self.purpose = "settle"
+                return None
             best = self.targets * np.exp(step.predicted)
             return Outcome(self.history, self.values, False, (
                 f"stopped: one layout cannot meet every condition: at {self.where()}: "
@@ -396,8 +408,9 @@ class _Loop:
                 and _reaches(u, new_u, self.runaway_at[1])):
             # The step would go more than half way to a layout without uniform flow (or past
             # it): bisect instead (safeguarded Newton).
-            if self.anchor is not None and _distance(u, self.runaway_at[1]) < self.resolution:
-                return self.edge(self.runaway_at[0])
+            if (self.anchor_for(self.runaway_at[2]) is not None
+                    and _distance(u, self.runaway_at[1]) < self.resolution):
+                return self.edge()
             new_u = {p: 0.5 * (float(u[p]) + self.runaway_at[1][p]) for p in names}
             self.log("  the step would reach a layout without uniform flow: going half way")
         if (self.ambiguous_at is not None and not at.ambiguous
@@ -411,7 +424,7 @@ class _Loop:
         """One condition stuck on the bounds: settle a flow that still drifts (a smooth bed
         accelerates for tens of seconds: its n is not final), else the target lies beyond
         the bounds: measure the other extreme for the reachable range."""
-        if not at.measured.steady and not at.settled and self.settings.settle_spin_up > 0:
+        if self.unsettled(at):
             self.log(f"  on the bounds while the flow still drifts: settling this layout "
                      f"({self.settings.settle_spin_up:g} s) before judging the target")
             self.purpose = "settle"
@@ -424,21 +437,31 @@ class _Loop:
         return Outcome(self.history, self.values, False, "unreachable",
                        (min(n, other), max(n, other)))
 
-    def edge(self, runaway_values: dict) -> Outcome:
-        """Stop at the edge of uniform flow: the anchor's n is the lowest reachable."""
-        a_values, a_n, _ = self.anchor
-        names = self.names
-        corner = _opposite_corner(a_values, names, self.gradients[0], 1.0, self.lo, self.span)
-        self.log(f"  no uniform flow found below n = {a_n:.5g}; measuring the roughest corner "
-                 f"{_point(corner, names)}")
-        other = self.evaluate(corner, "corner").manning_n
-        status = (f"unreachable: no uniform flow found below n = {a_n:.4g}: at "
-                  f"{_point(a_values, names)} the flow holds n = {a_n:.4g}, at "
-                  f"{_point(runaway_values, names)} it still speeds up after "
-                  f"settling (n keeps falling); the layouts between are closer than the "
-                  f"bisection's resolution (half a difference step)")
-        return Outcome(self.history, dict(a_values), False, status, (a_n, max(a_n, other)),
-                       edge=True)
+    def unsettled(self, at: _Judged) -> bool:
+        """Whether the loop settles this layout before it stops at it: its flow (at some
+        condition) still drifts and has not been settled yet."""
+        return not at.measured.steady and not at.settled and self.settings.settle_spin_up > 0
+
+    def edge(self) -> Outcome:
+        """Stop at the edge of uniform flow: the anchor's n of the (first) condition that runs
+        away is the lowest it reaches; the other end of its range is the roughest corner's."""
+        runaway_values, _, speeding = self.runaway_at
+        a_values, a_n, _ = self.anchor_for(speeding)
+        k, names = int(np.argmax(speeding)), self.names
+        at = "" if self.one else f" at {self.labels[k]}"
+        corner = _opposite_corner(a_values, names, self.gradients[k], 1.0, self.lo, self.span)
+        self.log(f"  no uniform flow found below n = {a_n[k]:.5g}{at}; measuring the roughest "
+                 f"corner {_point(corner, names)}")
+        other = conditions_of(self.evaluate(corner, "corner"))[k].manning_n
+        held = (f"the flow holds n = {a_n[k]:.4g}, at {_point(runaway_values, names)} it still "
+                if self.one else f"the flows hold {self.misses(a_n)}, at "
+                f"{_point(runaway_values, names)} {_named(self.labels, speeding)} still ")
+        status = (f"unreachable: no uniform flow found below n = {a_n[k]:.4g}{at}: at "
+                  f"{_point(a_values, names)} {held}speeds up after settling (n keeps "
+                  "falling); the layouts between are closer than the bisection's resolution "
+                  "(half a difference step)")
+        return Outcome(self.history, dict(a_values), False, status,
+                       (float(a_n[k]), float(max(a_n[k], other))), edge=True)
 
     def where(self) -> str:
         """The current layout in words, with the parameters on a bound named."""

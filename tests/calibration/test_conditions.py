@@ -204,3 +204,86 @@ def test_each_iterate_of_several_conditions_is_saved_before_its_line_is_logged()
                    slopes=SLOPES, log=log, on_iterate=lambda history: saved.append(len(history)))
     assert out.converged, out.status
     assert len(logged) == len(out.history) == len(saved)
+
+
+E_EDGE = 0.004   # m: below it the flow at S = 0.02 keeps speeding up
+
+
+class RunawayAtTheSteepSlope(Conditions):
+    """``Conditions``, but at S = 0.02 rows lower than ``E_EDGE`` hold no uniform flow: the
+    flow keeps speeding up, reading an n that falls the longer it runs."""
+
+    def __call__(self, values, purpose):
+        self.calls.append((dict(values), purpose))
+        each = [Measured(law(c, values)) for c in range(2)]
+        if values["elevation"] < E_EDGE:
+            runs = sum(v["elevation"] < E_EDGE for v, _ in self.calls)
+            each[1] = Measured(0.6 * law(1, values) / runs, steady=False, accelerating=True)
+        return combined(each, self.targets)
+
+
+def test_a_runaway_condition_bisects_towards_the_anchor_and_stops_at_the_edge():
+    """The same rule as one condition's: the layout meeting both targets (e = 2 mm) lies
+    where the flow at S = 0.02 runs away; the loop settles it, bisects towards the last
+    layout where no condition ran away (S = 0.02 above its target there) and stops at the
+    edge of uniform flow with the reachable range of the condition that runs away."""
+    s = START["spacing"]
+    targets = tuple(law(c, {"elevation": 0.002, "spacing": s}) for c in range(2))
+    evaluate = RunawayAtTheSteepSlope(targets=targets)
+    cfg = settings(optimise=("elevation",), max_iterations=30)
+    out = optimise(evaluate, cfg, START, targets=targets, slopes=SLOPES)
+    assert not out.converged and out.edge
+    assert out.status.startswith("unreachable: no uniform flow found below n = "), out.status
+    assert " at S = 0.02: at e = " in out.status and "S = 0.02 still speeds up" in out.status
+    e = out.values["elevation"]
+    assert E_EDGE <= e < E_EDGE + 0.5 * cfg.fd_step * SPAN["elevation"]
+    assert out.reachable[0] == pytest.approx(law(1, out.values))
+    assert out.reachable[1] == pytest.approx(law(1, {"elevation": E_BOUNDS[1], "spacing": s}))
+    purposes = [p for _, p in evaluate.calls]
+    assert "settle" in purposes and "bisect" in purposes and purposes[-1] == "corner"
+    runaways = [it for it in out.history if it.runaway]
+    assert runaways and all(it.elevation < E_EDGE for it in runaways)
+    assert all(not it.runaway for it in out.history if it.elevation >= E_EDGE)
+
+
+def test_a_difference_side_speeding_up_at_one_condition_is_one_sided_and_logged():
+    from sphks.calibration.differences import differences
+
+    targets = (0.03, 0.03)
+    evaluate, lines = RunawayAtTheSteepSlope(targets=targets), []
+    values = {"elevation": 0.005, "spacing": START["spacing"]}
+    n = [law(c, values) for c in range(2)]
+    cfg = settings(optimise=("elevation",))
+    found, source = differences(evaluate, None, cfg, ("elevation",), values, n, None, None,
+                                {"elevation": E_BOUNDS[0]}, {"elevation": SPAN["elevation"]},
+                                lines.append, ["S = 0.005", "S = 0.02"])
+    h = cfg.fd_step * SPAN["elevation"]
+    assert source == "finite_difference"
+    assert found[1]["elevation"] == pytest.approx(LAWS[1][1], rel=1e-9)   # centre to upper
+    assert found[0]["elevation"] == pytest.approx(LAWS[0][1], rel=1e-9)   # central
+    assert lines[1].startswith("  finite difference in elevation at S = 0.02: ")
+    assert lines[1].endswith(f"(n({values['elevation'] - h:.4g}) speeds up: one-sided)")
+    assert "one-sided" not in lines[0]
+
+
+def test_several_conditions_record_dn_dks_when_the_wall_moves():
+    from dataclasses import replace
+
+    from sphks.calibration_settings import LOG_LAW_WALL, log_roughness, roughness_of
+
+    def evaluate(values, purpose):
+        k_s = roughness_of(values["wall_roughness"])
+        return combined([Measured(f * 0.0089 * (1 + k_s / 1e-3) ** (1 / 6)) for f in (1, 1.1)],
+                        targets)
+
+    targets = (0.012, 0.0125)
+    cfg = settings(control="wall_roughness", max_iterations=1)
+    cfg = replace(cfg, optimise=cfg.moved(LOG_LAW_WALL))
+    out = optimise(evaluate, cfg, dict(START, wall_roughness=log_roughness(0.002)),
+                   targets=targets, slopes=SLOPES)
+    first = out.history[0]
+    # the worst condition's (S = 0.005, 11 % low): 0.0089 / 6 (1 + k_s / 1 mm)^(-5/6) / 1 mm,
+    # by a central difference in w
+    assert first.condition_error[0] < first.condition_error[1] < 0
+    assert first.dn_dks == pytest.approx(0.0089 / 6 * (1 + 0.002 / 1e-3) ** (-5 / 6) / 1e-3,
+                                         rel=0.02)
