@@ -20,6 +20,7 @@ from ..calibration_settings import WALL_CONTROL
 from ..io.atomic import replacing, write_text
 from ..io.calibration_report import IN_PROGRESS, write_report_file
 from ..io.paths import derived
+from ..io.provenance import origin
 from .confirm import confirmation_problems
 from .lines import condition_labels
 from .records import Iterate, Result
@@ -339,10 +340,14 @@ def _fields(history: list[Iterate]) -> list[str]:
     return [name for name in Iterate._fields if several or not name.startswith("condition_")]
 
 
-def _provenance(settings, config_text: str, overrides, versions: dict | None) -> dict:
+def _provenance(settings, config_text: str, overrides, versions: dict | None,
+                made: dict) -> dict:
+    """The HDF5 attributes that say what produced a report: the settings, config and
+    overrides, the package versions, and ``made`` (``io.provenance.origin``: the code's
+    commit, the command line and when it was written)."""
     return dict(settings=json.dumps(_clean(dataclasses.asdict(settings))),
                 config=config_text, overrides=json.dumps(list(overrides)),
-                versions=json.dumps(versions or {}))
+                versions=json.dumps(versions or {}), **made)
 
 
 def write_progress(output: str, settings, history: list[Iterate], resume: dict, *,
@@ -350,7 +355,7 @@ def write_progress(output: str, settings, history: list[Iterate], resume: dict, 
     """STEM.h5 of an unfinished calibration: the iterates so far and what ``--resume``
     continues from (see ``io.calibration_report``); returns its path."""
     path = report_paths(output)[0]
-    attrs = dict(_provenance(settings, config_text, overrides, versions),
+    attrs = dict(_provenance(settings, config_text, overrides, versions, origin()),
                  status=f"{IN_PROGRESS}: {len(history)} iterates finished",
                  target_n=settings.target_n)
     write_report_file(path, attrs, _history(history), resume=resume)
@@ -376,10 +381,11 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
     """Write the report files for ``output`` (``STEM.h5`` etc.; with ``pdf`` also
     ``STEM_convergence.pdf``); returns their paths."""
     paths = report_paths(output, pdf)
-    data = _clean(result.as_dict())
+    made = origin()   # the code's commit and the command, in the JSON and the HDF5 alike
+    data = dict(_clean(result.as_dict()), provenance=made)
     data["history"] = [{k: v for k, v in h.items() if k in _fields(result.history)}
                        for h in data["history"]]
-    attrs = dict(_provenance(result.settings, config_text, overrides, versions),
+    attrs = dict(_provenance(result.settings, config_text, overrides, versions, made),
                  target_n=result.settings.target_n, achieved_n=result.achieved_n,
                  converged=result.converged, status=result.status,
                  **{k: v for k, v in result.layout_dict().items()

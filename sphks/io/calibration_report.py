@@ -4,7 +4,9 @@
            it runs, then the calibration's status), target_n, achieved_n, converged,
            elevation, spacing (m), wall_seconds, confirmed_n, confirmation_error,
            reachable_low/high (if unreachable), settings (JSON), config (TOML text),
-           overrides (JSON list of --set strings), versions (JSON)
+           overrides (JSON list of --set strings), versions (JSON), commit, command,
+           written (``io.provenance.origin``: the code's commit, the command line, the
+           UTC time written)
     /history/<field>      one dataset per ``Iterate`` field, one entry per finished iterate
     /confirmation         attrs: the independent forward run's measurements (several
                           conditions: the condition furthest from its target's)

@@ -85,3 +85,11 @@ def test_the_report_files_carry_the_ensemble(calibrated):
     md = out.with_suffix(".md").read_text()
     assert "converged and confirmed" in md and "its 95 % interval" in md
     assert out.with_name("cal_convergence.png").stat().st_size > 1000
+
+
+def test_the_report_records_the_commit_and_the_command(calibrated):
+    _, out, report = calibrated
+    made = report["provenance"]
+    assert set(made) == {"commit", "command", "written"} and made["commit"] != "unknown"
+    with h5py.File(out) as f:
+        assert {k: str(f.attrs[k]) for k in made} == made

@@ -51,3 +51,22 @@ def test_a_history_without_the_cavity_fields_resumes_with_their_defaults():
     (back,) = _recorded(old, 1)
     assert back.cavity_regime == "" and math.isnan(back.cavity_exchange_rate)
     assert back.manning_n == full["manning_n"]
+
+
+def test_the_written_report_records_the_commit_and_the_command(tmp_path):
+    import subprocess
+    import sys
+
+    import h5py
+
+    from sphks.calibration.report import write_report
+
+    paths = write_report(result(), str(tmp_path / "cal.h5"))
+    made = json.loads((tmp_path / "cal.json").read_text())["provenance"]
+    assert set(made) == {"commit", "command", "written"}
+    head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True,
+                          text=True).stdout.strip()
+    assert made["commit"].split("+")[0] == head
+    assert made["command"].split()[0] == sys.argv[0].rsplit("/", 1)[-1]
+    with h5py.File(paths[0]) as f:
+        assert {k: str(f.attrs[k]) for k in made} == made
