@@ -4,8 +4,8 @@ Manning n, and the optimiser that hits a target n. The cell itself (``LayoutCell
 ``sphks.calibration_settings``'; both are named here too.
 
 The names below load with their module on first use (PEP 562): the calibrator brings optax
-and the gradient machinery, 0.19 s of a 3.5 s ``import sphks`` measured on 2 shared CPU
-cores (2026-12-18), which a plain ``sphks run`` does not need.
+and the gradient machinery (about 0.2 s of a 3.5 s ``import sphks`` on 2 shared CPU cores),
+which a plain ``sphks run`` does not need.
 """
 
 import importlib
