@@ -12,7 +12,8 @@ import importlib
 
 _HOMES = {
     "calibrator": ["TargetUnreachable", "calibrate", "check_settings"],
-    "records": ["Iterate", "Measured", "Outcome", "Result", "Verdict"],
+    "records": ["ConditionConfirmation", "Confirmation", "Iterate", "Measured", "Outcome",
+                "Result", "Round", "Verdict"],
     "loop": ["combined", "gauss_newton_step", "optimise"],
     "differences": ["conditions_of"],
     "confirm": ["confirmation_problems", "confirmation_step", "confirmation_summary",

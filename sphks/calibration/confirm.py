@@ -22,10 +22,10 @@ from ..calibration_settings import (ROUGHNESS_SCALE, WALL_CONTROL, Settings, log
 from ..geometry.cell import moving_at
 from .ensemble import EnsembleFlow, regime_verdict, summarise
 from .lines import _label_of
-from .records import Iterate, Result, Verdict
+from .records import ConditionConfirmation, Confirmation, Iterate, Result, Round
 
 
-def confirmation_summary(flow, target: float) -> dict:
+def confirmation_summary(flow, target: float) -> Confirmation:
     """The confirmation's numbers: one trajectory's ``SteadyFlow.summary`` (replica 0's
     for an ensemble), with the ensemble's bed-slope n (``manning_n``: the mean), its
     standard error, 95 % half-width and interval, the mean n_f, V, H, S_f, each replica's
@@ -46,7 +46,7 @@ def confirmation_summary(flow, target: float) -> dict:
                replica_friction_n=[f.friction_n for f in flows], replica_regimes=regimes,
                regime_verdict=regime_verdict(regimes, values, [f.manning_error for f in flows]),
                relative_error=(stats.mean - target) / target)
-    return out
+    return Confirmation.of(out)
 
 
 def confirm(result: Result, last: Iterate, group, cell, log, started: float) -> Result:
@@ -67,31 +67,30 @@ def confirm(result: Result, last: Iterate, group, cell, log, started: float) -> 
                                             replicas * (1 + len(rounds))),
                                 cell.reference, None, settings.confirm_spin_up)
         c = confirmation_summary(flow, settings.target_n)
-        log(f"confirmation: n = {c['manning_n']:.5g} ± {c['half_width']:.2g} (95 %, {replicas} "
-            f"replica{'s' * (replicas > 1)}; {c['relative_error']:+.2%} from the target), "
-            f"n_f = {c['friction_n']:.5g}, V = {c['bulk_velocity']:.4g} m/s, "
-            f"steady = {c['steady']}, cavities {c.get('cavity_regime', '?')} "
-            f"({c['regime_verdict']}), profile {c.get('profile_shape') or 'without a verdict'}")
+        log(f"confirmation: n = {c.manning_n:.5g} ± {c.half_width:.2g} (95 %, {replicas} "
+            f"replica{'s' * (replicas > 1)}; {c.relative_error:+.2%} from the target), "
+            f"n_f = {c.friction_n:.5g}, V = {c.bulk_velocity:.4g} m/s, "
+            f"steady = {c.steady}, cavities {_or(c.cavity_regime, '?')} "
+            f"({c.regime_verdict}), profile {c.profile_shape or 'without a verdict'}")
         moved = (confirmation_step(w, c, result.history, settings)
                  if wall_control and result.converged
                  and len(rounds) + 1 < settings.confirm_rounds else None)
         if moved is None:
             break
-        rounds.append(dict(wall_roughness=roughness_of(w), manning_n=c["manning_n"],
-                           half_width=c["half_width"], relative_error=c["relative_error"],
-                           bulk_velocity=c["bulk_velocity"]))
-        log(f"the confirmation is {c['relative_error']:+.2%} from the target: k_s "
+        rounds.append(Round(roughness_of(w), c.manning_n, c.half_width, c.relative_error,
+                            c.bulk_velocity))
+        log(f"the confirmation is {c.relative_error:+.2%} from the target: k_s "
             f"{roughness_of(w) * 1e3:.4g} -> {roughness_of(moved) * 1e3:.4g} mm (a Newton step "
             "on ln n from it), confirmed afresh")
-        w, velocity = moved, c["bulk_velocity"]
+        w, velocity = moved, c.bulk_velocity
     if rounds:
-        c["rounds"] = rounds
+        c = replace(c, rounds=tuple(rounds))
         result = replace(result, wall_roughness=roughness_of(w))
     return judge_confirmation(replace(result, confirmation=c,
                                       wall_seconds=wallclock.perf_counter() - started))
 
 
-def confirmation_step(w: float, c: dict, history: list[Iterate], settings: Settings
+def confirmation_step(w: float, c: Confirmation, history: list[Iterate], settings: Settings
                       ) -> float | None:
     """The wall control's next value of w = ln(1 + k_s / K) after the confirmation ``c``
     (``confirmation_summary``) at ``w``: a Newton step on ln n from the confirmed n,
@@ -101,8 +100,8 @@ def confirmation_step(w: float, c: dict, history: list[Iterate], settings: Setti
     take one: its replicas in two regimes, its interval wider than the tolerance, or no
     usable gradient."""
     tolerance, target = settings.tolerance, settings.target_n
-    if (abs(c["relative_error"]) <= tolerance / 2 or not c["relative_half_width"] <= tolerance
-            or Verdict.of(c.get("regime_verdict", "single")).ambiguous):
+    if (abs(c.relative_error) <= tolerance / 2 or not c.relative_half_width <= tolerance
+            or c.ambiguous):
         return None
     known = [it for it in history if math.isfinite(it.dn_dks)]
     if not known:
@@ -112,7 +111,7 @@ def confirmation_step(w: float, c: dict, history: list[Iterate], settings: Setti
     if not (math.isfinite(dlnn_dw) and dlnn_dw > 0):
         return None
     low, high = settings.bounds(WALL_CONTROL)
-    moved = min(max(w + math.log(target / c["manning_n"]) / dlnn_dw, low), high)
+    moved = min(max(w + math.log(target / c.manning_n) / dlnn_dw, low), high)
     return None if moved == w else moved
 
 
@@ -138,34 +137,36 @@ def confirm_conditions(result: Result, last: Iterate, groups: list, conditions: 
         flow, _ = g.measure(values, start, g.cell.reference, None, settings.confirm_spin_up)
         flows += g.split(flow)
     # condition_depth: the cell's depth geometry.depth (m); the summary's depth is the flow's
-    each = [dict(confirmation_summary(f, c.target_n), condition_depth=c.depth,
-                 slope=c.slope, target_n=c.target_n) for f, c in zip(flows, conditions)]
+    each = tuple(ConditionConfirmation.of(confirmation_summary(f, c.target_n).as_dict(),
+                                          condition_depth=c.depth, slope=c.slope,
+                                          target_n=c.target_n)
+                 for f, c in zip(flows, conditions))
     result = replace(result, conditions=each,
-                     confirmation=max(each, key=lambda k: abs(k["relative_error"])),
+                     confirmation=max(each, key=lambda k: abs(k.relative_error)),
                      wall_seconds=wallclock.perf_counter() - started)
     for c in each:
-        log(f"confirmation at {_label_of(c, settings)}: n = {c['manning_n']:.5g} ± "
-            f"{c['half_width']:.2g} (95 %, {c['replicas']} replica{'s' * (c['replicas'] > 1)};"
-            f" {c['relative_error']:+.2%} from the target {c['target_n']:g}), V = "
-            f"{c['bulk_velocity']:.4g} m/s, steady = {c['steady']}, cavities "
-            f"{c.get('cavity_regime', '?')} ({c['regime_verdict']})")
+        log(f"confirmation at {_label_of(c, settings)}: n = {c.manning_n:.5g} ± "
+            f"{c.half_width:.2g} (95 %, {c.replicas} replica{'s' * (c.replicas > 1)};"
+            f" {c.relative_error:+.2%} from the target {c.target_n:g}), V = "
+            f"{c.bulk_velocity:.4g} m/s, steady = {c.steady}, cavities "
+            f"{_or(c.cavity_regime, '?')} ({c.regime_verdict})")
     return judge_confirmation(result)
 
 
-def confirmation_problems(c: dict, tolerance: float) -> list[str]:
+def confirmation_problems(c: Confirmation, tolerance: float) -> list[str]:
     """Why a confirmation (``confirmation_summary``) does not confirm: the ensemble mean
     more than ``tolerance`` (relative) from the target, the 95 % half-width above
     ``tolerance`` (or unknown), the replicas in two regimes; [] when it confirms."""
     problems = []
-    if not abs(c["relative_error"]) <= tolerance:
-        problems.append(f"the mean is {c['relative_error']:+.1%} from the target (more than "
+    if not abs(c.relative_error) <= tolerance:
+        problems.append(f"the mean is {c.relative_error:+.1%} from the target (more than "
                         f"the tolerance {tolerance:.0%})")
-    half = c.get("relative_half_width", math.nan)
+    half = c.relative_half_width
     if not half <= tolerance:
         problems.append(f"the 95 % interval's half-width is {half:.1%} of n (more than the "
                         f"tolerance {tolerance:.0%})")
-    if Verdict.of(c.get("regime_verdict", "single")).ambiguous:
-        problems.append(f"the replicas are {c['regime_verdict']}")
+    if c.ambiguous:
+        problems.append(f"the replicas are {c.regime_verdict}")
     return problems
 
 
@@ -180,23 +181,23 @@ def judge_confirmation(result: Result) -> Result:
         return result
     if result.conditions:
         return _judge_conditions(result)
-    found = (f"n = {c['manning_n']:.5g} ± {c['half_width']:.2g} (95 %, {c['replicas']} fresh "
-             f"start{'s' * (c['replicas'] > 1)}; {c['relative_error']:+.2%} from the target "
+    found = (f"n = {c.manning_n:.5g} ± {c.half_width:.2g} (95 %, {c.replicas} fresh "
+             f"start{'s' * (c.replicas > 1)}; {c.relative_error:+.2%} from the target "
              f"{result.settings.target_n:g})")
     problems = confirmation_problems(c, tolerance)
     if problems:
         converged = False
         status = (f"not confirmed: the iterates converged but the confirmation gives "
                   f"{found}: {'; '.join(problems)}"
-                  f"{'' if c.get('steady', True) else '; still drifting'}")
+                  f"{'' if c.steady else '; still drifting'}")
     else:
         converged, status = True, f"converged and confirmed: {found}; iterates {result.status}"
-    if c.get("rounds"):   # the confirmations before the last one, each followed by a step
-        before = ", ".join(f"k_s = {r['wall_roughness'] * 1e3:.4g} mm: n = {r['manning_n']:.5g} "
-                           f"({r['relative_error']:+.2%})" for r in c["rounds"])
+    if c.rounds:   # the confirmations before the last one, each followed by a step
+        before = ", ".join(f"k_s = {r.wall_roughness * 1e3:.4g} mm: n = {r.manning_n:.5g} "
+                           f"({r.relative_error:+.2%})" for r in c.rounds)
         status += (f"; at k_s = {result.wall_roughness * 1e3:.4g} mm after "
-                   f"{len(c['rounds'])} earlier confirmation"
-                   f"{'s' * (len(c['rounds']) > 1)} ({before})")
+                   f"{len(c.rounds)} earlier confirmation"
+                   f"{'s' * (len(c.rounds) > 1)} ({before})")
     return replace(result, converged=converged, status=status)
 
 
@@ -206,16 +207,21 @@ def _judge_conditions(result: Result) -> Result:
     finding and what is wrong with those that do not."""
     tolerance = result.settings.tolerance
     found = "; ".join(
-        f"{_label_of(k, result.settings)}: n = {k['manning_n']:.5g} ± {k['half_width']:.2g} "
-        f"({k['relative_error']:+.2%} from {k['target_n']:g})" for k in result.conditions)
-    count = result.conditions[0]["replicas"]
+        f"{_label_of(k, result.settings)}: n = {k.manning_n:.5g} ± {k.half_width:.2g} "
+        f"({k.relative_error:+.2%} from {k.target_n:g})" for k in result.conditions)
+    count = result.conditions[0].replicas
     starts = f"95 %, {count} fresh start{'s' * (count > 1)} each"
     problems = [(k, confirmation_problems(k, tolerance)) for k in result.conditions]
     failed = [f"{_label_of(k, result.settings)}: {', '.join(p)}"
-              f"{'' if k.get('steady', True) else ', still drifting'}" for k, p in problems if p]
+              f"{'' if k.steady else ', still drifting'}" for k, p in problems if p]
     if failed:
         return replace(result, converged=False, status=(
             f"not confirmed: the iterates converged but the confirmation gives {found} "
             f"({starts}): {'; '.join(failed)}"))
     return replace(result, status=f"converged and confirmed: {found} ({starts}); iterates "
                                   f"{result.status}")
+
+
+def _or(value, absent: str) -> str:
+    """``value``, or ``absent`` where the summary has none (None)."""
+    return absent if value is None else value

@@ -94,9 +94,10 @@ def condition_labels(slopes, depths=None) -> list[str]:
     return [condition_label(s, h) for s, h in zip(slopes, depths or [None] * len(slopes))]
 
 
-def _label_of(c: dict, settings: Settings) -> str:
-    """``condition_label`` of a condition's confirmation (its depth named with a depth list)."""
-    return condition_label(c["slope"], c.get("condition_depth") if settings.depths else None)
+def _label_of(c, settings: Settings) -> str:
+    """``condition_label`` of a condition's confirmation (``ConditionConfirmation``; its depth
+    named with a depth list)."""
+    return condition_label(c.slope, c.condition_depth if settings.depths else None)
 
 
 def misses(labels, n, targets) -> str:

@@ -1,11 +1,12 @@
 """The calibration's records: what one measurement of a layout gives the loop
 (``Measured``), a regime verdict (``Verdict``), one iterate of the history (``Iterate``),
-what the loop ends with (``Outcome``) and what a calibration produced (``Result``)."""
+what the loop ends with (``Outcome``), a confirmation (``Confirmation``; several
+conditions: ``ConditionConfirmation`` each) and what a calibration produced (``Result``)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:
@@ -128,6 +129,126 @@ class Outcome(NamedTuple):
 
 
 @dataclass(frozen=True)
+class Round:
+    """A confirmation before the last one, followed by a Newton step on ln n (the wall
+    control's ``confirm_rounds``): its k_s (m), n, 95 % half-width, relative error, V (m/s)."""
+
+    wall_roughness: float
+    manning_n: float
+    half_width: float
+    relative_error: float
+    bulk_velocity: float
+
+
+NAN = math.nan
+
+
+@dataclass(frozen=True)
+class Confirmation:
+    """A confirmation's numbers (``confirm.confirmation_summary``; SI units): replica 0's
+    ``SteadyFlow.summary`` (the profile verdict and, with cavities, the ``cavity_*``
+    columns: None without) with the ensemble's mean n (``manning_n``), n_f, V, H, S_f,
+    dilation and drifts, its standard error, 95 % half-width and interval (and where the
+    spread came from), each replica's n, n_f and cavity regime, the regime verdict, the
+    mean's relative error from the target, and the earlier ``rounds``. ``extra``: (name,
+    value) of summary fields this record does not name. ``as_dict`` is the reports' form."""
+
+    manning_n: float = NAN
+    bulk_velocity: float = NAN
+    depth: float = NAN
+    dilation: float = NAN
+    hydraulic_radius: float = NAN
+    bed_shear: float = NAN
+    energy_slope: float = NAN
+    friction_n: float = NAN
+    manning_error: float = NAN
+    friction_error: float = NAN
+    velocity_drift: float = NAN
+    energy_drift: float = NAN
+    steady: bool = True
+    window: float = NAN
+    simulated: float = NAN
+    profile_shape: str = ""
+    profile_verdict_reasons: str = ""
+    cavity_regime: str | None = None   # the cavity_* columns (analysis.cavity), None: none
+    cavity_residence_time: float | None = None
+    cavity_residence_bound: str | None = None
+    cavity_exchange_rate: float | None = None
+    cavity_exchanges: float | None = None
+    cavity_replaced_fraction: float | None = None
+    cavity_mean_count: float | None = None
+    cavity_exits: int | None = None
+    cavity_window: float | None = None
+    cavity_top: float | None = None
+    standard_error: float = NAN
+    half_width: float = NAN
+    relative_half_width: float = NAN
+    interval_low: float = NAN
+    interval_high: float = NAN
+    interval_source: str = ""
+    replicas: int = 1
+    replica_n: tuple = ()
+    replica_friction_n: tuple = ()
+    replica_regimes: tuple = ()
+    regime_verdict: str = ""
+    relative_error: float = NAN
+    rounds: tuple[Round, ...] = ()
+    extra: tuple = ()
+
+    @classmethod
+    def of(cls, values: dict, **more) -> Confirmation:
+        """The record of a confirmation's numbers (``values`` and ``more``, name -> value;
+        lists become tuples, ``rounds`` dicts ``Round``); names it does not have go to
+        ``extra``."""
+        values = dict(values, **more)
+        names = {f.name for f in fields(cls)} - {"extra"}
+        known = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()
+                 if k in names}
+        known["rounds"] = tuple(r if isinstance(r, Round) else Round(**r)
+                                for r in known.get("rounds", ()))
+        return cls(**known, extra=tuple((k, v) for k, v in values.items() if k not in names))
+
+    @property
+    def ambiguous(self) -> bool:
+        """The replicas settled in different cavity regimes or their n are bimodal."""
+        return Verdict.of(self.regime_verdict).ambiguous
+
+    def as_dict(self) -> dict:
+        """The confirmation as the reports hold it (name -> value, lists as lists): the
+        ``cavity_*`` columns only where measured (not None), ``rounds`` only after earlier
+        rounds."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "extra" or f.name.startswith("cavity_") and value is None:
+                continue
+            if f.name == "rounds":
+                if value:
+                    out["rounds"] = [asdict(r) for r in value]
+                continue
+            out[f.name] = list(value) if isinstance(value, tuple) else value
+        out.update(self.extra)
+        return out
+
+
+@dataclass(frozen=True)
+class ConditionConfirmation(Confirmation):
+    """A condition's confirmation (several conditions): its numbers, with the condition's
+    depth H (m; the cell's geometry.depth, where ``depth`` is the flow's), bed slope and
+    target n."""
+
+    condition_depth: float = NAN
+    slope: float = NAN
+    target_n: float = NAN
+
+    def as_dict(self) -> dict:
+        out = super().as_dict()
+        for name in ("condition_depth", "slope", "target_n"):   # after the numbers
+            out[name] = out.pop(name)
+        return out
+
+
+@dataclass(frozen=True)
 class Result:
     """What a calibration produced (see ``report.write_report``); built once (a later
     stage makes a new one with ``dataclasses.replace``)."""
@@ -138,13 +259,12 @@ class Result:
     achieved_n: float
     converged: bool
     status: str
-    confirmation: dict = field(default_factory=dict)
+    confirmation: Confirmation | None = None
     reachable: tuple[float, float] | None = None
     flow: SteadyFlow | None = None
     wall_seconds: float = 0.0
-    conditions: list = field(default_factory=list)   # several conditions: each one's
-    # confirmation (``confirmation_summary`` with its slope and target_n); ``confirmation``
-    # is then the condition furthest from its target
+    conditions: tuple[ConditionConfirmation, ...] = ()   # several conditions: each one's
+    # confirmation; ``confirmation`` is then the condition furthest from its target
     depth_flows: tuple = ()         # several depths: each depth's last flow (``flow`` None)
     control: str = "rows"           # what moved: "rows" or "wall_roughness" (Settings.moved)
     wall_roughness: float = 0.0     # m, the log-law wall's k_s of the result
@@ -162,27 +282,29 @@ class Result:
         """The result as plain data (the report's JSON): target, the confirmation
         ensemble's mean n, interval, replicas' n and regimes (also under
         ``confirmation``), the layout, the history."""
-        c = self.confirmation
+        c = self.confirmation.as_dict() if self.confirmation is not None else {}
         confirmed = dict(target_n=self.settings.target_n, confirmed_n=c.get("manning_n"),
                          confirmed_interval=[c.get("interval_low"), c.get("interval_high")],
-                         confirmed_replicas=[dict(manning_n=n, cavity_regime=r) for n, r in
-                                             zip(c.get("replica_n", []),
-                                                 c.get("replica_regimes", []))],
+                         confirmed_replicas=_replicas(c),
                          regime_verdict=c.get("regime_verdict"))
         if self.conditions:
             confirmed["conditions"] = [dict(
-                depth=k.get("condition_depth"), slope=k["slope"], target_n=k["target_n"],
-                confirmed_n=k["manning_n"],
-                confirmed_interval=[k["interval_low"], k["interval_high"]],
-                relative_error=k["relative_error"], relative_half_width=k["relative_half_width"],
-                confirmed_replicas=[dict(manning_n=n, cavity_regime=r) for n, r in
-                                    zip(k["replica_n"], k["replica_regimes"])],
-                regime_verdict=k["regime_verdict"], confirmation=k) for k in self.conditions]
+                depth=k.condition_depth, slope=k.slope, target_n=k.target_n,
+                confirmed_n=k.manning_n, confirmed_interval=[k.interval_low, k.interval_high],
+                relative_error=k.relative_error, relative_half_width=k.relative_half_width,
+                confirmed_replicas=_replicas(k.as_dict()), regime_verdict=k.regime_verdict,
+                confirmation=k.as_dict()) for k in self.conditions]
         return dict(confirmed, settings=asdict(self.settings),
                     history=[it._asdict() for it in self.history],
                     layout=self.layout_dict(),
                     achieved_n=self.achieved_n, converged=self.converged, status=self.status,
-                    confirmation=self.confirmation,
+                    confirmation=c,
                     reachable=None if self.reachable is None else list(self.reachable),
                     wall_seconds=self.wall_seconds, control=self.control,
                     wall_roughness=self.wall_roughness)
+
+
+def _replicas(c: dict) -> list[dict]:
+    """Each replica's n and cavity regime of a confirmation's numbers (``as_dict``)."""
+    return [dict(manning_n=n, cavity_regime=r) for n, r in
+            zip(c.get("replica_n", []), c.get("replica_regimes", []))]

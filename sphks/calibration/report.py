@@ -23,7 +23,7 @@ from ..io.paths import derived
 from ..io.provenance import origin
 from .confirm import confirmation_problems
 from .lines import condition_labels
-from .records import Iterate, Result
+from .records import Confirmation, Iterate, Result
 
 
 def report_paths(output: str, pdf: bool = False) -> list[str]:
@@ -94,7 +94,7 @@ def markdown(result: Result) -> str:
         lines.append(f"| reachable n within the bounds | {result.reachable[0]:.5f} .. "
                      f"{result.reachable[1]:.5f} |")
     if result.conditions:
-        targets = sorted({c["target_n"] for c in result.conditions})
+        targets = sorted({c.target_n for c in result.conditions})
         lines[lines.index(f"| target n | {s.target_n:.5f} |")] = (
             f"| target n (every condition) | {s.target_n:.5f}"
             f"{f' (ks = {s.target_ks:g} m, eq. 7)' if s.target_ks is not None else ''} |"
@@ -126,30 +126,30 @@ def markdown(result: Result) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _confirmation_rows(c: dict) -> list[str]:
+def _confirmation_rows(c: Confirmation) -> list[str]:
     """The confirmation's rows of the markdown's table (``confirmation_summary``)."""
-    count = c.get("replicas", 1)
+    count = c.replicas
     lines = [
         f"| confirmed n (mean of {count} fresh start{'s' * (count > 1)}; bed slope) | "
-        f"{c['manning_n']:.5f} ({c['relative_error']:+.2%} from the target) |",
+        f"{c.manning_n:.5f} ({c.relative_error:+.2%} from the target) |",
         f"| its 95 % interval | {_interval_cell(c)} |",
         f"| confirmation replicas: n (regime) | {_replicas_cell(c)} |",
-        f"| confirmation regime verdict | {c.get('regime_verdict', '-')} |",
-        f"| confirmation n with the energy slope S_f | {c['friction_n']:.5f} |",
-        f"| confirmation V, H, S_f | {c['bulk_velocity']:.4f} m/s, {c['depth']:.4f} m, "
-        f"{c['energy_slope']:.5f} |",
-        f"| confirmation steady | {c['steady']} (V drift {c['velocity_drift']:.2%}) |",
-        f"| confirmation free surface / volume depth | {c.get('dilation', float('nan')):.3f} |",
+        f"| confirmation regime verdict | {c.regime_verdict} |",
+        f"| confirmation n with the energy slope S_f | {c.friction_n:.5f} |",
+        f"| confirmation V, H, S_f | {c.bulk_velocity:.4f} m/s, {c.depth:.4f} m, "
+        f"{c.energy_slope:.5f} |",
+        f"| confirmation steady | {c.steady} (V drift {c.velocity_drift:.2%}) |",
+        f"| confirmation free surface / volume depth | {c.dilation:.3f} |",
     ]
-    if c.get("profile_shape"):
-        lines.append(f"| confirmation profile verdict | {c['profile_shape']} "
-                     f"({c.get('profile_verdict_reasons', '')}) |")
-    if c.get("cavity_regime"):
+    if c.profile_shape:
+        lines.append(f"| confirmation profile verdict | {c.profile_shape} "
+                     f"({c.profile_verdict_reasons}) |")
+    if c.cavity_regime:
         lines.append(f"| confirmation cavity regime | {_cavity_cell(c)} |")
-    for k, r in enumerate(c.get("rounds", ()), 1):   # confirmations before the last
+    for k, r in enumerate(c.rounds, 1):   # confirmations before the last
         lines.append(f"| earlier confirmation {k} (then a Newton step on ln n) | k_s = "
-                     f"{r['wall_roughness'] * 1e3:.4g} mm: n = {r['manning_n']:.5f} "
-                     f"({r['relative_error']:+.2%}), V = {r['bulk_velocity']:.4f} m/s |")
+                     f"{r.wall_roughness * 1e3:.4g} mm: n = {r.manning_n:.5f} "
+                     f"({r.relative_error:+.2%}), V = {r.bulk_velocity:.4f} m/s |")
     return lines
 
 
@@ -201,40 +201,41 @@ def _conditions_table(result: Result) -> list[str]:
         problems = confirmation_problems(c, result.settings.tolerance)
         iterate = (f"{last.condition_n[k]:.5f} ({last.condition_error[k]:+.2%})"
                    if last is not None and len(last.condition_n) > k else "-")
-        rows.append(f"| {c.get('condition_depth', math.nan):g} | {c['slope']:g} | "
-                    f"{c['target_n']:.5f} | "
+        rows.append(f"| {c.condition_depth:g} | {c.slope:g} | "
+                    f"{c.target_n:.5f} | "
                     f"{iterate} | "
-                    f"{c['manning_n']:.5f} | {_interval_cell(c)} | {c['relative_error']:+.2%} | "
-                    f"{_replicas_cell(c)} | {c.get('regime_verdict', '-')} | "
+                    f"{c.manning_n:.5f} | {_interval_cell(c)} | {c.relative_error:+.2%} | "
+                    f"{_replicas_cell(c)} | {c.regime_verdict} | "
                     f"{'yes' if not problems else 'no: ' + '; '.join(problems)} |")
     return rows
 
 
-def _interval_cell(c: dict) -> str:
-    """The confirmation's 95 % interval, for the table."""
-    if "half_width" not in c:
+def _interval_cell(c: Confirmation) -> str:
+    """The confirmation's 95 % interval, for the table ("-": none measured)."""
+    if math.isnan(c.half_width) and not c.interval_source:
         return "-"
     source = {"replicas": "between replicas", "window": "within windows"}.get(
-        c.get("interval_source"), "unknown")
-    return (f"[{c['interval_low']:.5f}, {c['interval_high']:.5f}] (± "
-            f"{c['relative_half_width']:.1%}; from the spread {source})")
+        c.interval_source, "unknown")
+    return (f"[{c.interval_low:.5f}, {c.interval_high:.5f}] (± "
+            f"{c.relative_half_width:.1%}; from the spread {source})")
 
 
-def _replicas_cell(c: dict) -> str:
+def _replicas_cell(c: Confirmation) -> str:
     """Each confirmation replica's n and cavity regime, for the table."""
     return ", ".join(f"{n:.5f} ({r or '-'})" for n, r in
-                     zip(c.get("replica_n", []), c.get("replica_regimes", []))) or "-"
+                     zip(c.replica_n, c.replica_regimes)) or "-"
 
 
-def _cavity_cell(c: dict) -> str:
-    """The cavity regime of a flow's summary (``SteadyFlow.summary``), for the table."""
-    if c["cavity_regime"] == "no cavities":
+def _cavity_cell(c: Confirmation) -> str:
+    """The cavity regime of a confirmation (its ``SteadyFlow.summary`` columns), for the
+    table."""
+    if c.cavity_regime == "no cavities":
         return "no cavities"
-    bound = "≥ " if c.get("cavity_residence_bound") == "lower bound" else ""
-    return (f"{c['cavity_regime']}: residence {bound}{c['cavity_residence_time']:.3g} s, "
-            f"{c['cavity_exchange_rate']:.3g} replaced per s "
-            f"({c['cavity_exchanges']:.2g} per particle over the {c['cavity_window']:.3g} s "
-            f"window; cavities below {c['cavity_top'] * 1e3:.3g} mm)")
+    bound = "≥ " if c.cavity_residence_bound == "lower bound" else ""
+    return (f"{c.cavity_regime}: residence {bound}{c.cavity_residence_time:.3g} s, "
+            f"{c.cavity_exchange_rate:.3g} replaced per s "
+            f"({c.cavity_exchanges:.2g} per particle over the {c.cavity_window:.3g} s "
+            f"window; cavities below {c.cavity_top * 1e3:.3g} mm)")
 
 
 def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
@@ -274,18 +275,18 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     rounds = []   # the confirmations, earlier ones first: (x, n, half-width, k_s in mm)
     if result.confirmation and not result.conditions:
         c = result.confirmation
-        rounds = [(it[-1] + 0.15 * (k + 1), r["manning_n"], r["half_width"],
-                   r["wall_roughness"] * 1e3) for k, r in enumerate(c.get("rounds", ()))]
-        rounds.append((it[-1] + 0.15 * (len(rounds) + 1), c["manning_n"],
-                       np.nan_to_num(c.get("half_width", 0.0)), result.wall_roughness * 1e3))
+        rounds = [(it[-1] + 0.15 * (k + 1), r.manning_n, r.half_width,
+                   r.wall_roughness * 1e3) for k, r in enumerate(c.rounds)]
+        rounds.append((it[-1] + 0.15 * (len(rounds) + 1), c.manning_n,
+                       np.nan_to_num(c.half_width), result.wall_roughness * 1e3))
         if len(rounds) > 1:
             x, nc, hc, _ = zip(*rounds[:-1])
             ax1.errorbar(x, nc, yerr=hc, fmt="s", mfc="none", color="tab:red", capsize=4,
                          label="earlier confirmation (then a step)")
         x, nc, hc, _ = rounds[-1]
         ax1.errorbar([x], [nc], yerr=[hc], fmt="s", color="tab:red", capsize=4,
-                     label=f"confirmation: {c.get('replicas', 1)} fresh start"
-                           f"{'s' * (c.get('replicas', 1) > 1)} (95 %)")
+                     label=f"confirmation: {c.replicas} fresh start"
+                           f"{'s' * (c.replicas > 1)} (95 %)")
     ax1.set_ylabel("Manning n (s/m$^{1/3}$)")
     ax1.legend(fontsize=8)
     ax1.set_title("Roughness calibration")
@@ -323,8 +324,8 @@ def _plot_conditions(ax, result: Result, it) -> None:
             ax.axhline(t, color=colour, lw=1, ls="--", label=f"target at {label} ± {tol:.0%}")
         if len(result.conditions) > k:
             c = result.conditions[k]
-            ax.errorbar([it[-1] + 0.15 + 0.1 * k], [c["manning_n"]],
-                        yerr=[np.nan_to_num(c.get("half_width", 0.0))], fmt="s",
+            ax.errorbar([it[-1] + 0.15 + 0.1 * k], [c.manning_n],
+                        yerr=[np.nan_to_num(c.half_width)], fmt="s",
                         color=colour, capsize=4, mec="k",
                         label=f"confirmation at {label} (95 %)")
 
@@ -396,10 +397,10 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
         attrs.update(reachable_low=result.reachable[0], reachable_high=result.reachable[1])
     if result.confirmation:
         c = result.confirmation
-        attrs.update(confirmed_n=c["manning_n"], confirmation_error=c["relative_error"],
-                     confirmed_half_width=c.get("half_width", float("nan")))
-    confirmation = hdf5_attrs(result.confirmation)
-    conditions = [hdf5_attrs(c) for c in result.conditions]
+        attrs.update(confirmed_n=c.manning_n, confirmation_error=c.relative_error,
+                     confirmed_half_width=c.half_width)
+    confirmation = hdf5_attrs(result.confirmation.as_dict() if result.confirmation else {})
+    conditions = [hdf5_attrs(c.as_dict()) for c in result.conditions]
     final = (None if result.flow is None else result.flow.state) if not result.depth_flows \
         else {f"depth_{k}": (h, f.state) for k, (h, f) in
               enumerate(zip(result.settings.depths, result.depth_flows))}

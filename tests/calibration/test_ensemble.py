@@ -9,7 +9,7 @@ import pytest
 from scipy import stats
 
 from sphks.calibration.confirm import confirmation_problems, judge_confirmation
-from sphks.calibration.records import Iterate, Result
+from sphks.calibration.records import Confirmation, Iterate, Result
 from sphks.calibration.ensemble import (
     POSITION_NOISE, bimodal, perturb, regime_verdict, replicas, summarise, t_quantile)
 from sphks.calibration_settings import Settings
@@ -95,9 +95,9 @@ def test_replicas_in_different_regimes_are_ambiguous():
 
 
 def _confirmation(mean, half, verdict="single", target=0.02):
-    return dict(manning_n=mean, half_width=half, relative_half_width=half / mean,
-                relative_error=(mean - target) / target, replicas=4, regime_verdict=verdict,
-                steady=True)
+    return Confirmation(manning_n=mean, half_width=half, relative_half_width=half / mean,
+                        relative_error=(mean - target) / target, replicas=4,
+                        regime_verdict=verdict, steady=True)
 
 
 @pytest.mark.parametrize("mean,half,verdict,problems", [

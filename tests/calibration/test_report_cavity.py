@@ -5,7 +5,7 @@ import json
 import math
 
 from sphks.calibration.calibrator import _recorded
-from sphks.calibration.records import Iterate, Result
+from sphks.calibration.records import Confirmation, Iterate, Result
 from sphks.calibration.report import _clean, markdown
 from sphks.calibration_settings import Settings
 from sphks.geometry.roughness import RoughnessLayout
@@ -17,13 +17,13 @@ def iterate(**cavity):
 
 
 def result():
-    confirmation = dict(
+    confirmation = Confirmation.of(dict(
         manning_n=0.034, relative_error=-0.02, friction_n=0.034, bulk_velocity=0.6, depth=0.1,
         energy_slope=0.01, steady=True, velocity_drift=0.01, dilation=1.0,
         profile_shape="parabolic", profile_verdict_reasons="log law: R^2 below 0.9",
         cavity_regime="confined", cavity_residence_time=3.0,
         cavity_residence_bound="lower bound", cavity_exchange_rate=0.0, cavity_exchanges=0.0,
-        cavity_window=3.0, cavity_top=0.013)
+        cavity_window=3.0, cavity_top=0.013))
     settings = Settings(target_n=0.035, elevation_bounds=(0.0, 0.012),
                         spacing_bounds=(0.035, 0.05))
     history = [iterate(cavity_regime="flushing", cavity_exchange_rate=0.41), iterate()]
@@ -70,3 +70,38 @@ def test_the_written_report_records_the_commit_and_the_command(tmp_path):
     assert made["command"].split()[0] == sys.argv[0].rsplit("/", 1)[-1]
     with h5py.File(paths[0]) as f:
         assert {k: str(f.attrs[k]) for k in made} == made
+
+
+def _flow(n, cavity):
+    from sphks.analysis.cavity import CavityExchange
+    from sphks.calibration.steady import SteadyFlow
+
+    exchange = CavityExchange("confined", 3.0, "lower bound", 0.1, 0.2, 0.3, 10.0, 4, 1.0, 0.013)
+    return SteadyFlow(manning_n=n, bulk_velocity=0.5, depth=0.1, dilation=1.0,
+                      hydraulic_radius=0.08, bed_shear=1.0, energy_slope=0.01, friction_n=n,
+                      manning_error=0.01, friction_error=0.01, velocity_drift=0.001,
+                      energy_drift=0.002, steady=True, window=1.0, simulated=1.0, state=None,
+                      nbrs=None, samples=(), cavity=exchange if cavity else None,
+                      profile_shape="parabolic", profile_verdict_reasons="why")
+
+
+def test_a_confirmation_record_gives_the_reports_the_numbers_they_held():
+    """``Confirmation.as_dict`` is what the reports held: the flow's summary (the cavity
+    columns only with cavities), then the ensemble's numbers, lists as lists."""
+    from sphks.calibration.confirm import confirmation_summary
+    from sphks.calibration.ensemble import EnsembleFlow
+    from sphks.calibration.records import ConditionConfirmation
+
+    for cavity in (True, False):
+        flows = (_flow(0.03, cavity), _flow(0.031, cavity))
+        c = confirmation_summary(EnsembleFlow(flows), 0.03)
+        data = c.as_dict()
+        assert list(data) == list(flows[0].summary()) + [
+            "standard_error", "half_width", "relative_half_width", "interval_low",
+            "interval_high", "interval_source", "replicas", "replica_n",
+            "replica_friction_n", "replica_regimes", "regime_verdict", "relative_error"]
+        assert data["replica_n"] == [0.03, 0.031] and data["replicas"] == 2
+        assert data["manning_n"] == c.manning_n == 0.0305
+        assert Confirmation.of(data) == c and Confirmation.of(data).as_dict() == data
+        k = ConditionConfirmation.of(data, condition_depth=0.1, slope=0.01, target_n=0.03)
+        assert list(k.as_dict()) == list(data) + ["condition_depth", "slope", "target_n"]

@@ -204,8 +204,10 @@ def power_n(k_s):
 
 
 def _confirmed(n, target, half=0.005, verdict="single"):
-    return dict(manning_n=n, relative_error=(n - target) / target, relative_half_width=half,
-                regime_verdict=verdict)
+    from sphks.calibration.records import Confirmation
+
+    return Confirmation(manning_n=n, relative_error=(n - target) / target,
+                        relative_half_width=half, regime_verdict=verdict)
 
 
 def test_a_confirmation_off_the_target_steps_k_s_by_newton_on_ln_n():
