@@ -291,5 +291,6 @@ def _recorded(history: dict, count: int) -> list[Iterate]:
              and name not in Iterate._field_defaults]   # older reports lack the cavity's
     if short:
         raise ResumeMismatch(f"the history lacks entries of {short}")
-    return [Iterate(**{name: history[name][k] for name in Iterate._fields
-                       if len(history.get(name, ())) >= count}) for k in range(count)]
+    # the report's flat layout (``Iterate.flat``): each condition's fields as condition_*
+    return [Iterate.of_flat({name: values[k] for name, values in history.items()
+                             if len(values) >= count}) for k in range(count)]

@@ -122,7 +122,7 @@ def confirm_conditions(result: Result, last: Iterate, groups: list, conditions: 
     (``DepthBatch``), the depths in turn; the result's ``conditions`` get each one's
     ``confirmation_summary`` (with condition_depth, slope and target_n), its
     ``confirmation`` the one furthest from its target. Returns the result, judged."""
-    velocities = list(last.condition_bulk_velocity)
+    velocities = [c.bulk_velocity for c in last.conditions]
     settings = result.settings
     replicas = settings.replicas
     log(f"confirming {len(conditions)} conditions with {replicas} independent forward "

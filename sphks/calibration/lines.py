@@ -51,13 +51,11 @@ def iterate_line(it: Iterate, wall: bool = False) -> str:
     ``wall``: the wall roughness moves, the rows parked), then each condition's n +- its
     95 % interval and its miss."""
     parts = []
-    verdicts = it.condition_verdict.split(" | ") + [""] * len(it.condition_slope)
-    labels = condition_labels(it.condition_slope, it.condition_depth)
-    for label, n, err, half, verdict in zip(labels, it.condition_n, it.condition_error,
-                                            it.condition_half_width, verdicts):
-        band = f" ± {half:.1%}" if math.isfinite(half) else ""
-        two = f", {verdict}" if Verdict.of(verdict).ambiguous else ""
-        parts.append(f"{label}: n = {n:.5f}{band} ({err:+.2%}{two})")
+    for c in it.conditions:
+        band = f" ± {c.half_width:.1%}" if math.isfinite(c.half_width) else ""
+        two = f", {c.verdict}" if Verdict.of(c.verdict).ambiguous else ""
+        parts.append(f"{condition_label(c.slope, c.depth)}: n = {c.manning_n:.5f}{band} "
+                     f"({c.error:+.2%}{two})")
     at = (f"k_s = {it.wall_roughness * 1e3:7.4g} mm" if wall else
           f"e = {it.elevation * 1e3:7.3f} mm  s = {it.spacing * 1e3:7.3f} mm")
     return (f"iter {it.iteration:2d}  {at}  {';  '.join(parts)}{_flow_word(it)}  "

@@ -49,7 +49,7 @@ import optax
 from ..calibration_settings import MOVABLE, ROUGHNESS_SCALE, WALL_CONTROL, Settings, roughness_of
 from .differences import conditions_of, differences
 from .lines import _iterate_line, _named, _point, condition_labels, iterate_line, misses
-from .records import Iterate, Measured, Outcome, Verdict
+from .records import ConditionIterate, Iterate, Measured, Outcome, Verdict
 
 
 STEP_MIN_N = 1e-3
@@ -212,7 +212,7 @@ class _Loop:
                 return outcome
         last = self.history[-1]
         miss = (f"n = {last.manning_n:.5g} ({last.relative_error:+.2%})" if self.one else
-                misses(self.labels, last.condition_n, last.condition_target_n))
+                misses(self.labels, [c.manning_n for c in last.conditions], self.targets))
         return Outcome(self.history, self.values, False, (
             f"not converged after {self.settings.max_iterations} iterations: {miss}"), None)
 
@@ -269,20 +269,16 @@ class _Loop:
 
     def record(self, iteration: int, at: _Judged, source: str, wall: float) -> Iterate:
         """The ``Iterate``: the fields of the condition furthest from its target (the one
-        condition's), each condition's in the ``condition_*`` fields (several conditions)
-        and dn/dk_s (one condition)."""
+        condition's) and each condition's ``ConditionIterate`` (several conditions)."""
         conds, values = at.conditions, self.values
         worst = int(np.argmax(np.abs(at.errors)))
         m, g = conds[worst], (self.gradients[worst] if self.gradients else None)
         k_s = roughness_of(values[WALL_CONTROL])   # the loop moves w = ln(1 + k/K)
-        each = {} if self.one else dict(
-            condition_slope=tuple(float(s) for s in self.slopes),
-            condition_depth=tuple(float(h) for h in self.depths or ()),
-            condition_target_n=tuple(float(t) for t in self.targets),
-            condition_n=tuple(at.n), condition_error=tuple(at.errors),
-            condition_half_width=tuple(c.half_width for c in conds),
-            condition_bulk_velocity=tuple(c.bulk_velocity for c in conds),
-            condition_verdict=" | ".join(c.verdict or "-" for c in conds))
+        each = () if self.one else tuple(
+            ConditionIterate(float(s), None if h is None else float(h), float(t), n, e,
+                             c.half_width, c.bulk_velocity, c.verdict or "")
+            for s, h, t, n, e, c in zip(self.slopes, self.depths or [None] * len(conds),
+                                        self.targets, at.n, at.errors, conds))
         return Iterate(
             iteration=iteration, elevation=values["elevation"], spacing=values["spacing"],
             manning_n=m.manning_n, relative_error=at.errors[worst], n_error=m.n_error,
@@ -296,7 +292,7 @@ class _Loop:
             replica_regimes=m.replica_regimes, regime_verdict=m.verdict, wall_roughness=k_s,
             # dn/dw dw/dk_s, dw/dk = 1/(K + k)
             dn_dks=g.get(WALL_CONTROL, math.nan) / (ROUGHNESS_SCALE + k_s) if g else math.nan,
-            **each)
+            conditions=each)
 
     def decide(self, at: _Judged) -> Outcome | None:
         """The rules after an iterate: an outcome to stop with, or None (the next layout and

@@ -68,11 +68,35 @@ class Verdict:
         return self.text.startswith("ambiguous")
 
 
+class ConditionIterate(NamedTuple):
+    """One condition's part of an iterate of several conditions (SI units): its bed slope S,
+    flow depth H (m; None without a depth list), target n, n (the steered one), relative
+    error (n - target) / target, 95 % half-width / n, V (m/s) and regime verdict."""
+
+    slope: float
+    depth: float | None
+    target_n: float
+    manning_n: float
+    error: float
+    half_width: float
+    bulk_velocity: float
+    verdict: str = ""
+
+
+# the reports' flat layout of ``Iterate.conditions``: one field per ConditionIterate field
+# (condition_verdict: the verdicts " | "-separated, "-" for none; condition_depth empty
+# without a depth list)
+FLAT_CONDITION = dict(condition_slope="slope", condition_depth="depth",
+                      condition_target_n="target_n", condition_n="manning_n",
+                      condition_error="error", condition_half_width="half_width",
+                      condition_bulk_velocity="bulk_velocity", condition_verdict="verdict")
+
+
 class Iterate(NamedTuple):
     """One iterate of the history (SI units; gradients in 1/m, NaN when not computed).
 
     runaway: the layout held no uniform flow (still speeding up below the target after a
-    settling spin-up)."""
+    settling spin-up). The reports hold it flat (``flat``, read back by ``of_flat``)."""
 
     iteration: int
     elevation: float
@@ -97,19 +121,52 @@ class Iterate(NamedTuple):
     replica_n: tuple = ()                   # each replica's n (the steered one)
     replica_regimes: str = ""               # each replica's cavity regime, comma-separated
     regime_verdict: str = ""                # ensemble.regime_verdict: single or ambiguous: why
-    # several conditions (calibration.slopes, depths; ``conditions``): the fields above are
-    # the condition furthest from its target; these give each condition's, in the order of
-    # ``Settings.conditions`` (depth by depth, each depth's slopes)
-    condition_slope: tuple = ()             # bed slope S
-    condition_depth: tuple = ()             # flow depth H, m (calibration.depths only)
-    condition_target_n: tuple = ()          # its target n
-    condition_n: tuple = ()                 # its n (the steered one)
-    condition_error: tuple = ()             # (n - target) / target
-    condition_half_width: tuple = ()        # its 95 % half-width / n
-    condition_bulk_velocity: tuple = ()     # its V, m/s
-    condition_verdict: str = ""             # each condition's regime verdict, " | "-separated
+    # several conditions (calibration.slopes, depths): the fields above are the condition
+    # furthest from its target; each condition's ``ConditionIterate``, in the order of
+    # ``Settings.conditions`` (depth by depth, each depth's slopes); () for one condition
+    conditions: tuple[ConditionIterate, ...] = ()
     wall_roughness: float = 0.0             # m, the log-law wall's k_s (Settings.control)
     dn_dks: float = math.nan                # 1/m, dn/dk_s when the wall control moves
+
+
+    @property
+    def condition_n(self) -> tuple:
+        """Each condition's n: only for sphks/cli.py's read (``last.condition_n``), until it
+        reads ``conditions``; then this goes."""
+        return tuple(c.manning_n for c in self.conditions)
+
+    def flat(self) -> dict:
+        """The iterate as the reports hold it (field -> value): ``conditions`` as the
+        ``condition_*`` fields of ``FLAT_CONDITION`` in its place (none for one condition)."""
+        out = {}
+        for name, value in zip(self._fields, self):
+            if name != "conditions":
+                out[name] = value
+            elif value:
+                depths = tuple(c.depth for c in value)
+                out.update({flat: tuple(getattr(c, field) for c in value)
+                            for flat, field in FLAT_CONDITION.items()},
+                           condition_depth=() if None in depths else depths,
+                           condition_verdict=" | ".join(c.verdict or "-" for c in value))
+        return out
+
+    @classmethod
+    def of_flat(cls, values: dict) -> Iterate:
+        """The iterate of its reports' form (``flat``; fields a report lacks take their
+        defaults, fields the record does not have are left out)."""
+        own = {k: v for k, v in values.items() if k in cls._fields and k != "conditions"}
+        slopes = values.get("condition_slope") or ()
+        if slopes:
+            depths = values.get("condition_depth") or [None] * len(slopes)
+            verdicts = str(values.get("condition_verdict", "")).split(" | ")
+            each = {field: values[flat] for flat, field in FLAT_CONDITION.items()
+                    if field not in ("depth", "verdict")}
+            own["conditions"] = tuple(
+                ConditionIterate(**{f: v[k] for f, v in each.items()}, depth=depths[k],
+                                 verdict="" if k >= len(verdicts) or verdicts[k] == "-"
+                                 else verdicts[k])
+                for k in range(len(slopes)))
+        return cls(**own)
 
 
 class Outcome(NamedTuple):
@@ -213,6 +270,11 @@ class Confirmation:
         """The replicas settled in different cavity regimes or their n are bimodal."""
         return Verdict.of(self.regime_verdict).ambiguous
 
+    def __getitem__(self, name: str):
+        """A field by its name: only for sphks/cli.py's reads (``c["manning_n"]``), until
+        they read the attributes; then this goes."""
+        return getattr(self, name)
+
     def as_dict(self) -> dict:
         """The confirmation as the reports hold it (name -> value, lists as lists): the
         ``cavity_*`` columns only where measured (not None), ``rounds`` only after earlier
@@ -295,7 +357,7 @@ class Result:
                 confirmed_replicas=_replicas(k.as_dict()), regime_verdict=k.regime_verdict,
                 confirmation=k.as_dict()) for k in self.conditions]
         return dict(confirmed, settings=asdict(self.settings),
-                    history=[it._asdict() for it in self.history],
+                    history=[it.flat() for it in self.history],
                     layout=self.layout_dict(),
                     achieved_n=self.achieved_n, converged=self.converged, status=self.status,
                     confirmation=c,

@@ -22,7 +22,7 @@ from ..io.calibration_report import IN_PROGRESS, write_report_file
 from ..io.paths import derived
 from ..io.provenance import origin
 from .confirm import confirmation_problems
-from .lines import condition_labels
+from .lines import condition_label
 from .records import Confirmation, Iterate, Result
 
 
@@ -120,7 +120,7 @@ def markdown(result: Result) -> str:
               "## History", "",
               *(["Each row is the condition furthest from its target at that iterate; "
                  "each condition's iterates follow the table.", ""]
-                if result.history and result.history[0].condition_slope else []),
+                if result.history and result.history[0].conditions else []),
               header, "|" + "---|" * (header.count("|") - 1)]
     lines += _history_rows(result, wall)
     return "\n".join(lines) + "\n"
@@ -171,22 +171,20 @@ def _history_rows(result: Result, wall: bool) -> list[str]:
             f"{it.depth:.4f} | {it.energy_slope:.5f} | {'runaway' if it.runaway else it.steady}"
             f" | {it.cavity_regime or '-'} ({it.cavity_exchange_rate:.3g}) | {slope} | "
             f"{it.gradient_source} | {it.wall_seconds:.0f} |")
-    if result.history and result.history[0].condition_slope:
-        depths = bool(result.history[0].condition_depth)   # a depth list: H per condition
+    if result.history and result.history[0].conditions:
+        # a depth list: H per condition
+        depths = all(c.depth is not None for c in result.history[0].conditions)
         each = (f"| iter |{' H (m) |' * depths} S | target n | n (steered) | ± (95 %) | "
                 "error | V (m/s) | regimes |")
         lines += ["", "### Each condition's iterates", "", each,
                   "|" + "---|" * (each.count("|") - 1)]
         for it in result.history:
-            verdicts = it.condition_verdict.split(" | ") + [""] * len(it.condition_slope)
-            for k, slope in enumerate(it.condition_slope):
-                depth = f" {it.condition_depth[k]:g} |" if depths else ""
+            for c in it.conditions:
+                depth = f" {c.depth:g} |" if depths else ""
                 lines.append(
-                    f"| {it.iteration} |{depth} {slope:g} | "
-                    f"{it.condition_target_n[k]:.5f} | "
-                    f"{it.condition_n[k]:.5f} | {it.condition_half_width[k]:.1%} | "
-                    f"{it.condition_error[k]:+.2%} | {it.condition_bulk_velocity[k]:.4f} | "
-                    f"{verdicts[k] or '-'} |")
+                    f"| {it.iteration} |{depth} {c.slope:g} | {c.target_n:.5f} | "
+                    f"{c.manning_n:.5f} | {c.half_width:.1%} | {c.error:+.2%} | "
+                    f"{c.bulk_velocity:.4f} | {c.verdict or '-'} |")
     return lines
 
 
@@ -199,8 +197,8 @@ def _conditions_table(result: Result) -> list[str]:
             "|---|---|---|---|---|---|---|---|---|---|"]
     for k, c in enumerate(result.conditions):
         problems = confirmation_problems(c, result.settings.tolerance)
-        iterate = (f"{last.condition_n[k]:.5f} ({last.condition_error[k]:+.2%})"
-                   if last is not None and len(last.condition_n) > k else "-")
+        iterate = (f"{last.conditions[k].manning_n:.5f} ({last.conditions[k].error:+.2%})"
+                   if last is not None and len(last.conditions) > k else "-")
         rows.append(f"| {c.condition_depth:g} | {c.slope:g} | "
                     f"{c.target_n:.5f} | "
                     f"{iterate} | "
@@ -251,12 +249,13 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     n = np.array([h.manning_n for h in result.history])
     target, tol = result.settings.target_n, result.settings.tolerance
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 6), sharex=True)
-    own = len(set(result.history[0].condition_target_n)) > 1   # each condition's target
+    # each condition's own target
+    own = len({c.target_n for c in result.history[0].conditions}) > 1
     if not own:
         ax1.axhspan(target * (1 - tol), target * (1 + tol), color="tab:green", alpha=0.2,
                     label=f"target ± {tol:.0%}")
         ax1.axhline(target, color="tab:green", lw=1)
-    if result.history[0].condition_slope:
+    if result.history[0].conditions:
         _plot_conditions(ax1, result, it)
     else:
         ax1.plot(it, n, "o-", color="k",
@@ -269,7 +268,7 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
         ax1.plot(it[runaway], n[runaway], "v", color="tab:orange", ms=9, ls="none",
                  label="no uniform flow (still speeding up)")
     half = np.array([h.n_half_width * h.manning_n for h in result.history])
-    if np.any(np.isfinite(half)) and not result.history[0].condition_slope:
+    if np.any(np.isfinite(half)) and not result.history[0].conditions:
         ax1.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="none",
                      ecolor="k", capsize=3, lw=0.8)
     rounds = []   # the confirmations, earlier ones first: (x, n, half-width, k_s in mm)
@@ -310,16 +309,16 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
 def _plot_conditions(ax, result: Result, it) -> None:
     """Each condition's iterates (n +- 95 %) and confirmation on ``ax``."""
     colours = ["tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:cyan", "tab:olive"]
-    first = result.history[0]
-    labels = condition_labels(first.condition_slope, first.condition_depth)
-    for k, label in enumerate(labels):
-        colour = colours[k % len(colours)]
-        n = np.array([h.condition_n[k] for h in result.history])
-        half = np.array([h.condition_half_width[k] for h in result.history]) * n
+    first = result.history[0].conditions
+    targets = [c.target_n for c in first]
+    for k, c in enumerate(first):
+        colour, label = colours[k % len(colours)], condition_label(c.slope, c.depth)
+        n = np.array([h.conditions[k].manning_n for h in result.history])
+        half = np.array([h.conditions[k].half_width for h in result.history]) * n
         ax.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="o-",
                     color=colour, capsize=3, lw=1, label=f"iterate at {label}")
-        if len(set(first.condition_target_n)) > 1:   # targets differ: each its own band
-            t, tol = first.condition_target_n[k], result.settings.tolerance
+        if len(set(targets)) > 1:   # targets differ: each its own band
+            t, tol = targets[k], result.settings.tolerance
             ax.axhspan(t * (1 - tol), t * (1 + tol), color=colour, alpha=0.1)
             ax.axhline(t, color=colour, lw=1, ls="--", label=f"target at {label} ± {tol:.0%}")
         if len(result.conditions) > k:
@@ -331,14 +330,12 @@ def _plot_conditions(ax, result: Result, it) -> None:
 
 
 def _history(history: list[Iterate]) -> dict:
-    """Field -> values of the iterates (the condition_* fields only with several
-    conditions, so that one condition's report is as it was)."""
-    return {name: [getattr(h, name) for h in history] for name in _fields(history)}
-
-
-def _fields(history: list[Iterate]) -> list[str]:
-    several = any(h.condition_slope for h in history)
-    return [name for name in Iterate._fields if several or not name.startswith("condition_")]
+    """Field -> values of the iterates in the reports' flat layout (``Iterate.flat``: the
+    condition_* fields only with several conditions, so that one condition's report is as
+    it was)."""
+    flats = [h.flat() for h in history]
+    names = list(flats[0]) if flats else [n for n in Iterate._fields if n != "conditions"]
+    return {name: [f[name] for f in flats] for name in names}
 
 
 def _provenance(settings, config_text: str, overrides, versions: dict | None,
@@ -384,8 +381,6 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
     paths = report_paths(output, pdf)
     made = origin()   # the code's commit and the command, in the JSON and the HDF5 alike
     data = dict(_clean(result.as_dict()), provenance=made)
-    data["history"] = [{k: v for k, v in h.items() if k in _fields(result.history)}
-                       for h in data["history"]]
     attrs = dict(_provenance(result.settings, config_text, overrides, versions, made),
                  target_n=result.settings.target_n, achieved_n=result.achieved_n,
                  converged=result.converged, status=result.status,

@@ -46,6 +46,11 @@ class Conditions:
         return combined(each, self.targets)
 
 
+def each(it, field):
+    """Each condition's ``field`` of an iterate (``Iterate.conditions``)."""
+    return tuple(getattr(c, field) for c in it.conditions)
+
+
 def settings(**kw):
     return Settings(target_n=0.03, elevation_bounds=E_BOUNDS, spacing_bounds=S_BOUNDS,
                     slopes=SLOPES, **kw)
@@ -80,7 +85,7 @@ def test_the_loop_takes_that_step_from_exact_differences():
     assert second.spacing == pytest.approx(START["spacing"] + step[1] * SPAN["spacing"], rel=1e-9)
     # the central differences are exact for these laws: dn_c/de = b_c
     assert first.gradient_source == "finite_difference"
-    assert first.condition_n == pytest.approx(tuple(n))
+    assert each(first, "manning_n") == pytest.approx(tuple(n))
     assert sum(p == "difference" for _, p in evaluate.calls) == 4   # 4 sides, all conditions
 
 
@@ -95,18 +100,18 @@ def test_two_conditions_converge_to_the_layout_that_meets_both():
     assert out.converged, out.status
     assert out.status.startswith("converged: every condition within")
     last = out.history[-1]
-    assert all(abs(e) < 1e-4 for e in last.condition_error)
+    assert all(abs(e) < 1e-4 for e in each(last, "error"))
     assert out.values["elevation"] == pytest.approx(exact[0], rel=1e-3)
     assert out.values["spacing"] == pytest.approx(exact[1], rel=1e-3)
     assert len(out.history) <= 6
     # the per-condition record: slopes, targets, n and errors of every iterate
     for it in out.history:
-        assert it.condition_slope == SLOPES and it.condition_target_n == targets
+        assert each(it, "slope") == SLOPES and each(it, "target_n") == targets
         n = [law(c, {"elevation": it.elevation, "spacing": it.spacing}) for c in range(2)]
-        assert it.condition_n == pytest.approx(tuple(n))
-        assert it.condition_error == pytest.approx(tuple((v - t) / t for v, t in zip(n, targets)))
-        worst = int(np.argmax(np.abs(it.condition_error)))
-        assert it.manning_n == it.condition_n[worst]
+        assert each(it, "manning_n") == pytest.approx(tuple(n))
+        assert each(it, "error") == pytest.approx(tuple((v - t) / t for v, t in zip(n, targets)))
+        worst = int(np.argmax(np.abs(each(it, "error"))))
+        assert it.manning_n == each(it, "manning_n")[worst]
 
 
 def test_no_layout_meets_both_the_loop_stops_at_the_least_squares_optimum():
@@ -132,7 +137,7 @@ def test_no_layout_meets_both_the_loop_stops_at_the_least_squares_optimum():
     # stopped within the resolution (half a difference step) of the optimum
     assert abs(out.values["elevation"] - best) <= 0.5 * cfg.fd_step * SPAN["elevation"]
     last = out.history[-1]
-    assert np.sign(last.condition_error[0]) != np.sign(last.condition_error[1])
+    assert np.sign(last.conditions[0].error) != np.sign(last.conditions[1].error)
     # the stop rests on measured differences, not on the secant estimate
     assert last.gradient_source == "finite_difference" and len(out.history) > 1
 
@@ -145,7 +150,7 @@ def test_targets_beyond_the_bounds_stop_on_the_bound_with_each_miss():
     assert out.values["elevation"] == pytest.approx(E_BOUNDS[1])
     assert "elevation at its upper bound" in out.status, out.status
     last = out.history[-1]
-    assert all(e < -0.01 for e in last.condition_error)
+    assert all(e < -0.01 for e in each(last, "error"))
 
 
 def test_an_answer_of_several_conditions_survives_the_resume_record():
@@ -187,7 +192,7 @@ def test_a_layout_ambiguous_at_one_condition_never_converges():
     assert out.values["elevation"] <= 0.0095
     assert any(it.elevation > 0.0095 and it.regime_verdict.startswith("ambiguous")
                for it in out.history)
-    assert all(it.condition_verdict.split(" | ")[1].startswith("ambiguous") ==
+    assert all(it.conditions[1].verdict.startswith("ambiguous") ==
                (it.elevation > 0.0095) for it in out.history)
 
 
@@ -284,6 +289,6 @@ def test_several_conditions_record_dn_dks_when_the_wall_moves():
     first = out.history[0]
     # the worst condition's (S = 0.005, 11 % low): 0.0089 / 6 (1 + k_s / 1 mm)^(-5/6) / 1 mm,
     # by a central difference in w
-    assert first.condition_error[0] < first.condition_error[1] < 0
+    assert first.conditions[0].error < first.conditions[1].error < 0
     assert first.dn_dks == pytest.approx(0.0089 / 6 * (1 + 0.002 / 1e-3) ** (-5 / 6) / 1e-3,
                                          rel=0.02)

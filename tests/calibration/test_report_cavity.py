@@ -105,3 +105,42 @@ def test_a_confirmation_record_gives_the_reports_the_numbers_they_held():
         assert Confirmation.of(data) == c and Confirmation.of(data).as_dict() == data
         k = ConditionConfirmation.of(data, condition_depth=0.1, slope=0.01, target_n=0.03)
         assert list(k.as_dict()) == list(data) + ["condition_depth", "slope", "target_n"]
+
+
+def test_a_history_of_several_conditions_in_the_flat_layout_resumes():
+    """A report's history holds each condition's fields flat (condition_slope, ...
+    condition_verdict, one list per iterate, as written before ``Iterate.conditions``):
+    ``--resume`` reads it back into each iterate's ``ConditionIterate``, and writes it
+    again the same."""
+    from sphks.calibration.records import ConditionIterate
+
+    base = iterate()._asdict()
+    base.pop("conditions")
+    flat = {k: [v, v] for k, v in base.items() if k not in ("wall_roughness", "dn_dks")}
+    flat.update(   # as read_progress gives them: lists, the verdicts one string each
+        condition_slope=[[0.005, 0.01], [0.005, 0.01]], condition_depth=[[0.08, 0.1], [0.08, 0.1]],
+        condition_target_n=[[0.03, 0.031], [0.03, 0.031]],
+        condition_n=[[0.0301, 0.0330], [0.0299, 0.0309]],
+        condition_error=[[0.0301 / 0.03 - 1, 0.033 / 0.031 - 1], [0.0299 / 0.03 - 1, 0.0309 / 0.031 - 1]],
+        condition_half_width=[[0.01, 0.02], [0.01, 0.015]],
+        condition_bulk_velocity=[[0.6, 0.7], [0.61, 0.69]],
+        condition_verdict=["single | ambiguous: 2 confined, 2 flushing", "single | -"],
+        wall_roughness=[0.0, 0.0], dn_dks=[math.nan, math.nan])   # the fields' order as written
+    first, second = _recorded(flat, 2)
+    assert first.conditions == (
+        ConditionIterate(0.005, 0.08, 0.03, 0.0301, 0.0301 / 0.03 - 1, 0.01, 0.6, "single"),
+        ConditionIterate(0.01, 0.1, 0.031, 0.0330, 0.033 / 0.031 - 1, 0.02, 0.7,
+                         "ambiguous: 2 confined, 2 flushing"))
+    assert second.conditions[1].verdict == "" and second.conditions[0].manning_n == 0.0299
+    assert first.manning_n == base["manning_n"]
+    for k, it in enumerate((first, second)):
+        back = it.flat()
+        assert list(back) == list(flat)   # the same fields, in the same order
+        assert json.dumps({name: list(v) if isinstance(v, tuple) else v
+                           for name, v in back.items()}) == json.dumps(
+            {name: values[k] for name, values in flat.items()})
+    # without a depth list the depths are empty, and stay so
+    flat.update(condition_depth=[[], []])
+    (alone, _) = _recorded(flat, 2)
+    assert [c.depth for c in alone.conditions] == [None, None]
+    assert alone.flat()["condition_depth"] == ()

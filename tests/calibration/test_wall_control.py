@@ -264,10 +264,12 @@ def test_a_confirmation_with_earlier_rounds_fits_the_hdf5_report(tmp_path):
 
 def test_the_progress_line_of_several_slopes_shows_k_s_when_the_wall_moves():
     from sphks.calibration.lines import iterate_line
+    from sphks.calibration.records import ConditionIterate
 
     it = _iterate(0.0137, 0.3)._replace(
-        elevation=0.008, spacing=0.04, condition_slope=(0.005, 0.01), condition_n=(0.0199, 0.0201),
-        condition_error=(-0.005, 0.005), condition_half_width=(0.01, 0.01))
+        elevation=0.008, spacing=0.04, conditions=tuple(
+            ConditionIterate(slope, None, math.nan, n, error, 0.01, math.nan)
+            for slope, n, error in ((0.005, 0.0199, -0.005), (0.01, 0.0201, 0.005))))
     wall = iterate_line(it, wall=True)
     assert "k_s =    13.7 mm" in wall and "e = " not in wall
     assert "S = 0.005: n = 0.01990 ± 1.0% (-0.50%)" in wall
