@@ -7,7 +7,9 @@
            overrides (JSON list of --set strings), versions (JSON), commit, command,
            written (``io.provenance.origin``: the code's commit, the command line, the
            UTC time written)
-    /history/<field>      one dataset per ``Iterate`` field, one entry per finished iterate
+    /history/<field>      one dataset per field of ``Iterate.flat`` (several conditions:
+                          condition_slope ... condition_verdict, one row per iterate),
+                          one entry per finished iterate
     /confirmation         attrs: the independent forward run's measurements (several
                           conditions: the condition furthest from its target's)
     /conditions/<k>       several conditions (calibration.slopes, depths): attrs: condition
