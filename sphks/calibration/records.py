@@ -172,9 +172,10 @@ class Iterate(NamedTuple):
 class Outcome(NamedTuple):
     """The optimiser's result: history, last layout, whether it converged and why.
 
-    reachable: (low, high) n when the target is out of reach; edge: True when the low end
-    is the edge of uniform flow (``values`` is then the edge's layout), False when both
-    ends were measured at the bounds.
+    reachable: (low, high) n when the target is out of reach (several conditions: of the
+    condition whose flow runs away, named in ``status``); edge: True when the low end is
+    the edge of uniform flow (``values`` is then the edge's layout), False when both ends
+    were measured at the bounds.
     """
 
     history: list
