@@ -13,10 +13,15 @@ job run, its report written.
 import importlib
 
 _HOMES = {
-    "calibrator": ["Iterate", "Outcome", "Result", "TargetUnreachable", "calibrate",
-                   "check_settings", "optimise"],
+    "calibrator": ["TargetUnreachable", "calibrate", "check_settings"],
     "job": ["Job", "job_from_config", "run"],
-    "records": ["Measured"],
+    "records": ["ConditionConfirmation", "Confirmation", "Iterate", "Measured", "Outcome",
+                "Result", "Round", "Verdict"],
+    "loop": ["combined", "gauss_newton_step", "optimise"],
+    "differences": ["conditions_of"],
+    "confirm": ["confirmation_problems", "confirmation_step", "confirmation_summary",
+                "judge_confirmation"],
+    "lines": ["condition_label", "condition_labels", "iterate_line", "misses"],
     "gradient": ["Controls", "GradientEstimator", "SteadyGradient", "bed_drag_fn"],
     "steady": ["SteadyFlow", "SteadyRunner"],
 }

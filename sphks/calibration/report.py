@@ -20,7 +20,10 @@ from ..calibration_settings import WALL_CONTROL
 from ..io.atomic import replacing, write_text
 from ..io.calibration_report import IN_PROGRESS, write_report_file
 from ..io.paths import derived
-from .calibrator import Iterate, Result, condition_labels, confirmation_problems
+from ..io.provenance import origin
+from .confirm import confirmation_problems
+from .lines import condition_label
+from .records import Confirmation, Iterate, Result
 
 
 def report_paths(output: str, pdf: bool = False) -> list[str]:
@@ -86,34 +89,12 @@ def markdown(result: Result) -> str:
         f"| wall time | {result.wall_seconds:.0f} s |",
     ]
     if result.confirmation:
-        c = result.confirmation
-        count = c.get("replicas", 1)
-        lines += [
-            f"| confirmed n (mean of {count} fresh start{'s' * (count > 1)}; bed slope) | "
-            f"{c['manning_n']:.5f} ({c['relative_error']:+.2%} from the target) |",
-            f"| its 95 % interval | {_interval_cell(c)} |",
-            f"| confirmation replicas: n (regime) | {_replicas_cell(c)} |",
-            f"| confirmation regime verdict | {c.get('regime_verdict', '-')} |",
-            f"| confirmation n with the energy slope S_f | {c['friction_n']:.5f} |",
-            f"| confirmation V, H, S_f | {c['bulk_velocity']:.4f} m/s, {c['depth']:.4f} m, "
-            f"{c['energy_slope']:.5f} |",
-            f"| confirmation steady | {c['steady']} (V drift {c['velocity_drift']:.2%}) |",
-            f"| confirmation free surface / volume depth | {c.get('dilation', float('nan')):.3f} |",
-        ]
-        if c.get("profile_shape"):
-            lines.append(f"| confirmation profile verdict | {c['profile_shape']} "
-                         f"({c.get('profile_verdict_reasons', '')}) |")
-        if c.get("cavity_regime"):
-            lines.append(f"| confirmation cavity regime | {_cavity_cell(c)} |")
-        for k, r in enumerate(c.get("rounds", ()), 1):   # confirmations before the last
-            lines.append(f"| earlier confirmation {k} (then a Newton step on ln n) | k_s = "
-                         f"{r['wall_roughness'] * 1e3:.4g} mm: n = {r['manning_n']:.5f} "
-                         f"({r['relative_error']:+.2%}), V = {r['bulk_velocity']:.4f} m/s |")
+        lines += _confirmation_rows(result.confirmation)
     if result.reachable is not None:
         lines.append(f"| reachable n within the bounds | {result.reachable[0]:.5f} .. "
                      f"{result.reachable[1]:.5f} |")
     if result.conditions:
-        targets = sorted({c["target_n"] for c in result.conditions})
+        targets = sorted({c.target_n for c in result.conditions})
         lines[lines.index(f"| target n | {s.target_n:.5f} |")] = (
             f"| target n (every condition) | {s.target_n:.5f}"
             f"{f' (ks = {s.target_ks:g} m, eq. 7)' if s.target_ks is not None else ''} |"
@@ -139,8 +120,43 @@ def markdown(result: Result) -> str:
               "## History", "",
               *(["Each row is the condition furthest from its target at that iterate; "
                  "each condition's iterates follow the table.", ""]
-                if result.history and result.history[0].condition_slope else []),
+                if result.history and result.history[0].conditions else []),
               header, "|" + "---|" * (header.count("|") - 1)]
+    lines += _history_rows(result, wall)
+    return "\n".join(lines) + "\n"
+
+
+def _confirmation_rows(c: Confirmation) -> list[str]:
+    """The confirmation's rows of the markdown's table (``confirmation_summary``)."""
+    count = c.replicas
+    lines = [
+        f"| confirmed n (mean of {count} fresh start{'s' * (count > 1)}; bed slope) | "
+        f"{c.manning_n:.5f} ({c.relative_error:+.2%} from the target) |",
+        f"| its 95 % interval | {_interval_cell(c)} |",
+        f"| confirmation replicas: n (regime) | {_replicas_cell(c)} |",
+        f"| confirmation regime verdict | {c.regime_verdict} |",
+        f"| confirmation n with the energy slope S_f | {c.friction_n:.5f} |",
+        f"| confirmation V, H, S_f | {c.bulk_velocity:.4f} m/s, {c.depth:.4f} m, "
+        f"{c.energy_slope:.5f} |",
+        f"| confirmation steady | {c.steady} (V drift {c.velocity_drift:.2%}) |",
+        f"| confirmation free surface / volume depth | {c.dilation:.3f} |",
+    ]
+    if c.profile_shape:
+        lines.append(f"| confirmation profile verdict | {c.profile_shape} "
+                     f"({c.profile_verdict_reasons}) |")
+    if c.cavity_regime:
+        lines.append(f"| confirmation cavity regime | {_cavity_cell(c)} |")
+    for k, r in enumerate(c.rounds, 1):   # confirmations before the last
+        lines.append(f"| earlier confirmation {k} (then a Newton step on ln n) | k_s = "
+                     f"{r.wall_roughness * 1e3:.4g} mm: n = {r.manning_n:.5f} "
+                     f"({r.relative_error:+.2%}), V = {r.bulk_velocity:.4f} m/s |")
+    return lines
+
+
+def _history_rows(result: Result, wall: bool) -> list[str]:
+    """The markdown's history: a row per iterate (what moved: k_s when ``wall``, else e and
+    s), then with several conditions each condition's iterates."""
+    lines = []
     for it in result.history:
         at = (f"{it.wall_roughness * 1e3:.4g}" if wall else
               f"{it.elevation * 1e3:.3f} | {it.spacing * 1e3:.3f}")
@@ -155,23 +171,21 @@ def markdown(result: Result) -> str:
             f"{it.depth:.4f} | {it.energy_slope:.5f} | {'runaway' if it.runaway else it.steady}"
             f" | {it.cavity_regime or '-'} ({it.cavity_exchange_rate:.3g}) | {slope} | "
             f"{it.gradient_source} | {it.wall_seconds:.0f} |")
-    if result.history and result.history[0].condition_slope:
-        depths = bool(result.history[0].condition_depth)   # a depth list: H per condition
+    if result.history and result.history[0].conditions:
+        # a depth list: H per condition
+        depths = all(c.depth is not None for c in result.history[0].conditions)
         each = (f"| iter |{' H (m) |' * depths} S | target n | n (steered) | ± (95 %) | "
                 "error | V (m/s) | regimes |")
         lines += ["", "### Each condition's iterates", "", each,
                   "|" + "---|" * (each.count("|") - 1)]
         for it in result.history:
-            verdicts = it.condition_verdict.split(" | ") + [""] * len(it.condition_slope)
-            for k, slope in enumerate(it.condition_slope):
-                depth = f" {it.condition_depth[k]:g} |" if depths else ""
+            for c in it.conditions:
+                depth = f" {c.depth:g} |" if depths else ""
                 lines.append(
-                    f"| {it.iteration} |{depth} {slope:g} | "
-                    f"{it.condition_target_n[k]:.5f} | "
-                    f"{it.condition_n[k]:.5f} | {it.condition_half_width[k]:.1%} | "
-                    f"{it.condition_error[k]:+.2%} | {it.condition_bulk_velocity[k]:.4f} | "
-                    f"{verdicts[k] or '-'} |")
-    return "\n".join(lines) + "\n"
+                    f"| {it.iteration} |{depth} {c.slope:g} | {c.target_n:.5f} | "
+                    f"{c.manning_n:.5f} | {c.half_width:.1%} | {c.error:+.2%} | "
+                    f"{c.bulk_velocity:.4f} | {c.verdict or '-'} |")
+    return lines
 
 
 def _conditions_table(result: Result) -> list[str]:
@@ -183,42 +197,43 @@ def _conditions_table(result: Result) -> list[str]:
             "|---|---|---|---|---|---|---|---|---|---|"]
     for k, c in enumerate(result.conditions):
         problems = confirmation_problems(c, result.settings.tolerance)
-        iterate = (f"{last.condition_n[k]:.5f} ({last.condition_error[k]:+.2%})"
-                   if last is not None and len(last.condition_n) > k else "-")
-        rows.append(f"| {c.get('condition_depth', math.nan):g} | {c['slope']:g} | "
-                    f"{c['target_n']:.5f} | "
+        iterate = (f"{last.conditions[k].manning_n:.5f} ({last.conditions[k].error:+.2%})"
+                   if last is not None and len(last.conditions) > k else "-")
+        rows.append(f"| {c.condition_depth:g} | {c.slope:g} | "
+                    f"{c.target_n:.5f} | "
                     f"{iterate} | "
-                    f"{c['manning_n']:.5f} | {_interval_cell(c)} | {c['relative_error']:+.2%} | "
-                    f"{_replicas_cell(c)} | {c.get('regime_verdict', '-')} | "
+                    f"{c.manning_n:.5f} | {_interval_cell(c)} | {c.relative_error:+.2%} | "
+                    f"{_replicas_cell(c)} | {c.regime_verdict} | "
                     f"{'yes' if not problems else 'no: ' + '; '.join(problems)} |")
     return rows
 
 
-def _interval_cell(c: dict) -> str:
-    """The confirmation's 95 % interval, for the table."""
-    if "half_width" not in c:
+def _interval_cell(c: Confirmation) -> str:
+    """The confirmation's 95 % interval, for the table ("-": none measured)."""
+    if math.isnan(c.half_width) and not c.interval_source:
         return "-"
     source = {"replicas": "between replicas", "window": "within windows"}.get(
-        c.get("interval_source"), "unknown")
-    return (f"[{c['interval_low']:.5f}, {c['interval_high']:.5f}] (± "
-            f"{c['relative_half_width']:.1%}; from the spread {source})")
+        c.interval_source, "unknown")
+    return (f"[{c.interval_low:.5f}, {c.interval_high:.5f}] (± "
+            f"{c.relative_half_width:.1%}; from the spread {source})")
 
 
-def _replicas_cell(c: dict) -> str:
+def _replicas_cell(c: Confirmation) -> str:
     """Each confirmation replica's n and cavity regime, for the table."""
     return ", ".join(f"{n:.5f} ({r or '-'})" for n, r in
-                     zip(c.get("replica_n", []), c.get("replica_regimes", []))) or "-"
+                     zip(c.replica_n, c.replica_regimes)) or "-"
 
 
-def _cavity_cell(c: dict) -> str:
-    """The cavity regime of a flow's summary (``SteadyFlow.summary``), for the table."""
-    if c["cavity_regime"] == "no cavities":
+def _cavity_cell(c: Confirmation) -> str:
+    """The cavity regime of a confirmation (its ``SteadyFlow.summary`` columns), for the
+    table."""
+    if c.cavity_regime == "no cavities":
         return "no cavities"
-    bound = "≥ " if c.get("cavity_residence_bound") == "lower bound" else ""
-    return (f"{c['cavity_regime']}: residence {bound}{c['cavity_residence_time']:.3g} s, "
-            f"{c['cavity_exchange_rate']:.3g} replaced per s "
-            f"({c['cavity_exchanges']:.2g} per particle over the {c['cavity_window']:.3g} s "
-            f"window; cavities below {c['cavity_top'] * 1e3:.3g} mm)")
+    bound = "≥ " if c.cavity_residence_bound == "lower bound" else ""
+    return (f"{c.cavity_regime}: residence {bound}{c.cavity_residence_time:.3g} s, "
+            f"{c.cavity_exchange_rate:.3g} replaced per s "
+            f"({c.cavity_exchanges:.2g} per particle over the {c.cavity_window:.3g} s "
+            f"window; cavities below {c.cavity_top * 1e3:.3g} mm)")
 
 
 def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
@@ -234,12 +249,13 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     n = np.array([h.manning_n for h in result.history])
     target, tol = result.settings.target_n, result.settings.tolerance
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 6), sharex=True)
-    own = len(set(result.history[0].condition_target_n)) > 1   # each condition's target
+    # each condition's own target
+    own = len({c.target_n for c in result.history[0].conditions}) > 1
     if not own:
         ax1.axhspan(target * (1 - tol), target * (1 + tol), color="tab:green", alpha=0.2,
                     label=f"target ± {tol:.0%}")
         ax1.axhline(target, color="tab:green", lw=1)
-    if result.history[0].condition_slope:
+    if result.history[0].conditions:
         _plot_conditions(ax1, result, it)
     else:
         ax1.plot(it, n, "o-", color="k",
@@ -252,24 +268,24 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
         ax1.plot(it[runaway], n[runaway], "v", color="tab:orange", ms=9, ls="none",
                  label="no uniform flow (still speeding up)")
     half = np.array([h.n_half_width * h.manning_n for h in result.history])
-    if np.any(np.isfinite(half)) and not result.history[0].condition_slope:
+    if np.any(np.isfinite(half)) and not result.history[0].conditions:
         ax1.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="none",
                      ecolor="k", capsize=3, lw=0.8)
     rounds = []   # the confirmations, earlier ones first: (x, n, half-width, k_s in mm)
     if result.confirmation and not result.conditions:
         c = result.confirmation
-        rounds = [(it[-1] + 0.15 * (k + 1), r["manning_n"], r["half_width"],
-                   r["wall_roughness"] * 1e3) for k, r in enumerate(c.get("rounds", ()))]
-        rounds.append((it[-1] + 0.15 * (len(rounds) + 1), c["manning_n"],
-                       np.nan_to_num(c.get("half_width", 0.0)), result.wall_roughness * 1e3))
+        rounds = [(it[-1] + 0.15 * (k + 1), r.manning_n, r.half_width,
+                   r.wall_roughness * 1e3) for k, r in enumerate(c.rounds)]
+        rounds.append((it[-1] + 0.15 * (len(rounds) + 1), c.manning_n,
+                       np.nan_to_num(c.half_width), result.wall_roughness * 1e3))
         if len(rounds) > 1:
             x, nc, hc, _ = zip(*rounds[:-1])
             ax1.errorbar(x, nc, yerr=hc, fmt="s", mfc="none", color="tab:red", capsize=4,
                          label="earlier confirmation (then a step)")
         x, nc, hc, _ = rounds[-1]
         ax1.errorbar([x], [nc], yerr=[hc], fmt="s", color="tab:red", capsize=4,
-                     label=f"confirmation: {c.get('replicas', 1)} fresh start"
-                           f"{'s' * (c.get('replicas', 1) > 1)} (95 %)")
+                     label=f"confirmation: {c.replicas} fresh start"
+                           f"{'s' * (c.replicas > 1)} (95 %)")
     ax1.set_ylabel("Manning n (s/m$^{1/3}$)")
     ax1.legend(fontsize=8)
     ax1.set_title("Roughness calibration")
@@ -293,41 +309,43 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
 def _plot_conditions(ax, result: Result, it) -> None:
     """Each condition's iterates (n +- 95 %) and confirmation on ``ax``."""
     colours = ["tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:cyan", "tab:olive"]
-    first = result.history[0]
-    labels = condition_labels(first.condition_slope, first.condition_depth)
-    for k, label in enumerate(labels):
-        colour = colours[k % len(colours)]
-        n = np.array([h.condition_n[k] for h in result.history])
-        half = np.array([h.condition_half_width[k] for h in result.history]) * n
+    first = result.history[0].conditions
+    targets = [c.target_n for c in first]
+    for k, c in enumerate(first):
+        colour, label = colours[k % len(colours)], condition_label(c.slope, c.depth)
+        n = np.array([h.conditions[k].manning_n for h in result.history])
+        half = np.array([h.conditions[k].half_width for h in result.history]) * n
         ax.errorbar(it, n, yerr=np.where(np.isfinite(half), half, 0.0), fmt="o-",
                     color=colour, capsize=3, lw=1, label=f"iterate at {label}")
-        if len(set(first.condition_target_n)) > 1:   # targets differ: each its own band
-            t, tol = first.condition_target_n[k], result.settings.tolerance
+        if len(set(targets)) > 1:   # targets differ: each its own band
+            t, tol = targets[k], result.settings.tolerance
             ax.axhspan(t * (1 - tol), t * (1 + tol), color=colour, alpha=0.1)
             ax.axhline(t, color=colour, lw=1, ls="--", label=f"target at {label} ± {tol:.0%}")
         if len(result.conditions) > k:
             c = result.conditions[k]
-            ax.errorbar([it[-1] + 0.15 + 0.1 * k], [c["manning_n"]],
-                        yerr=[np.nan_to_num(c.get("half_width", 0.0))], fmt="s",
+            ax.errorbar([it[-1] + 0.15 + 0.1 * k], [c.manning_n],
+                        yerr=[np.nan_to_num(c.half_width)], fmt="s",
                         color=colour, capsize=4, mec="k",
                         label=f"confirmation at {label} (95 %)")
 
 
 def _history(history: list[Iterate]) -> dict:
-    """Field -> values of the iterates (the condition_* fields only with several
-    conditions, so that one condition's report is as it was)."""
-    return {name: [getattr(h, name) for h in history] for name in _fields(history)}
+    """Field -> values of the iterates in the reports' flat layout (``Iterate.flat``: the
+    condition_* fields only with several conditions, so that one condition's report is as
+    it was)."""
+    flats = [h.flat() for h in history]
+    names = list(flats[0]) if flats else [n for n in Iterate._fields if n != "conditions"]
+    return {name: [f[name] for f in flats] for name in names}
 
 
-def _fields(history: list[Iterate]) -> list[str]:
-    several = any(h.condition_slope for h in history)
-    return [name for name in Iterate._fields if several or not name.startswith("condition_")]
-
-
-def _provenance(settings, config_text: str, overrides, versions: dict | None) -> dict:
+def _provenance(settings, config_text: str, overrides, versions: dict | None,
+                made: dict) -> dict:
+    """The HDF5 attributes that say what produced a report: the settings, config and
+    overrides, the package versions, and ``made`` (``io.provenance.origin``: the code's
+    commit, the command line and when it was written)."""
     return dict(settings=json.dumps(_clean(dataclasses.asdict(settings))),
                 config=config_text, overrides=json.dumps(list(overrides)),
-                versions=json.dumps(versions or {}))
+                versions=json.dumps(versions or {}), **made)
 
 
 def write_progress(output: str, settings, history: list[Iterate], resume: dict, *,
@@ -335,7 +353,7 @@ def write_progress(output: str, settings, history: list[Iterate], resume: dict, 
     """STEM.h5 of an unfinished calibration: the iterates so far and what ``--resume``
     continues from (see ``io.calibration_report``); returns its path."""
     path = report_paths(output)[0]
-    attrs = dict(_provenance(settings, config_text, overrides, versions),
+    attrs = dict(_provenance(settings, config_text, overrides, versions, origin()),
                  status=f"{IN_PROGRESS}: {len(history)} iterates finished",
                  target_n=settings.target_n)
     write_report_file(path, attrs, _history(history), resume=resume)
@@ -361,10 +379,9 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
     """Write the report files for ``output`` (``STEM.h5`` etc.; with ``pdf`` also
     ``STEM_convergence.pdf``); returns their paths."""
     paths = report_paths(output, pdf)
-    data = _clean(result.as_dict())
-    data["history"] = [{k: v for k, v in h.items() if k in _fields(result.history)}
-                       for h in data["history"]]
-    attrs = dict(_provenance(result.settings, config_text, overrides, versions),
+    made = origin()   # the code's commit and the command, in the JSON and the HDF5 alike
+    data = dict(_clean(result.as_dict()), provenance=made)
+    attrs = dict(_provenance(result.settings, config_text, overrides, versions, made),
                  target_n=result.settings.target_n, achieved_n=result.achieved_n,
                  converged=result.converged, status=result.status,
                  **{k: v for k, v in result.layout_dict().items()
@@ -375,10 +392,10 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
         attrs.update(reachable_low=result.reachable[0], reachable_high=result.reachable[1])
     if result.confirmation:
         c = result.confirmation
-        attrs.update(confirmed_n=c["manning_n"], confirmation_error=c["relative_error"],
-                     confirmed_half_width=c.get("half_width", float("nan")))
-    confirmation = hdf5_attrs(result.confirmation)
-    conditions = [hdf5_attrs(c) for c in result.conditions]
+        attrs.update(confirmed_n=c.manning_n, confirmation_error=c.relative_error,
+                     confirmed_half_width=c.half_width)
+    confirmation = hdf5_attrs(result.confirmation.as_dict() if result.confirmation else {})
+    conditions = [hdf5_attrs(c.as_dict()) for c in result.conditions]
     final = (None if result.flow is None else result.flow.state) if not result.depth_flows \
         else {f"depth_{k}": (h, f.state) for k, (h, f) in
               enumerate(zip(result.settings.depths, result.depth_flows))}

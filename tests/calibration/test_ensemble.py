@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sphks.calibration.calibrator import Iterate, Result, confirmation_problems, judge_confirmation
+from sphks.calibration.confirm import confirmation_problems, judge_confirmation
+from sphks.calibration.records import Confirmation, Iterate, Result
 from sphks.calibration.ensemble import (
     POSITION_NOISE, bimodal, perturb, regime_verdict, replicas, summarise, t_quantile)
 from sphks.calibration_settings import Settings
@@ -94,9 +95,9 @@ def test_replicas_in_different_regimes_are_ambiguous():
 
 
 def _confirmation(mean, half, verdict="single", target=0.02):
-    return dict(manning_n=mean, half_width=half, relative_half_width=half / mean,
-                relative_error=(mean - target) / target, replicas=4, regime_verdict=verdict,
-                steady=True)
+    return Confirmation(manning_n=mean, half_width=half, relative_half_width=half / mean,
+                        relative_error=(mean - target) / target, replicas=4,
+                        regime_verdict=verdict, steady=True)
 
 
 @pytest.mark.parametrize("mean,half,verdict,problems", [
@@ -173,7 +174,7 @@ def test_an_ensembles_warm_start_is_saved_and_read_back_for_resume(tmp_path):
 
 
 def test_the_iterate_line_shows_each_replica_and_the_verdict():
-    from sphks.calibration.calibrator import _iterate_line
+    from sphks.calibration.lines import _iterate_line
 
     it = Iterate(0, 0.008, 0.04, 0.0301, 0.003, 0.01, 0.03, 0.6, 0.1, 0.01, True, False,
                  math.nan, math.nan, "none", 12.0, 6.0, "confined", 0.5, 0.021,
