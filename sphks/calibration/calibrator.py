@@ -76,15 +76,6 @@ from .records import Iterate, Measured, Outcome, Result
 from .resume import Replay, ResumeMismatch
 from .warm import WarmStarts, adjoint_gradient, law_gradient
 
-# the names that lived here, in their modules now (``sphks.calibration`` maps them too)
-from .confirm import (confirmation_problems, confirmation_step,  # noqa: F401, E402
-                      confirmation_summary, judge_confirmation)
-from .differences import _difference_gradient, conditions_of  # noqa: F401, E402
-from .lines import (_difference_text, _iterate_line, condition_label,  # noqa: F401, E402
-                    condition_labels, iterate_line, misses)
-from .loop import STEP_MIN_N, combined, gauss_newton_step  # noqa: F401, E402
-
-
 class TargetUnreachable(RuntimeError):
     """The target n lies outside the range the bounds allow; ``result`` keeps the history."""
 

@@ -38,8 +38,10 @@ from ..io.checks import BadFile, FileNote, capacities_note, devices_note
 from ..io.paths import check_given_output, check_outputs, resumed_output
 from ..resources import replicas_limit, too_large
 from ..step import make_simulation
-from .calibrator import (Result, TargetUnreachable, calibrate, check_settings, condition_label,
-                         confirmation_problems)
+from .calibrator import TargetUnreachable, calibrate, check_settings
+from .confirm import confirmation_problems
+from .lines import condition_label
+from .records import Result
 from .report import control_text, report_paths, write_progress, write_report
 from .resume import ResumeMismatch
 
@@ -287,12 +289,12 @@ def final_lines(done: Done) -> list[str]:
     c = result.confirmation
     return [result.status,
             f"{control_text(result)}; n = {result.achieved_n:.5f} (target "
-            f"{result.settings.target_n:.5f}, last iterate); confirmation ({c['replicas']} "
-            f"fresh start{'s' * (c['replicas'] > 1)}): n = {c['manning_n']:.5f} "
-            f"[{c['interval_low']:.5f}, {c['interval_high']:.5f}] "
-            f"({c['relative_error']:+.2%}; "
+            f"{result.settings.target_n:.5f}, last iterate); confirmation ({c.replicas} "
+            f"fresh start{'s' * (c.replicas > 1)}): n = {c.manning_n:.5f} "
+            f"[{c.interval_low:.5f}, {c.interval_high:.5f}] "
+            f"({c.relative_error:+.2%}; "
             f"{'confirmed' if result.converged else 'not confirmed'}; replicas "
-            f"{c['regime_verdict']})", *done.written]
+            f"{c.regime_verdict})", *done.written]
 
 
 def _condition_lines(result: Result) -> list[str]:
@@ -300,15 +302,15 @@ def _condition_lines(result: Result) -> list[str]:
     and confirmation (n with its 95 % interval)."""
     last = result.history[-1]
     lines = [result.status, control_text(result)]
-    for k, n in zip(result.conditions, last.condition_n):
+    for k, n in zip(result.conditions, [c.manning_n for c in last.conditions]):
         problems = confirmation_problems(k, result.settings.tolerance)
         state = ("confirmed" if result.converged else "not confirmed" if problems else
                  "this condition within the tolerance")
-        label = condition_label(k["slope"], k["condition_depth"] if result.settings.depths
+        label = condition_label(k.slope, k.condition_depth if result.settings.depths
                                 else None)
-        lines.append(f"{label}: target {k['target_n']:.5f}; last iterate n = {n:.5f}; "
-                     f"confirmation ({k['replicas']} fresh start{'s' * (k['replicas'] > 1)})"
-                     f": n = {k['manning_n']:.5f} [{k['interval_low']:.5f}, "
-                     f"{k['interval_high']:.5f}] ({k['relative_error']:+.2%}; {state}; "
-                     f"replicas {k['regime_verdict']})")
+        lines.append(f"{label}: target {k.target_n:.5f}; last iterate n = {n:.5f}; "
+                     f"confirmation ({k.replicas} fresh start{'s' * (k.replicas > 1)})"
+                     f": n = {k.manning_n:.5f} [{k.interval_low:.5f}, "
+                     f"{k.interval_high:.5f}] ({k.relative_error:+.2%}; {state}; "
+                     f"replicas {k.regime_verdict})")
     return lines

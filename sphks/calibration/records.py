@@ -6,7 +6,7 @@ conditions: ``ConditionConfirmation`` each) and what a calibration produced (``R
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:
@@ -129,12 +129,6 @@ class Iterate(NamedTuple):
     dn_dks: float = math.nan                # 1/m, dn/dk_s when the wall control moves
 
 
-    @property
-    def condition_n(self) -> tuple:
-        """Each condition's n: only for sphks/cli.py's read (``last.condition_n``), until it
-        reads ``conditions``; then this goes."""
-        return tuple(c.manning_n for c in self.conditions)
-
     def flat(self) -> dict:
         """The iterate as the reports hold it (field -> value): ``conditions`` as the
         ``condition_*`` fields of ``FLAT_CONDITION`` in its place (none for one condition)."""
@@ -144,8 +138,8 @@ class Iterate(NamedTuple):
                 out[name] = value
             elif value:
                 depths = tuple(c.depth for c in value)
-                out.update({flat: tuple(getattr(c, field) for c in value)
-                            for flat, field in FLAT_CONDITION.items()},
+                out.update({flat: tuple(getattr(c, attribute) for c in value)
+                            for flat, attribute in FLAT_CONDITION.items()},
                            condition_depth=() if None in depths else depths,
                            condition_verdict=" | ".join(c.verdict or "-" for c in value))
         return out
@@ -159,8 +153,8 @@ class Iterate(NamedTuple):
         if slopes:
             depths = values.get("condition_depth") or [None] * len(slopes)
             verdicts = str(values.get("condition_verdict", "")).split(" | ")
-            each = {field: values[flat] for flat, field in FLAT_CONDITION.items()
-                    if field not in ("depth", "verdict")}
+            each = {attribute: values[flat] for flat, attribute in FLAT_CONDITION.items()
+                    if attribute not in ("depth", "verdict")}
             own["conditions"] = tuple(
                 ConditionIterate(**{f: v[k] for f, v in each.items()}, depth=depths[k],
                                  verdict="" if k >= len(verdicts) or verdicts[k] == "-"
@@ -270,11 +264,6 @@ class Confirmation:
     def ambiguous(self) -> bool:
         """The replicas settled in different cavity regimes or their n are bimodal."""
         return Verdict.of(self.regime_verdict).ambiguous
-
-    def __getitem__(self, name: str):
-        """A field by its name: only for sphks/cli.py's reads (``c["manning_n"]``), until
-        they read the attributes; then this goes."""
-        return getattr(self, name)
 
     def as_dict(self) -> dict:
         """The confirmation as the reports hold it (name -> value, lists as lists): the
