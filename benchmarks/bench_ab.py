@@ -79,9 +79,9 @@ def measure():
                 gradient_s=statistics.median(gradient_s), gradient_s_all=gradient_s)
 
 
-def same_process(trees, rounds):
-    """Both trees' programs in this process, timed alternately."""
-    import importlib
+def _import_names(trees) -> list[str]:
+    """Each tree's ``sphks`` package importable in this process as sphks_ab0, sphks_ab1
+    (symbolic links in a temporary folder put on sys.path; their imports are relative)."""
     import tempfile
 
     folder = tempfile.mkdtemp(prefix="sphks-ab-")
@@ -90,6 +90,14 @@ def same_process(trees, rounds):
         names.append(f"sphks_ab{k}")
         os.symlink(os.path.join(os.path.abspath(tree), "sphks"), os.path.join(folder, names[-1]))
     sys.path.insert(0, folder)
+    return names
+
+
+def same_process(trees, rounds):
+    """Both trees' programs in this process, timed alternately."""
+    import importlib
+
+    names = _import_names(trees)
     packages = [importlib.import_module(name) for name in names]
     import jax
     import jax.numpy as jnp
@@ -154,14 +162,8 @@ def calibration_measure(trees, rounds):
     """Both trees' ``DepthBatch.measure`` in this process, timed alternately."""
     import dataclasses
     import importlib
-    import tempfile
 
-    folder = tempfile.mkdtemp(prefix="sphks-ab-")
-    names = []
-    for k, tree in enumerate(trees):
-        names.append(f"sphks_ab{k}")
-        os.symlink(os.path.join(os.path.abspath(tree), "sphks"), os.path.join(folder, names[-1]))
-    sys.path.insert(0, folder)
+    names = _import_names(trees)
     config = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "configs",
                           "quick_wall.toml")
     programs = []
