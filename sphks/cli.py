@@ -8,10 +8,14 @@ saved, how to resume) and exits with status 130.
 
 from __future__ import annotations
 
+import _thread
 import argparse
 import os
+import signal
 import sys
+import threading
 import warnings
+from contextlib import contextmanager
 
 from . import _xla_cpu
 from .analysis.cavity import CAVITY_COLUMNS
@@ -264,6 +268,44 @@ def _joined_lists(argv: list[str]) -> list[str]:
     return out
 
 
+_INTERRUPT_PENDING = threading.Event()
+
+
+def _on_interrupt(signum, frame):
+    """Ctrl-C: raise KeyboardInterrupt, and raise it again every half second until the
+    command has honoured it. Python drops an exception raised while it runs a finalizer or
+    a weakref callback (JAX frees arrays in them), so a single raise can land there and the
+    command would run on to its end."""
+    _INTERRUPT_PENDING.set()
+
+    def again():
+        if _INTERRUPT_PENDING.is_set():
+            _thread.interrupt_main(signal.SIGINT)   # this handler once more, in the main thread
+
+    timer = threading.Timer(0.5, again)
+    timer.daemon = True
+    timer.start()
+    raise KeyboardInterrupt
+
+
+@contextmanager
+def _interrupts_delivered():
+    """``_on_interrupt`` as the SIGINT handler while a command runs (where Python handles
+    SIGINT at all: not when it was ignored, nor off the main thread), the previous one
+    restored after."""
+    previous = signal.getsignal(signal.SIGINT)
+    ours = (threading.current_thread() is threading.main_thread()
+            and previous is signal.default_int_handler)
+    if ours:
+        signal.signal(signal.SIGINT, _on_interrupt)
+    try:
+        yield
+    finally:
+        if ours:
+            signal.signal(signal.SIGINT, previous)
+        _INTERRUPT_PENDING.clear()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(_joined_lists(sys.argv[1:] if argv is None else list(argv)))
     threads = os.environ.get(_xla_cpu.THREADS, "").strip()
@@ -276,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     setup_process(args.cpu_threads)  # before JAX starts its backends
     args.saved = lambda: "nothing was written"   # what an interrupted command leaves
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _interrupts_delivered():
             warnings.showwarning = _one_line_warning
             return {"run": _run, "validate": _validate, "analyze": _analyze, "plot": _plot,
                     "export": _export, "calibrate": _calibrate,
@@ -288,6 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     except BadFile as err:
         print(f"sphks: input file error: {err}", file=sys.stderr)
     except KeyboardInterrupt:
+        _INTERRUPT_PENDING.clear()   # honoured: no more raises
         bar_shown = not getattr(args, "quiet", True)   # end the progress line first
         print(f"{chr(10) if bar_shown else ''}sphks: interrupted; {args.saved()}",
               file=sys.stderr)

@@ -322,3 +322,30 @@ def test_too_many_cpu_threads_are_refused(tmp_path, monkeypatch, capsys):
         line = _one_error(capsys, "sphks: error: $SPHKS_CPU_THREADS: ")
         assert why in line
     assert capsys.readouterr().out == "" and list(tmp_path.iterdir()) == []
+
+
+def test_a_ctrl_c_that_python_drops_is_raised_again_until_the_command_honours_it():
+    # Python drops a KeyboardInterrupt raised inside a finalizer or weakref callback; the
+    # command's handler raises it again every half second until it is honoured
+    import signal
+    import time
+
+    from sphks import cli
+
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)   # as in a terminal
+    try:
+        with cli._interrupts_delivered():
+            assert signal.getsignal(signal.SIGINT) is cli._on_interrupt
+            try:
+                signal.raise_signal(signal.SIGINT)
+            except KeyboardInterrupt:
+                pass   # dropped, as in a weakref callback
+            started = time.monotonic()
+            with pytest.raises(KeyboardInterrupt):
+                while time.monotonic() - started < 5:
+                    time.sleep(0.01)
+            assert time.monotonic() - started < 2
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        time.sleep(0.7)   # and nothing is raised once the command is over
+    finally:
+        signal.signal(signal.SIGINT, before)
