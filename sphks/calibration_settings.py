@@ -120,7 +120,7 @@ class Settings:
                                        section=CALIBRATION)
     confirm_rounds: int = parameter(
         1, doc="confirmations at most (the wall roughness control, one slope): a confirmation more "
-        "than half the tolerance from the target, in one regime and with its interval within the "
+        "than half the tolerance from the target, in one flow and with its interval within the "
         "tolerance, is followed by a Newton step on ln n from the confirmed n and a new set "
         "of fresh starts; the last is judged", rule=integer(1, 5), section=CALIBRATION)
     settle_spin_up: float = parameter(

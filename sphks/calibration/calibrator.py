@@ -22,14 +22,14 @@ The gradient dn/d(e, s) comes from one of:
 The loop stops when |n - n_target| / n_target < tolerance, or after ``max_iterations``;
 then an ensemble of B fresh starts from the reference cell's initial state confirms the
 final layout: "converged and confirmed" only when the ensemble's mean is within the
-tolerance of the target and its 95 % half-width at most the tolerance, its replicas in one
-cavity regime (``judge_confirmation``); else "not confirmed". With the wall control and
+tolerance of the target and its 95 % half-width at most the tolerance, its replicas one
+flow (``judge_confirmation``); else "not confirmed". With the wall control and
 ``confirm_rounds`` > 1, a confirmation more than half the tolerance off is followed by a
 Newton step on ln n from it and fresh starts again (``confirmation_step``): the
 warm-started iterates settle slower than fresh starts. Every steady n is the mean
 of B replicas run as one batch (``calibration.ensemble``; B = 1: one trajectory); an
-iterate whose replicas settle in different cavity regimes, or whose n are bimodal, is
-"ambiguous": it never converges, and the loop bisects back towards the last single-regime
+iterate whose replicas' n are bimodal (two flows; replicas whose cavity regimes differ while
+their n agree are one flow, "mixed regimes") is "ambiguous": it never converges, and the loop bisects back towards the last one-flow
 iterate (and limits later steps towards it to half the way). A target outside what the
 bounds allow stops with ``TargetUnreachable`` carrying the measured reachable range and the
 history; so does a target below the lowest n at which the cell still holds a uniform flow

@@ -173,7 +173,7 @@ def confirmation_problems(c: Confirmation, tolerance: float) -> list[str]:
 def judge_confirmation(result: Result) -> Result:
     """A converged ``result`` is "converged and confirmed" only when its confirmation
     ensemble's mean is within the tolerance of the target, its 95 % half-width at most the
-    tolerance and its replicas in one regime (``confirmation_problems``); otherwise
+    tolerance and its replicas in one flow (n not bimodal; ``confirmation_problems``); otherwise
     "not confirmed", with what the confirmation found (the iterates agreed with the target,
     the fresh starts do not, or not surely enough). Returns the judged result (a new one)."""
     c, tolerance = result.confirmation, result.settings.tolerance

@@ -191,15 +191,23 @@ def bimodal(values, relative_errors) -> bool:
 
 
 def regime_verdict(regimes, values, relative_errors) -> str:
-    """"single" when every replica settled in one cavity regime and their n have one mode;
-    else "ambiguous: " and why (the regimes with their counts, or the two modes)."""
+    """What the replicas' n and cavity regimes say about the flow at one layout:
+
+    - "single": one regime, and their n have one mode;
+    - "mixed regimes: 2 confined, 4 flushing (n unimodal: one flow)": the labels differ but
+      the n do not split: one flow near the regime threshold, reported, not a reason to
+      retreat (the label is a count of exchanges per window against a threshold, and
+      replicas straddle it while their n agree);
+    - "ambiguous: n bimodal: ..." (with the regimes when they differ too): two flows, their
+      n in two modes (``bimodal``)."""
     found = sorted(set(regimes))
-    reasons = []
-    if len(found) > 1:
-        reasons.append(", ".join(f"{sum(r == f for r in regimes)} {f}" for f in found))
+    counts = ", ".join(f"{sum(r == f for r in regimes)} {f}" for f in found)
     if bimodal(values, relative_errors):
         x = np.sort(np.asarray(values, float))
         cut = int(np.argmax(np.diff(x))) + 1
-        reasons.append(f"n bimodal: {cut} near {x[:cut].mean():.4g}, {len(x) - cut} near "
-                       f"{x[cut:].mean():.4g}")
-    return "ambiguous: " + "; ".join(reasons) if reasons else "single"
+        modes = (f"n bimodal: {cut} near {x[:cut].mean():.4g}, {len(x) - cut} near "
+                 f"{x[cut:].mean():.4g}")
+        return f"ambiguous: {counts}; {modes}" if len(found) > 1 else f"ambiguous: {modes}"
+    if len(found) > 1:
+        return f"mixed regimes: {counts} (n unimodal: one flow)"
+    return "single"

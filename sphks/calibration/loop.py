@@ -23,7 +23,7 @@ The rules, in the order the loop applies them to a measured iterate:
   "unreachable", the anchor's n of the (first) condition that runs away the low end of its
   reachable range, the roughest corner's the high end; without an anchor it steps on;
   later steps go at most half way towards the last runaway layout;
-- retreat: an ambiguous layout bisects back towards the last single-regime layout and stops
+- retreat: an ambiguous layout (two flows) bisects back towards the last layout of one flow and stops
   when the two are closer than the resolution; later steps go at most half way towards the
   last ambiguous (and the last runaway) layout;
 - the step, where it cannot get closer to the targets: a layout whose flow still drifts is
@@ -187,7 +187,7 @@ class _Loop:
         self.calm_at = []
         self.runaway_at = None    # (values, u, speeding) of the last layout without a uniform
         # flow, speeding: per condition, whether it still sped up below its target there
-        self.single_at = None     # (values, u) of the last iterate in one regime at every condition
+        self.single_at = None     # (values, u) of the last iterate of one flow at every condition
         self.ambiguous_at = None  # (values, u) of the last iterate whose replicas do not
 
     def scaled(self) -> dict:
@@ -335,20 +335,20 @@ class _Loop:
         return self.step(at)
 
     def retreat(self, at: _Judged) -> Outcome | None:
-        """The replicas of this layout settle in different regimes (or two modes of n): the
-        loop keeps to single-regime layouts, bisecting back towards the last one."""
+        """The replicas' n at this layout split into two modes (two flows): the loop keeps to
+        layouts of one flow, bisecting back towards the last one."""
         self.ambiguous_at = (dict(self.values), self.scaled())
         single = self.single_at
         if _distance(single[1], self.ambiguous_at[1]) < self.resolution:
-            between = f"stopped: the layouts between {_point(single[0], self.names)} (one regime)"
+            between = f"stopped: the layouts between {_point(single[0], self.names)} (one flow)"
             return Outcome(self.history, dict(single[0]), False, (
                 f"{between} and {_point(self.values, self.names)} ({at.measured.verdict}) are "
                 "closer than the bisection's resolution; the target lies where the replicas "
-                "do not settle in one regime" if self.one else
+                "do not settle in one flow" if self.one else
                 f"{between} and {self.where()} (ambiguous) are closer than the bisection's "
                 f"resolution: {self.misses(at.n)}"), None)
         self.log(f"  {at.measured.verdict if self.one else 'ambiguous at a condition'}: going "
-                 "half way back to the last single-regime layout")
+                 "half way back to the last layout of one flow")
         self.move_to({p: 0.5 * (single[1][p] + self.ambiguous_at[1][p]) for p in self.names})
         self.purpose = "bisect"
         return None

@@ -53,7 +53,8 @@ class Measured(NamedTuple):
 @dataclass(frozen=True)
 class Verdict:
     """An ensemble's regime verdict (``ensemble.regime_verdict``): "single", or
-    "ambiguous: why" (its replicas in different cavity regimes, or their n bimodal); the
+    "mixed regimes: ..." (labels that differ, n in one spread: one flow), or "ambiguous: why"
+    (their n bimodal: two flows); the
     text is what the reports and lines show."""
 
     text: str = ""
@@ -120,7 +121,7 @@ class Iterate(NamedTuple):
     n_half_width: float = math.nan          # the 95 % interval's half-width / n
     replica_n: tuple = ()                   # each replica's n (the steered one)
     replica_regimes: str = ""               # each replica's cavity regime, comma-separated
-    regime_verdict: str = ""                # ensemble.regime_verdict: single or ambiguous: why
+    regime_verdict: str = ""                # ensemble.regime_verdict: single, mixed regimes or ambiguous
     # several conditions (calibration.slopes, depths): the fields above are the condition
     # furthest from its target; each condition's ``ConditionIterate``, in the order of
     # ``Settings.conditions`` (depth by depth, each depth's slopes); () for one condition

@@ -9,7 +9,7 @@ import pytest
 from scipy import stats
 
 from sphks.calibration.confirm import confirmation_problems, judge_confirmation
-from sphks.calibration.records import Confirmation, Iterate, Result
+from sphks.calibration.records import Confirmation, Iterate, Result, Verdict
 from sphks.calibration.ensemble import (
     POSITION_NOISE, bimodal, perturb, regime_verdict, replicas, summarise, t_quantile)
 from sphks.calibration_settings import Settings
@@ -87,11 +87,23 @@ def test_a_few_replicas_of_one_mode_are_rarely_called_bimodal(count):
     assert bimodal(modes, [0.0] * count)
 
 
-def test_replicas_in_different_regimes_are_ambiguous():
+def test_a_split_in_labels_whose_n_agree_is_one_flow_a_split_in_n_is_two():
     n = [0.030, 0.0301, 0.0302, 0.0299]
     assert regime_verdict(["confined"] * 4, n, [0.01] * 4) == "single"
-    assert regime_verdict(["confined", "flushing", "confined", "confined"], n, [0.01] * 4) == \
-        "ambiguous: 3 confined, 1 flushing"
+    mixed = regime_verdict(["confined", "flushing", "confined", "confined"], n, [0.01] * 4)
+    assert mixed == "mixed regimes: 3 confined, 1 flushing (n unimodal: one flow)"
+    assert not Verdict.of(mixed).ambiguous
+    # the quick cell's rows at e = 7.04 mm: 2 confined and 4 flushing replicas, one spread
+    regimes = ["confined", "flushing", "flushing", "confined", "flushing", "flushing"]
+    quick = [0.0331, 0.0337, 0.0340, 0.0345, 0.0342, 0.0344]
+    assert not Verdict.of(regime_verdict(regimes, quick, [0.01] * 6)).ambiguous
+    # two modes 20 % apart are two flows, whatever the labels say
+    two = [0.030, 0.0301, 0.0362, 0.0360]
+    for labels in (["confined"] * 4, ["confined", "confined", "flushing", "flushing"]):
+        verdict = regime_verdict(labels, two, [0.001] * 4)
+        assert Verdict.of(verdict).ambiguous and "n bimodal" in verdict, verdict
+    assert regime_verdict(["confined", "confined", "flushing", "flushing"], two,
+                          [0.001] * 4).startswith("ambiguous: 2 confined, 2 flushing; n bimodal")
 
 
 def _confirmation(mean, half, verdict="single", target=0.02):

@@ -256,7 +256,7 @@ def test_an_ambiguous_layout_never_converges_the_loop_keeps_to_one_regime():
     out = optimise(evaluate, settings(target_n=target, optimise=("elevation",), tolerance=0.03),
                    {"elevation": 0.008, "spacing": 0.04})
     assert not out.converged
-    assert out.status.startswith("stopped: the layouts between") and "one regime" in out.status
+    assert out.status.startswith("stopped: the layouts between") and "one flow" in out.status
     assert all(not it.regime_verdict.startswith("ambiguous") or it.relative_error > -1
                for it in out.history)
     ambiguous = [it for it in out.history if it.regime_verdict.startswith("ambiguous")]

@@ -356,7 +356,7 @@ def test_the_difference_sides_of_the_wall_control_run_as_one_batch_each_at_its_k
 
 def test_a_stop_between_one_regime_and_an_ambiguous_wall_names_both_by_k_s():
     """The wall control on a law whose replicas disagree below k_s = 4 mm, the target at
-    2 mm: the loop keeps to one regime and stops between the two, naming both points by
+    2 mm: the loop keeps to one flow and stops between the two, naming both points by
     their k_s (it named the parked rows' e and s)."""
     def evaluate(values, purpose):
         k_s = roughness_of(values["wall_roughness"])
@@ -366,7 +366,7 @@ def test_a_stop_between_one_regime_and_an_ambiguous_wall_names_both_by_k_s():
     out = optimise(evaluate, s, dict(START, wall_roughness=log_roughness(0.01)))
     assert not out.converged
     assert out.status.startswith("stopped: the layouts between k_s = "), out.status
-    assert " (one regime) and k_s = " in out.status and "e = " not in out.status
+    assert " (one flow) and k_s = " in out.status and "e = " not in out.status
     k_one = float(out.status.split("k_s = ")[1].split(" mm")[0]) * 1e-3
     k_two = float(out.status.split("k_s = ")[2].split(" mm")[0]) * 1e-3
     assert k_two < 0.004 <= k_one
