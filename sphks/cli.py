@@ -32,14 +32,22 @@ EXIT_UNSTABLE = 3
 EXIT_UNREACHABLE = 4
 EXIT_NOT_CONVERGED = 5
 EXIT_INTERRUPTED = 130
+# the quick 2D case (tests, benchmarks and the tutorial use it; no command defaults to it:
+# a missing CONFIG is argparse's one-line error, exit 2)
 QUICK_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                             "configs", "quick.toml")
+MAIN_JOB = "configs/quick_wall.toml"   # what a bare `sphks calibrate` is pointed to
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit status 2)."""
 
     def error(self, message):
+        if "required: CONFIG" in message:
+            # a command typed bare, to see what it does: name the argument and a real one
+            example = (f"{MAIN_JOB}, the main job" if self.prog.endswith(" calibrate")
+                       else "configs/quick.toml")
+            message += f" (e.g. {self.prog} {example})"
         self.exit(EXIT_CONFIG, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
@@ -112,7 +120,7 @@ def _parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run a case from a TOML config and write an HDF5 file",
                          description="Run a case and write its snapshots and metadata to HDF5.")
-    run.add_argument("config", help="TOML config file (keys: docs/config.md)")
+    run.add_argument("config", metavar="CONFIG", help="TOML config file (keys: docs/config.md)")
     run.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="SECTION.KEY=VALUE",
                      help="override a config value, e.g. --set run.end_time=0.5 (repeatable)")
@@ -179,9 +187,9 @@ def _parser() -> argparse.ArgumentParser:
         "them, converged and confirmed only when every condition is; where no layout meets "
         "every condition the report says by how much each misses (exit "
         f"{EXIT_NOT_CONVERGED}).")
-    cal.add_argument("config", nargs="?", default=None,
+    cal.add_argument("config", metavar="CONFIG",
                      help="TOML config of a channel with evenly spaced rows and a [calibration] "
-                     "section (default: configs/quick.toml, the quick 2D case)")
+                     f"section, e.g. {MAIN_JOB} (the quick cell's log-law wall)")
     cal.add_argument("--target-n", type=_POSITIVE, default=None, metavar="N",
                      help="target Manning n, s/m^(1/3) (default: calibration.target_n)")
     cal.add_argument("--target-ks", type=_POSITIVE, default=None, metavar="KS",
@@ -220,7 +228,7 @@ def _parser() -> argparse.ArgumentParser:
         "simulation (the member axis vmapped, and sharded over all visible devices), then "
         "analyse each member. Writes STEM.h5 (member axis) and STEM.csv (H, V, q, Fr, u*, d, "
         "ks, n, ... per member).")
-    swp.add_argument("config", help="TOML config of a channel with evenly spaced rows and a "
+    swp.add_argument("config", metavar="CONFIG", help="TOML config of a channel with evenly spaced rows and a "
                      "[sweep] section")
     swp.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
@@ -235,7 +243,7 @@ def _parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
-    val.add_argument("config", help="TOML config file")
+    val.add_argument("config", metavar="CONFIG", help="TOML config file")
     val.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
     return parser
@@ -691,11 +699,7 @@ def _calibrate(args) -> int:
     from .calibration.job import final_lines, job_from_config, run
     from .driver import SimulationUnstable
 
-    path = args.config or QUICK_CONFIG
-    if args.config is None and not os.path.isfile(path):
-        raise ConfigError("config", None, "give a config file (the default configs/quick.toml "
-                          "is only found in a source checkout)")
-    job = job_from_config(path, args.overrides, target_n=args.target_n,
+    job = job_from_config(args.config, args.overrides, target_n=args.target_n,
                           target_ks=args.target_ks, slope=args.slope, depth=args.depth,
                           output=args.output, resume=args.resume, pdf=args.pdf,
                           overwrite=args.overwrite)
@@ -721,7 +725,7 @@ def _calibrate(args) -> int:
 
 def _argv_of(args) -> list[str]:
     """The calibrate arguments that fix the calibration (config, flags, --set overrides)."""
-    words = [args.config or QUICK_CONFIG]
+    words = [args.config]
     for flag, value in (("--target-n", args.target_n), ("--target-ks", args.target_ks),
                         ("--slope", args.slope), ("--depth", args.depth)):
         if value is not None:

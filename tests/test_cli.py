@@ -100,6 +100,25 @@ def test_missing_config_file(tmp_path, capsys):
     assert len(err) == 1 and "<config file>" in err[0] and "nope.toml" in err[0]
 
 
+@pytest.mark.parametrize("command", ["calibrate", "run", "sweep", "validate"])
+def test_a_bare_command_names_config_and_starts_nothing(tmp_path, monkeypatch, capsys,
+                                                        command):
+    """``sphks calibrate`` typed to see what it does: one line naming CONFIG (for calibrate
+    the main job, configs/quick_wall.toml), exit 2, no default case started, nothing
+    written."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as stop:
+        main([command])
+    assert stop.value.code == EXIT_CONFIG
+    captured = capsys.readouterr()
+    err = captured.err.splitlines()
+    assert len(err) == 1 and captured.out == "", captured
+    assert err[0].startswith(f"sphks {command}: error: ") and "CONFIG" in err[0]
+    if command == "calibrate":
+        assert "sphks calibrate configs/quick_wall.toml" in err[0]
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_bad_config_subprocess_has_no_traceback(tmp_path):
     out_file = tmp_path / "OUT.h5"
     proc = subprocess.run(

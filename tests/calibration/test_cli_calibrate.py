@@ -21,9 +21,10 @@ SHORT = ["--set", "calibration.initial_spin_up=0.1", "--set", "calibration.spin_
 
 
 def test_quick_config_is_a_calibration(capsys):
-    """What ``sphks calibrate`` needs of its default config, short of the 6-minute run: a
-    target, a cell of evenly spaced rows that stretches, settings the calibrator accepts
-    for that cell, and a starting layout inside the bounds it may move in."""
+    """What ``sphks calibrate configs/quick.toml`` needs of its config, short of the
+    6-minute run: a target, a cell of evenly spaced rows that stretches, settings the
+    calibrator accepts for that cell, and a starting layout inside the bounds it may move
+    in."""
     from sphks.calibration import check_settings, layout_cell
     from sphks.config import build_case, calibration_settings, load
 
