@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import warnings
 from contextlib import contextmanager
 
@@ -37,6 +38,44 @@ EXIT_INTERRUPTED = 130
 QUICK_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                             "configs", "quick.toml")
 MAIN_JOB = "configs/quick_wall.toml"   # what a bare `sphks calibrate` is pointed to
+
+
+class _LiveLine:
+    """One line on a stream rewritten in place with "\\r" (a sweep's chunks, a calibration's
+    measurement), erased before any other line is written (``clear``) or ended with a
+    newline (``end``)."""
+
+    def __init__(self, stream):
+        self.stream, self.width = stream, 0
+
+    def show(self, text: str) -> None:
+        self.stream.write("\r" + text + " " * max(0, self.width - len(text)))
+        self.stream.flush()
+        self.width = len(text)
+
+    def clear(self) -> None:
+        if self.width:
+            self.stream.write("\r" + " " * self.width + "\r")
+            self.stream.flush()
+            self.width = 0
+
+    def end(self) -> None:
+        if self.width:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.width = 0
+
+
+def _eta(started: float, first: float | None, done: float, first_done: float,
+         total: float) -> str:
+    """"ETA 12 s": the wall time left at the rate since the first chunk (its compilation
+    left out) or, after one chunk only, since ``started``."""
+    now = time.perf_counter()
+    if first is not None and done > first_done:
+        rate = (now - first) / (done - first_done)
+    else:
+        rate = (now - started) / max(done, 1e-12)
+    return f"ETA {max(total - done, 0.0) * rate:.0f} s"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -649,10 +688,19 @@ def _sweep(args) -> int:
           f"particles on {len(runner.devices)} device(s), {end_time:g} s each{resumed}",
           file=sys.stderr)
 
+    live, chunk_s = _LiveLine(sys.stderr), runner.steps_per_chunk * float(cell.case.params.dt)
+    started, first = time.perf_counter(), [None]
+
     def progress(chunk, n_chunks):
-        if not args.quiet:
-            print(f"\rchunk {chunk}/{n_chunks}", end="\n" if chunk == n_chunks else "",
-                  file=sys.stderr, flush=True)
+        if args.quiet:
+            return
+        eta = _eta(started, first[0], chunk, 1, n_chunks)
+        if chunk == 1:
+            first[0] = time.perf_counter()
+        live.show(f"chunk {chunk}/{n_chunks}: t = {chunk * chunk_s:.3f} of "
+                  f"{n_chunks * chunk_s:.3f} s simulated, {len(members)} members, {eta}")
+        if chunk == n_chunks:
+            live.end()
 
     guards = _guards(cfg)
     try:
@@ -660,6 +708,7 @@ def _sweep(args) -> int:
                             snapshot_every=cfg["run"]["snapshot_every"], on_chunk=progress,
                             start=start, guards=guards)
     except SimulationUnstable as err:
+        live.end()   # the chunk line stays, the message below it
         partial = getattr(err, "partial", None)
         if partial is None:
             print(f"sphks: sweep stopped: {err}", file=sys.stderr)
@@ -708,10 +757,23 @@ def _calibrate(args) -> int:
         f"{finished[0]} finished iterates are in {job.paths[0]}; continue with: sphks "
         f"calibrate {' '.join(_argv_of(args))} --resume {job.paths[0]}" if finished[0] else
         "no iterate had finished; nothing was written")
-    log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr,
-                                                                      flush=True))
+    live = _LiveLine(sys.stderr)
+
+    def log(line):
+        if not args.quiet:
+            live.clear()   # the live line erased, the log line in its place
+            print(line, file=sys.stderr, flush=True)
+
     try:
-        done = run(job, log=log, on_progress=lambda count: finished.__setitem__(0, count))
+        try:
+            done = run(job, log=log, on_progress=lambda count: finished.__setitem__(0, count),
+                       on_chunk=None if args.quiet else _measuring(live, finished))
+        except KeyboardInterrupt:
+            raise   # the live line stays; the interruption's line follows it
+        except BaseException:
+            live.clear()
+            raise
+        live.clear()
     except SimulationUnstable as err:
         print(f"sphks: calibration stopped, a run went unstable: {err}", file=sys.stderr)
         return EXIT_UNSTABLE
@@ -721,6 +783,31 @@ def _calibrate(args) -> int:
         return EXIT_UNREACHABLE
     print("\n".join(final_lines(done)))
     return 0 if done.converged else EXIT_NOT_CONVERGED
+
+
+def _measuring(live: _LiveLine, finished: list):
+    """The calibration's ``on_chunk``: the live line of the measurement under way, e.g.
+    "iterate 3: 4 members, t = 1.25 of 4.50 s simulated, ETA 40 s" (iterates counted from
+    0 as the "iter  3" log lines: the one after the ``finished[0]`` saved ones; "iterate 3
+    difference sides", "confirmation")."""
+    at = dict(what=None, simulated=float("inf"), started=0.0, first=None, first_done=0.0,
+              last=time.perf_counter())   # the last chunk's end: the next measurement's start
+
+    def on_chunk(what, members, simulated, planned):
+        now = time.perf_counter()
+        if what != at["what"] or simulated <= at["simulated"]:   # a new measurement
+            at.update(what=what, started=at["last"], first=None)
+        eta = _eta(at["started"], at["first"], simulated, at["first_done"], planned)
+        if at["first"] is None:
+            at.update(first=now, first_done=simulated)
+        at.update(simulated=simulated, last=now)
+        k = finished[0]
+        label = {"confirmation": "confirmation", "iterate": f"iterate {k}",
+                 "difference": f"iterate {k} difference sides"}.get(what, f"iterate {k} ({what})")
+        live.show(f"{label}: {members} member{'s' * (members != 1)}, t = {simulated:.2f} of "
+                  f"{planned:.2f} s simulated, {eta}")
+
+    return on_chunk
 
 
 def _argv_of(args) -> list[str]:

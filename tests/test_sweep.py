@@ -154,6 +154,25 @@ def test_sweep_command_writes_a_member_table_and_the_figures(quick_sweep):
     assert Path(str(tmp_path / "sw_fig10.png")).stat().st_size > 1000
 
 
+def test_sweep_progress_line_has_simulated_seconds_and_an_eta(tmp_path, capsys):
+    """Not --quiet: one chunk line rewritten with \\r (chunk k/K, t of the run's simulated
+    seconds, the members, an ETA from the chunks' wall times), ended with a newline before
+    the member lines; --quiet: none."""
+    from sphks.cli import QUICK_CONFIG, main
+
+    sets = ["--set", "sweep.end_time=0.03", "--set", "sweep.window=0.02"] + QUICK_SWEEP
+    assert main(["sweep", QUICK_CONFIG, "-o", str(tmp_path / "a.h5"), *sets]) == 0
+    err = capsys.readouterr().err
+    line = next(line for line in err.split("\n") if line.startswith("\rchunk "))
+    shown = line.split("\r")[1:]
+    assert len(shown) == 3, line   # 0.03 s in chunks of 100 steps of 1.364e-4 s
+    assert shown[-1].startswith("chunk 3/3: t = 0.041 of 0.041 s simulated, 2 members, ETA ")
+    assert shown[-1].rstrip().endswith(" s")
+    assert main(["sweep", QUICK_CONFIG, "-o", str(tmp_path / "b.h5"), "--quiet", *sets]) == 0
+    err = capsys.readouterr().err
+    assert "chunk" not in err and "ETA" not in err
+
+
 def test_a_sweep_file_reads_back_with_its_overrides_and_window(quick_sweep):
     import h5py
 

@@ -135,7 +135,7 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
 def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, slope: float,
               log: Callable[[str], None] = lambda line: None, guards: Guards | None = None,
               on_progress: Callable[[list, dict], None] | None = None,
-              resume: dict | None = None) -> Result:
+              resume: dict | None = None, on_chunk: Callable | None = None) -> Result:
     """Calibrate ``cell``'s layout to ``settings.target_n`` (see module docstring).
 
     ``cell``: the layout cell; with ``settings.depths`` one per depth, in that order (each
@@ -150,6 +150,10 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
     ``resume``: that data read back (the calls parsed, plus "history"), to continue an interrupted
     calibration: the result equals an uninterrupted one (``calibration.resume``; bit for
     bit when it holds "capacities", else possibly but for round-off).
+    ``on_chunk(what, members, simulated, planned)``: after every chunk of a measurement,
+    its name (the loop's purpose: "iterate", "settle", "bisect", "corner", "difference";
+    or "confirmation"), its batch's member count, and the seconds it has simulated and
+    plans to (spin-up + window); a progress report (the command's live line).
     Raises ``TargetUnreachable`` (with the history) when the target is out of reach.
     """
     cells = list(cell) if isinstance(cell, (list, tuple)) else [cell]
@@ -173,7 +177,8 @@ def calibrate(cell: LayoutCell | Sequence[LayoutCell], settings: Settings, *, sl
     # depth; each depth's batch holds its slopes' B replicas, condition by condition
     conditions = settings.conditions(float(cell.case.info.depth), float(slope))
     groups = [DepthBatch(c, settings, settings.slopes or (float(slope),), slope=slope,
-                         guards=guards or Guards(), smooth=wall_control) for c in cells]
+                         guards=guards or Guards(), smooth=wall_control, on_chunk=on_chunk)
+              for c in cells]
     warm = WarmStarts(groups, settings, cell.reference, tuple(c.target_n for c in conditions))
     outcome = _optimise(warm, cell, settings, slope, conditions, log=log,
                         on_progress=on_progress, resume=resume)

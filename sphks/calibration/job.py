@@ -243,7 +243,8 @@ def header_lines(job: Job) -> list[str]:
 
 
 def run(job: Job, *, log: Callable[[str], None] = lambda line: None,
-        on_progress: Callable[[int], None] | None = None) -> Done:
+        on_progress: Callable[[int], None] | None = None,
+        on_chunk: Callable | None = None) -> Done:
     """Calibrate ``job``: continue its ``resume`` report (its warm starts read, a note when
     it lacks the list capacities or was split over other devices), log ``header_lines``,
     then every event of the calibration, save each finished iterate to ``job.paths[0]``
@@ -251,7 +252,8 @@ def run(job: Job, *, log: Callable[[str], None] = lambda line: None,
     write the report. A target out of reach is a ``Done`` with ``unreachable`` (its
     history in the report); ``driver.SimulationUnstable`` is raised (nothing more
     written); a resumed report whose iterates do not follow from the config is
-    ``BadFile``."""
+    ``BadFile``. ``on_chunk(what, members, simulated, planned)``: after every chunk of a
+    measurement (``calibrator.calibrate``'s; the command's live line)."""
     set_cores(job.config["run"]["cores"])   # the batched sides' devices
     resume = _read_resume(job) if job.resume else None
     for line in header_lines(job):
@@ -269,7 +271,7 @@ def run(job: Job, *, log: Callable[[str], None] = lambda line: None,
     try:
         result = calibrate(list(job.cells) if job.settings.depths else job.cells[0],
                            job.settings, slope=job.slope, log=log, guards=job.guards,
-                           on_progress=saved, resume=resume)
+                           on_progress=saved, resume=resume, on_chunk=on_chunk)
     except ResumeMismatch as err:
         raise BadFile(job.resume, f"its iterates do not follow from this config ({err})"
                       ) from None

@@ -8,6 +8,7 @@ each condition's ``Measured`` (``measured_flow``).
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -80,7 +81,8 @@ class DepthBatch:
     used when the batch has one slope); ``smooth``: the rows parked (the wall control)."""
 
     def __init__(self, cell: LayoutCell, settings: Settings, slopes, *, slope: float,
-                 guards: Guards, smooth: bool):
+                 guards: Guards, smooth: bool, on_chunk: Callable | None = None):
+        self.on_chunk = on_chunk   # on_chunk(what, members, simulated, planned): progress
         self.cell, self.settings, self.slopes, self.smooth = cell, settings, tuple(slopes), smooth
         self.dtype = cell.case.dtype
         self.replicas = settings.replicas
@@ -127,14 +129,24 @@ class DepthBatch:
                                              slopes=self.member_slopes)
         return states, layout
 
-    def measure(self, values: dict, state, layout_from, nbrs, spin_up: float):
+    def _timed(self, what: str, members: int):
+        """``measure_batch``'s ``on_time`` for the measurement ``what`` of ``members``
+        members: ``on_chunk(what, members, simulated s, planned s)``, or None."""
+        if self.on_chunk is None:
+            return None
+        return lambda simulated, planned: self.on_chunk(what, members, simulated, planned)
+
+    def measure(self, values: dict, state, layout_from, nbrs, spin_up: float,
+                what: str = "iterate"):
         """The flow at ``values`` from ``state`` (the members' stacked states, or one
         member's state), and its layout (spin_up in s). ``nbrs``: the warm start's list,
-        not needed (every batch allocates its members' lists)."""
+        not needed (every batch allocates its members' lists). ``what``: the measurement's
+        name for ``on_chunk`` (the loop's purpose, or "confirmation")."""
         states, layout = self.move(values, _stacked(state), layout_from)
         flows = self.runner.measure_batch(states, [layout] * self.size, self.base_of(values),
                                           spin_up=spin_up, average=self.settings.average,
-                                          slopes=self.member_slopes)
+                                          slopes=self.member_slopes,
+                                          on_time=self._timed(what, self.size))
         return _flow_of(flows), layout
 
     def _replicas(self, state, first: int):
@@ -180,7 +192,8 @@ class DepthBatch:
             states, members, self.base_of(sides[0]), spin_up=self.settings.spin_up,
             average=self.settings.average,
             slopes=self.member_slopes * len(sides) if self.several else None,
-            roughness=[roughness_of(v[WALL_CONTROL]) for v in sides for _ in range(self.size)])
+            roughness=[roughness_of(v[WALL_CONTROL]) for v in sides for _ in range(self.size)],
+            on_time=self._timed("difference", len(members)))
         return [_flow_of(flows[k * self.size:(k + 1) * self.size]) for k in range(len(sides))]
 
 

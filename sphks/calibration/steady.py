@@ -217,7 +217,8 @@ class SteadyRunner:
 
     def measure_batch(self, states: State, layouts: list, base: Params, *, spin_up: float,
                       average: float, slopes=None, roughness=None,
-                      on_chunk: Callable | None = None) -> list[SteadyFlow]:
+                      on_chunk: Callable | None = None,
+                      on_time: Callable | None = None) -> list[SteadyFlow]:
         """Spin up for ``spin_up`` s, then average over ``average`` s (extended while any
         member drifts), every member of one vmapped batch (``batch.BatchRunner``; a single
         trajectory is a batch of one).
@@ -231,18 +232,29 @@ class SteadyRunner:
         own final state and list, its samples (unbatched (state, nbrs) pairs spread over
         the window) and its profile verdict. ``on_chunk(states)``: given the members'
         stacked states at the window's start and at each of its chunk ends.
+        ``on_time(simulated, planned)``: after every chunk, the seconds simulated so far of
+        this measurement (spin-up and window) and those planned (an extension of the window
+        adds its seconds); a progress report, no part of the measurement.
         """
         member = self._members(layouts, base, slopes, roughness)
         chunk = self.dt * self.steps_per_chunk
         started = float(np.asarray(states.time)[0])
+        n_spin, n_avg = (self.chunks(spin_up) if spin_up > 0 else 0), self.chunks(average)
+        planned, done = [(n_spin + n_avg) * chunk], [0]
+
+        def timed(_chunk, _n_chunks):
+            done[0] += 1
+            if on_time is not None:
+                on_time(done[0] * chunk, planned[0])
+
         if spin_up > 0:
-            states = self.batch.run(member, self.chunks(spin_up) * chunk, start=states,
-                                    guards=self.guards, reinitialise=True).final
+            states = self.batch.run(member, n_spin * chunk, start=states,
+                                    guards=self.guards, reinitialise=True,
+                                    on_chunk=timed).final
         pieces = [_Window.of(states)]   # the window starts at the spin-up's last state
         # the window: the last n_avg + 1 entries (the window's start, n_avg chunk ends), the
         # samples its entries at ``picks``; an extension moves it on by n_avg entries, so
         # only the entries at those places of n_avg are kept ((states, nbrs) by entry)
-        n_avg = self.chunks(average)
         picks = np.linspace(0, n_avg - 1, self.n_samples).round().astype(int)
         kept, entry = {}, [0]
         last = [None]   # the last entry's (states, nbrs)
@@ -261,10 +273,12 @@ class SteadyRunner:
 
         for extension in range(self.max_extensions + 1):
             repeated[0] = extension > 0
+            if extension:
+                planned[0] += n_avg * chunk
             # n_avg chunks (half a chunk short of their time: whole chunks, rounded up)
             run = self.batch.run(member, (n_avg - 0.5) * chunk, start=states,
                                  guards=self.guards, reinitialise=spin_up <= 0 and extension == 0,
-                                 on_states=keep)
+                                 on_states=keep, on_chunk=timed)
             states = run.final
             pieces.append(_Window.of_run(run))
             window = _Window.joined(pieces, n_avg + 1)

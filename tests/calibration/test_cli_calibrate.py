@@ -12,7 +12,7 @@ import pytest
 
 from sphks import RoughnessLayout
 
-from sphks.cli import EXIT_CONFIG, EXIT_UNREACHABLE, QUICK_CONFIG, main
+from sphks.cli import EXIT_CONFIG, EXIT_NOT_CONVERGED, EXIT_UNREACHABLE, QUICK_CONFIG, main
 
 SHORT = ["--set", "calibration.initial_spin_up=0.1", "--set", "calibration.spin_up=0.05",
          "--set", "calibration.average=0.07", "--set", "calibration.confirm_spin_up=0.1",
@@ -177,6 +177,27 @@ def test_unreachable_target_exits_4_and_keeps_the_history(unreachable):
     assert (tmp_path / "cal_convergence.png").stat().st_size > 1000
     assert (tmp_path / "cal_convergence.pdf").read_bytes().startswith(b"%PDF")
     assert not list(tmp_path.glob("*.partial"))
+
+
+def test_live_line_of_each_measurement_and_none_when_quiet(unreachable, tmp_path, capsys):
+    """Not --quiet: a live line for each measurement (what, members, simulated seconds of
+    its spin-up + window, ETA), rewritten with \\r and erased before each log line, which
+    stay as they are; --quiet (the fixture's run): none."""
+    code = main(["calibrate", QUICK_CONFIG, *UNREACHABLE, "--set",
+                 "calibration.max_iterations=1", "-o", str(tmp_path / "cal.h5")])
+    err = capsys.readouterr().err
+    assert code == EXIT_NOT_CONVERGED, err
+    lines = err.split("\n")
+    live = [piece for line in lines for piece in line.split("\r") if " s simulated, ETA " in piece]
+    assert any(p.startswith("iterate 0: 1 member, t = ") for p in live), err
+    assert any(p.startswith("iterate 0 difference sides: 1 member, t = ") for p in live), err
+    assert any(p.startswith("confirmation: 1 member, t = ") for p in live), err
+    # every log line starts on a clean line: the live line erased before it
+    logged = [line.split("\r")[-1] for line in lines]
+    assert any(line.startswith("iter  0  e =   8.000 mm") for line in logged), err
+    assert any(line.startswith("confirming with 1 independent forward run") for line in logged)
+    assert not any(" s simulated" in line for line in logged), err
+    assert " s simulated" not in unreachable[1] and "\r" not in unreachable[1]
 
 
 def _finished_iterates(path) -> int:
