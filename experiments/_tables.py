@@ -6,13 +6,33 @@ import csv
 import json
 
 
-def write_tables(rows: list[dict], columns: tuple[str, ...], stem: str) -> str:
-    """STEM.csv and STEM.md with ``columns`` (floats to 4 significant digits in the markdown);
-    returns the markdown."""
+# the units of the experiments' own columns (the channel table's are sphks.io.table's)
+UNITS = {"wall_roughness_mm": "mm", "length": "m", "breadth": "m", "end_time": "s",
+         "wall_seconds": "s", "law_velocity": "m/s", "friction_n": "s/m^(1/3)",
+         "friction_n_1_2s": "s/m^(1/3)", "law_n": "s/m^(1/3)", "sound_speed": "m/s",
+         "energy_slope_ratio": "-", "froude_number": "-", "z": "m", "U": "m/s",
+         "dUdz": "1/s", "nu_t_sps": "m^2/s", "nu_t_ml": "m^2/s", "n_fluid": "-",
+         "n_boundary": "-", "particles": "-", "dimension": "-"}
+
+
+def csv_header(columns, units: dict | None = None) -> list[str]:
+    """The CSV header of ``columns``: each number's unit in brackets, ``manning_n
+    [s/m^(1/3)]`` (docs/files.md "Tables"); ``units`` adds or overrides units."""
+    from sphks.io.table import unit_of   # jax: after the script has set up its process
+
+    known = dict(UNITS, **(units or {}))
+    return [f"{c} [{known.get(c) or unit_of(c)}]" if known.get(c) or unit_of(c) else c
+            for c in columns]
+
+
+def write_tables(rows: list[dict], columns: tuple[str, ...], stem: str,
+                 units: dict | None = None) -> str:
+    """STEM.csv (a header with units, ``csv_header``) and STEM.md with ``columns`` (floats to
+    4 significant digits in the markdown); returns the markdown."""
     with open(stem + ".csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows({k: row.get(k, "") for k in columns} for row in rows)
+        writer = csv.writer(f)
+        writer.writerow(csv_header(columns, units))
+        writer.writerows([row.get(k, "") for k in columns] for row in rows)
     fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(fmt(row.get(k, "")) for k in columns) + " |" for row in rows]

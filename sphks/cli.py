@@ -438,28 +438,38 @@ TABLE_KEYS = ("depth", "bed_offset", "bed_origin", "volume_depth", "dilation", "
               "warnings") + INTERVAL_COLUMNS
 
 
+def _number_text(value: float, spec: str) -> str:
+    """``value`` formatted with ``spec``, a negative zero (-0.0, or a number that rounds
+    to it) as 0."""
+    text = format(value, spec)
+    return text[1:] if text.startswith("-") and float(text) == 0 else text
+
+
 def _analyze(args) -> int:
     from .io.run_file import write_analysis
-    from .io.table import write_csv
+    from .io.table import unit_of, write_csv
 
     csv_path = derived(args.run, ".csv")
     check_output("run", csv_path, inputs=(args.run,))   # RUN.csv is replaced: it is derived
     _, _, result = analyze_run(args.run, args.window, args.band, args.tolerance, args.depth)
     check_output("run", args.run)                       # /analysis is written into RUN.h5
-    for key in TABLE_KEYS[:TABLE_KEYS.index("intervals_note")]:
+    shown = TABLE_KEYS[:TABLE_KEYS.index("intervals_note")]
+    width = max(map(len, shown))
+    for key in shown:
         value = result[key]
         if value is None:
             text = "absent"
         elif isinstance(value, float):
-            text = f"{value:.6g}" + "".join(
-                f"  [{method} {result[lo]:.4g}, {result[hi]:.4g}]"
+            text = _number_text(value, ".6g") + "".join(
+                f"  [{method} {_number_text(result[lo], '.4g')}, "
+                f"{_number_text(result[hi], '.4g')}]"
                 for method, lo, hi in ((m, f"{key}_{m}_low", f"{key}_{m}_high")
                                        for m in ("fit", "blocks"))
                 if result.get(lo) is not None)
         else:
             text = str(value)
-        print(f"{key:>24s}  {text}")
-    print(f"{'':>24s}  {result['intervals_note']}")
+        print(f"{key:>{width}s}  {unit_of(key) or '':<9s}  {text}")
+    print(f"{'':>{width}s}  {'':<9s}  {result['intervals_note']}")
     for warning in filter(None, result["warnings"].split(" | ")):
         print(f"note: {warning}")
     write_csv(csv_path, TABLE_KEYS, [result])   # an absent number is an empty cell

@@ -27,10 +27,24 @@ def test_analyze_writes_table_csv_and_hdf5_group(channel_run, capsys):
         assert key in printed
     import csv
 
+    from sphks.io.table import read_csv
+
     with open(channel_run.with_suffix(".csv"), newline="") as f:
         header, row = list(csv.reader(f))
-    assert header[0] == "depth" and len(row) == len(header)
-    table = dict(zip(header, row))
+    # every number's unit in the header, words without: "manning_n [s/m^(1/3)]"
+    assert header[0] == "depth [m]" and len(row) == len(header)
+    for headed in ("manning_n [s/m^(1/3)]", "bulk_velocity [m/s]", "froude [-]",
+                   "bed_shear_stress [Pa]", "ks_fit [m]", "profile_shape", "steady"):
+        assert headed in header
+    assert "manning_n_blocks_low [s/m^(1/3)]" in header
+    table = read_csv(str(channel_run.with_suffix(".csv")))[0]
+    assert list(table) == [h.split(" [")[0] for h in header]
+    # the printed table: name, unit, value; no negative zero
+    lines = {line.split()[0]: line.split() for line in printed.splitlines() if line.strip()}
+    assert lines["manning_n"][1] == "s/m^(1/3)" and lines["bulk_velocity"][1] == "m/s"
+    assert lines["froude"][1] == "-" and lines["profile_shape"][1] != "-"
+    assert not any(word == "-0" or word.startswith("-0,") or word == "-0]"
+                   for line in lines.values() for word in line), printed
     # this 0.02 s run is no log law: its ks, d and ks-n numbers are empty, with the reason
     assert table["profile_shape"] != "log-law" and table["ks_absent_reason"]
     assert table["ks_fit"] == table["zero_plane_displacement"] == table["ks_strickler_from_n"] == ""

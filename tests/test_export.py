@@ -31,6 +31,18 @@ def resolve(item, directory):
         data = resolve(source, directory)
         index = tuple(slice(b, b + c * s, s) for b, s, c in zip(start, stride, count))
         return data[index].reshape([int(v) for v in item.get("Dimensions").split()])
+    if item.get("ItemType") == "Function":   # JOIN($0, $1, 0 * $0): components side by side
+        function = item.get("Function")
+        assert function.startswith("JOIN(") and function.endswith(")"), function
+        parts = [resolve(child, directory) for child in item]
+        columns = []
+        for term in function[5:-1].split(","):
+            factor, _, ref = term.strip().rpartition("*")
+            column = parts[int(ref.strip().lstrip("$"))]
+            columns.append(column * float(factor) if factor.strip() else column)
+        data = np.stack(columns, axis=-1)
+        assert list(data.shape) == [int(v) for v in item.get("Dimensions").split()]
+        return data
     assert item.get("Format") == "HDF"
     filename, dataset = item.text.strip().split(":")
     with h5py.File(directory / filename, "r") as f:
@@ -61,6 +73,12 @@ def test_xdmf_references_the_snapshots(tank_run):
         assert {"velocity_x", "velocity_z", "density", "pressure", "type"} <= set(attributes)
         np.testing.assert_array_equal(resolve(attributes["velocity_z"].find("DataItem"),
                                               tank_run.parent), velocity[k, :, 1])
+        # velocity as one vector of 3 components (ParaView's arrows): x, z and 0 in 2D
+        vector = attributes["velocity"]
+        assert vector.get("AttributeType") == "Vector"
+        np.testing.assert_array_equal(resolve(vector.find("DataItem"), tank_run.parent),
+                                      np.stack([velocity[k, :, 0], velocity[k, :, 1],
+                                                np.zeros_like(velocity[k, :, 0])], axis=-1))
         np.testing.assert_array_equal(resolve(attributes["pressure"].find("DataItem"),
                                               tank_run.parent), pressure[k])
     wall = root.find("Domain/Grid[@Name='boundary']")

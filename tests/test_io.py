@@ -146,3 +146,31 @@ def test_an_experiments_json_records_what_produced_it(tmp_path, monkeypatch):
     assert set(data["provenance"]) == {"commit", "command", "written"}
     assert data["provenance"]["command"] == "gradient_check.py --windows 8"
 
+
+
+def test_csv_headers_carry_units_and_read_back_bare(tmp_path):
+    """A table's CSV header: each number's unit in brackets ("-" dimensionless), words
+    without; an interval column has its quantity's unit; ``read_csv`` gives the bare names;
+    the experiments' tables (experiments/_tables.py) head theirs the same way."""
+    import sys
+
+    from sphks.io.table import bare, headed, read_csv, unit_of, write_csv
+
+    assert headed("manning_n") == "manning_n [s/m^(1/3)]"
+    assert headed("froude") == "froude [-]" and headed("profile_shape") == "profile_shape"
+    assert unit_of("ks_fit_blocks_low") == "m" and unit_of("steady") is None
+    assert bare("manning_n [s/m^(1/3)]") == "manning_n" and bare("regime") == "regime"
+    path = tmp_path / "t.csv"
+    write_csv(str(path), ("bulk_velocity", "regime"), [{"bulk_velocity": 0.5,
+                                                         "regime": "subcritical"}])
+    assert path.read_text().splitlines()[0] == "bulk_velocity [m/s],regime"
+    assert read_csv(str(path)) == [{"bulk_velocity": "0.5", "regime": "subcritical"}]
+    sys.path.insert(0, str(Path(__file__).parent.parent / "experiments"))
+    try:
+        import _tables
+    finally:
+        sys.path.pop(0)
+    _tables.write_tables([{"run": "a", "manning_n": 0.03, "wall_roughness_mm": 1.0}],
+                         ("run", "manning_n", "wall_roughness_mm"), str(tmp_path / "e"))
+    assert (tmp_path / "e.csv").read_text().splitlines()[0] == (
+        "run,manning_n [s/m^(1/3)],wall_roughness_mm [mm]")

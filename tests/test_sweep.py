@@ -135,8 +135,9 @@ def test_sweep_command_writes_a_member_table_and_the_figures(quick_sweep):
     assert code == 0
     tmp_path = out.parent
     rows = (tmp_path / "sw.csv").read_text().strip().splitlines()
-    assert len(rows) == 3 and "manning_n" in rows[0]
-    for column in ("cavity_regime", "cavity_residence_time", "cavity_exchange_rate"):
+    assert len(rows) == 3 and "manning_n [s/m^(1/3)]" in rows[0].split(",")
+    for column in ("cavity_regime", "cavity_residence_time [s]", "cavity_exchange_rate [1/s]",
+                   "slope [-]", "elevation [m]", "wall_strength [m^2/s^2]"):
         assert column in rows[0].split(",")
     with h5py.File(out) as f:
         assert f.attrs["format"] == "sphks-sweep"

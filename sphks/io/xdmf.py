@@ -13,8 +13,8 @@ from .run_file import FORMAT, RUN_FILE, SNAPSHOTS
 def write_xdmf(path: str, xdmf_path: str | None = None) -> str:
     """An XDMF 3 file beside the run file that ParaView opens directly (no extra dependency).
 
-    A temporal collection of the fluid snapshots (position, velocity components and speed,
-    density, pressure, type) referencing the HDF5 datasets by hyperslab, and a static grid
+    A temporal collection of the fluid snapshots (position, velocity as one Vector attribute
+    of 3 components (2D: x, z and 0) and as scalar components, density, pressure, type) referencing the HDF5 datasets by hyperslab, and a static grid
     of the boundary particles. Returns the XDMF path.
     """
     xdmf_path = xdmf_path or derived(path, ".xdmf")
@@ -49,9 +49,14 @@ def write_xdmf(path: str, xdmf_path: str | None = None) -> str:
         attributes = [
             f'<Attribute Name="velocity_{axes[c]}" AttributeType="Scalar" Center="Node">'
             f'{component(k, c)}</Attribute>' for c in range(d)]
-        if d == 3:
-            attributes.append('<Attribute Name="velocity" AttributeType="Vector" Center="Node">'
-                              f'{slab("velocity", k, (n, d))}</Attribute>')
+        # one Vector attribute (ParaView draws arrows of it without a Calculator): 3D the
+        # (N, 3) slab; 2D its (x, z) components joined with a zero third one (ParaView's
+        # vectors have 3 components), in the XY plane the geometry puts x and z in
+        vector = (slab("velocity", k, (n, d)) if d == 3 else
+                  f'<DataItem ItemType="Function" Function="JOIN($0, $1, 0 * $0)" '
+                  f'Dimensions="{n} 3">{component(k, 0)}{component(k, 1)}</DataItem>')
+        attributes.append('<Attribute Name="velocity" AttributeType="Vector" Center="Node">'
+                          f'{vector}</Attribute>')
         for field in ("density", "pressure"):
             attributes.append(f'<Attribute Name="{field}" AttributeType="Scalar" Center="Node">'
                               f'{slab(field, k, (n,))}</Attribute>')
