@@ -3,6 +3,7 @@ particle snapshot coloured by speed (figures 5 and 6). PNG, and PDF on request."
 
 from __future__ import annotations
 
+import math
 import os
 
 import matplotlib
@@ -37,16 +38,26 @@ def plot_profile(result: dict, path: str, pdf: bool = False, title: str = "") ->
     z = z[z > fit.displacement]
     u_log = (fit.friction_velocity / KARMAN * np.log((z - fit.displacement) / fit.ks)
              + LOG_LAW_CONSTANT * fit.friction_velocity)
-    ax.plot(u_log, z, "r-", label=f"log law: ks = {fit.ks * 1e3:.2f} mm, d = "
-            f"{fit.displacement * 1e3:.1f} mm, R² = {fit.r_squared:.3f}")
+    # the log law is the result only under a log-law verdict (the table's ks_fit); else the
+    # fit is drawn faint, labelled as rejected, without its ks and d
+    accepted = result.get("ks_fit") is not None
+    if accepted:
+        ax.plot(u_log, z, "r-", label=f"log law: ks = {fit.ks * 1e3:.2f} mm, d = "
+                f"{fit.displacement * 1e3:.1f} mm, R² = {fit.r_squared:.3f}")
+    else:
+        ax.plot(u_log, z, ":", color="tab:red", alpha=0.5, lw=1,
+                label=f"log-law fit, rejected (verdict: {result.get('profile_shape', 'neither')}"
+                      f"), R² = {fit.r_squared:.3f}")
     a, b, c = parabola.coefficients
     zp = np.linspace(profile.z.min(), profile.z.max(), 100)
     ax.plot(a + b * zp + c * zp**2, zp, "k--", lw=1, label=f"parabola, R² = {parabola.r_squared:.3f}")
-    ax.axhline(fit.displacement, color="grey", lw=0.8, ls=":", label="pseudo-bottom z = d")
+    if accepted:
+        ax.axhline(fit.displacement, color="grey", lw=0.8, ls=":", label="pseudo-bottom z = d")
     ax.set_xlabel("streamwise velocity u (m/s)")
     ax.set_ylabel("height above the bed z (m)")
-    ax.set_title(title or f"n = {result['manning_n']:.4f}, V = {result['bulk_velocity']:.2f} m/s")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(title or f"n = {result['manning_n']:.4f}, V = {result['bulk_velocity']:.2f} m/s, "
+                 f"{result.get('profile_shape', '')} profile".rstrip(", "))
+    ax.legend(fontsize=8, loc="upper left")
     return _save(fig, path, pdf)
 
 
@@ -63,7 +74,7 @@ def plot_snapshot(position, velocity, boundary, path: str, pdf: bool = False,
     ax.set_ylabel("z (m)")
     ax.set_aspect("equal")
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=8, loc="upper right")
     return _save(fig, path, pdf)
 
 
@@ -80,12 +91,34 @@ def _depth_note(rows) -> str:
     return " (volume depth)" if rows and rows[0].get("reference_depth") == "volume" else ""
 
 
+def _has_ks(r) -> bool:
+    return r["ks_fit"] is not None and bool(np.isfinite(r["ks_fit"]))
+
+
+def _ks(r) -> float:
+    """A row's fitted ks, m (NaN where absent: None or NaN)."""
+    return math.nan if r["ks_fit"] is None else float(r["ks_fit"])
+
+
+def _no_ks_text(rows) -> str:
+    """Why a panel of fitted ks is empty: each member's profile verdict."""
+    shapes = sorted({str(r.get("profile_shape", "neither")) for r in rows})
+    return ("no member has a log-law profile, so no ks was fitted\n(ks is the log law's, "
+            f"fitted only under a log-law verdict;\nthe members' profiles: {', '.join(shapes)})")
+
+
+def _say(ax, text: str) -> None:
+    """``text`` in the middle of ``ax``: why the panel has nothing (else) to draw."""
+    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize=9,
+            wrap=True, bbox=dict(boxstyle="round", fc="white", ec="0.6"))
+
+
 def plot_ks_against_n(rows, path: str, pdf: bool = False) -> list[str]:
     """The study's figure 9: fitted ks against n for every run, with eq. 7 (the log law at the
     runs' mean hydraulic radius) and eq. 8 (Manning-Strickler). ``rows``: dicts with
     layout, slope, manning_n, ks_fit, hydraulic_radius (and reference_depth, if the table
     used the volume depth)."""
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = plt.subplots(figsize=(8, 5))
     radius = float(np.mean([r["hydraulic_radius"] for r in rows]))
     n_line = np.linspace(0.005, max(0.06, 1.1 * max(r["manning_n"] for r in rows)), 200)
     ax.plot(n_line, ks_from_n_loglaw(n_line, radius), "k-",
@@ -95,7 +128,7 @@ def plot_ks_against_n(rows, path: str, pdf: bool = False) -> list[str]:
     slopes = sorted({r["slope"] for r in rows})
     for (layout, group), colour in zip(_groups(rows).items(), plt.cm.tab10.colors):
         for r in group:
-            if r["ks_fit"] is not None and np.isfinite(r["ks_fit"]):
+            if _has_ks(r):
                 ax.plot(r["manning_n"], r["ks_fit"], markers[slopes.index(r["slope"]) % 8],
                         color=colour, ms=7, label=f"{layout}, S = {r['slope']:g}",
                         mfc=colour if r.get("steady", True) else "none")
@@ -103,7 +136,10 @@ def plot_ks_against_n(rows, path: str, pdf: bool = False) -> list[str]:
     ax.set_xlabel(f"Manning n{_depth_note(rows)} (s/m$^{{1/3}}$)")
     ax.set_ylabel("equivalent sand roughness ks, log-law fit (m)")
     ax.set_title("ks against n (the study's figure 9; hollow: not steady)")
-    ax.legend(fontsize=6, ncol=2)
+    if not any(_has_ks(r) for r in rows):
+        _say(ax, _no_ks_text(rows) + "\nshown: the reference curves only")
+    # readable at the saved size: beside the axes, not over the points
+    ax.legend(fontsize=9, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     return _save(fig, path, pdf)
 
@@ -114,18 +150,26 @@ def plot_against_discharge(rows, path: str, pdf: bool = False) -> list[str]:
     for (layout, group), colour in zip(_groups(rows).items(), plt.cm.tab10.colors):
         group = sorted(group, key=lambda r: r["unit_discharge"])
         q = [r["unit_discharge"] for r in group]
-        ax1.plot(q, [r["ks_fit"] for r in group], "-", color=colour, label=layout)
+        ax1.plot(q, [_ks(r) for r in group], "-", color=colour, label=layout)
         ax2.plot(q, [r["manning_n"] for r in group], "-", color=colour, label=layout)
         for r in group:
             face = colour if r.get("steady", True) else "none"
-            ax1.plot(r["unit_discharge"], r["ks_fit"], "o", color=colour, mfc=face)
+            ax1.plot(r["unit_discharge"], _ks(r), "o", color=colour, mfc=face)
             ax2.plot(r["unit_discharge"], r["manning_n"], "o", color=colour, mfc=face)
-    ax1.set_yscale("log")
+    with_ks = any(_has_ks(r) for r in rows)
+    if with_ks:
+        ax1.set_yscale("log")
+    else:   # nothing to draw: say why, with no made-up axis range
+        ax1.cla()
+        ax1.set_xticks([])
+        ax1.set_yticks([])
+        _say(ax1, _no_ks_text(rows))
     for ax, label, what in ((ax1, "ks, log-law fit (m)", "ks"),
                             (ax2, f"Manning n{_depth_note(rows)} (s/m$^{{1/3}}$)", "n")):
         ax.set_xlabel("unit discharge q (m$^2$/s)")
         ax.set_ylabel(label)
         ax.set_title(f"{what} against q (figure 10; hollow: not steady)")
-        ax.legend(fontsize=8)
+        if ax is ax2 or with_ks:
+            ax.legend(fontsize=9)
     fig.tight_layout()
     return _save(fig, path, pdf)

@@ -238,7 +238,17 @@ def _cavity_cell(c: Confirmation) -> str:
 
 def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
     """n per iteration with the target and its tolerance band; what moved (e and s, or k_s
-    with the wall control, ``control_series``) on a second panel."""
+    with the wall control, ``control_series``) on a second panel (``convergence_figure``)."""
+    fig = convergence_figure(result)   # matplotlib set to Agg first
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, format=fmt, dpi=120)
+    plt.close(fig)
+
+
+def convergence_figure(result: Result):
+    """The convergence plot's figure (``plot_convergence``): its iteration axis in whole
+    iterations."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -296,14 +306,18 @@ def plot_convergence(result: Result, path: str, fmt: str = "png") -> None:
         ax2.plot([r[0] for r in rounds], [r[3] for r in rounds], "s--", color="tab:red",
                  mfc="none", label="k_s of each confirmation")
     ax2.set_xlabel("iteration")
-    if result.conditions:   # room for each condition's confirmation beside the last
-        ax2.set_xlim(-0.5, it[-1] + 0.5 + 0.1 * len(result.conditions))
-    ax2.xaxis.set_major_locator(MaxNLocator(integer=True))
+    # whole iterations on the axis, even for one iterate (MaxNLocator falls back to
+    # fractional ticks when the view holds fewer integers than min_n_ticks), with room for
+    # the confirmations beside the last (each condition's, or the rounds')
+    right = it[-1] + 0.5 + (0.1 * len(result.conditions) if result.conditions else 0.0)
+    if rounds:
+        right = max(right, rounds[-1][0] + 0.35)
+    ax2.set_xlim(it[0] - 0.5, right)
+    ax2.xaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))
     ax2.set_ylabel(ylabel)
     ax2.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, format=fmt, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def _plot_conditions(ax, result: Result, it) -> None:
