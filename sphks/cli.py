@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import warnings
 from contextlib import contextmanager
 
@@ -32,14 +33,60 @@ EXIT_UNSTABLE = 3
 EXIT_UNREACHABLE = 4
 EXIT_NOT_CONVERGED = 5
 EXIT_INTERRUPTED = 130
+# the quick 2D case (tests, benchmarks and the tutorial use it; no command defaults to it:
+# a missing CONFIG is argparse's one-line error, exit 2)
 QUICK_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                             "configs", "quick.toml")
+MAIN_JOB = "configs/quick_wall.toml"   # what a bare `sphks calibrate` is pointed to
+
+
+class _LiveLine:
+    """One line on a stream rewritten in place with "\\r" (a sweep's chunks, a calibration's
+    measurement), erased before any other line is written (``clear``) or ended with a
+    newline (``end``)."""
+
+    def __init__(self, stream):
+        self.stream, self.width = stream, 0
+
+    def show(self, text: str) -> None:
+        self.stream.write("\r" + text + " " * max(0, self.width - len(text)))
+        self.stream.flush()
+        self.width = len(text)
+
+    def clear(self) -> None:
+        if self.width:
+            self.stream.write("\r" + " " * self.width + "\r")
+            self.stream.flush()
+            self.width = 0
+
+    def end(self) -> None:
+        if self.width:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.width = 0
+
+
+def _eta(started: float, first: float | None, done: float, first_done: float,
+         total: float) -> str:
+    """"ETA 12 s": the wall time left at the rate since the first chunk (its compilation
+    left out) or, after one chunk only, since ``started``."""
+    now = time.perf_counter()
+    if first is not None and done > first_done:
+        rate = (now - first) / (done - first_done)
+    else:
+        rate = (now - started) / max(done, 1e-12)
+    return f"ETA {max(total - done, 0.0) * rate:.0f} s"
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit status 2)."""
 
     def error(self, message):
+        if "required: CONFIG" in message:
+            # a command typed bare, to see what it does: name the argument and a real one
+            example = (f"{MAIN_JOB}, the main job" if self.prog.endswith(" calibrate")
+                       else "configs/quick.toml")
+            message += f" (e.g. {self.prog} {example})"
         self.exit(EXIT_CONFIG, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
@@ -112,7 +159,7 @@ def _parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run a case from a TOML config and write an HDF5 file",
                          description="Run a case and write its snapshots and metadata to HDF5.")
-    run.add_argument("config", help="TOML config file (keys: docs/config.md)")
+    run.add_argument("config", metavar="CONFIG", help="TOML config file (keys: docs/config.md)")
     run.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="SECTION.KEY=VALUE",
                      help="override a config value, e.g. --set run.end_time=0.5 (repeatable)")
@@ -179,9 +226,9 @@ def _parser() -> argparse.ArgumentParser:
         "them, converged and confirmed only when every condition is; where no layout meets "
         "every condition the report says by how much each misses (exit "
         f"{EXIT_NOT_CONVERGED}).")
-    cal.add_argument("config", nargs="?", default=None,
+    cal.add_argument("config", metavar="CONFIG",
                      help="TOML config of a channel with evenly spaced rows and a [calibration] "
-                     "section (default: configs/quick.toml, the quick 2D case)")
+                     f"section, e.g. {MAIN_JOB} (the quick cell's log-law wall)")
     cal.add_argument("--target-n", type=_POSITIVE, default=None, metavar="N",
                      help="target Manning n, s/m^(1/3) (default: calibration.target_n)")
     cal.add_argument("--target-ks", type=_POSITIVE, default=None, metavar="KS",
@@ -220,7 +267,7 @@ def _parser() -> argparse.ArgumentParser:
         "simulation (the member axis vmapped, and sharded over all visible devices), then "
         "analyse each member. Writes STEM.h5 (member axis) and STEM.csv (H, V, q, Fr, u*, d, "
         "ks, n, ... per member).")
-    swp.add_argument("config", help="TOML config of a channel with evenly spaced rows and a "
+    swp.add_argument("config", metavar="CONFIG", help="TOML config of a channel with evenly spaced rows and a "
                      "[sweep] section")
     swp.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
@@ -235,7 +282,7 @@ def _parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
-    val.add_argument("config", help="TOML config file")
+    val.add_argument("config", metavar="CONFIG", help="TOML config file")
     val.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
     return parser
@@ -391,28 +438,38 @@ TABLE_KEYS = ("depth", "bed_offset", "bed_origin", "volume_depth", "dilation", "
               "warnings") + INTERVAL_COLUMNS
 
 
+def _number_text(value: float, spec: str) -> str:
+    """``value`` formatted with ``spec``, a negative zero (-0.0, or a number that rounds
+    to it) as 0."""
+    text = format(value, spec)
+    return text[1:] if text.startswith("-") and float(text) == 0 else text
+
+
 def _analyze(args) -> int:
     from .io.run_file import write_analysis
-    from .io.table import write_csv
+    from .io.table import unit_of, write_csv
 
     csv_path = derived(args.run, ".csv")
     check_output("run", csv_path, inputs=(args.run,))   # RUN.csv is replaced: it is derived
     _, _, result = analyze_run(args.run, args.window, args.band, args.tolerance, args.depth)
     check_output("run", args.run)                       # /analysis is written into RUN.h5
-    for key in TABLE_KEYS[:TABLE_KEYS.index("intervals_note")]:
+    shown = TABLE_KEYS[:TABLE_KEYS.index("intervals_note")]
+    width = max(map(len, shown))
+    for key in shown:
         value = result[key]
         if value is None:
             text = "absent"
         elif isinstance(value, float):
-            text = f"{value:.6g}" + "".join(
-                f"  [{method} {result[lo]:.4g}, {result[hi]:.4g}]"
+            text = _number_text(value, ".6g") + "".join(
+                f"  [{method} {_number_text(result[lo], '.4g')}, "
+                f"{_number_text(result[hi], '.4g')}]"
                 for method, lo, hi in ((m, f"{key}_{m}_low", f"{key}_{m}_high")
                                        for m in ("fit", "blocks"))
                 if result.get(lo) is not None)
         else:
             text = str(value)
-        print(f"{key:>24s}  {text}")
-    print(f"{'':>24s}  {result['intervals_note']}")
+        print(f"{key:>{width}s}  {unit_of(key) or '':<9s}  {text}")
+    print(f"{'':>{width}s}  {'':<9s}  {result['intervals_note']}")
     for warning in filter(None, result["warnings"].split(" | ")):
         print(f"note: {warning}")
     write_csv(csv_path, TABLE_KEYS, [result])   # an absent number is an empty cell
@@ -641,10 +698,19 @@ def _sweep(args) -> int:
           f"particles on {len(runner.devices)} device(s), {end_time:g} s each{resumed}",
           file=sys.stderr)
 
+    live, chunk_s = _LiveLine(sys.stderr), runner.steps_per_chunk * float(cell.case.params.dt)
+    started, first = time.perf_counter(), [None]
+
     def progress(chunk, n_chunks):
-        if not args.quiet:
-            print(f"\rchunk {chunk}/{n_chunks}", end="\n" if chunk == n_chunks else "",
-                  file=sys.stderr, flush=True)
+        if args.quiet:
+            return
+        eta = _eta(started, first[0], chunk, 1, n_chunks)
+        if chunk == 1:
+            first[0] = time.perf_counter()
+        live.show(f"chunk {chunk}/{n_chunks}: t = {chunk * chunk_s:.3f} of "
+                  f"{n_chunks * chunk_s:.3f} s simulated, {len(members)} members, {eta}")
+        if chunk == n_chunks:
+            live.end()
 
     guards = _guards(cfg)
     try:
@@ -652,6 +718,7 @@ def _sweep(args) -> int:
                             snapshot_every=cfg["run"]["snapshot_every"], on_chunk=progress,
                             start=start, guards=guards)
     except SimulationUnstable as err:
+        live.end()   # the chunk line stays, the message below it
         partial = getattr(err, "partial", None)
         if partial is None:
             print(f"sphks: sweep stopped: {err}", file=sys.stderr)
@@ -691,11 +758,7 @@ def _calibrate(args) -> int:
     from .calibration.job import final_lines, job_from_config, run
     from .driver import SimulationUnstable
 
-    path = args.config or QUICK_CONFIG
-    if args.config is None and not os.path.isfile(path):
-        raise ConfigError("config", None, "give a config file (the default configs/quick.toml "
-                          "is only found in a source checkout)")
-    job = job_from_config(path, args.overrides, target_n=args.target_n,
+    job = job_from_config(args.config, args.overrides, target_n=args.target_n,
                           target_ks=args.target_ks, slope=args.slope, depth=args.depth,
                           output=args.output, resume=args.resume, pdf=args.pdf,
                           overwrite=args.overwrite)
@@ -704,10 +767,23 @@ def _calibrate(args) -> int:
         f"{finished[0]} finished iterates are in {job.paths[0]}; continue with: sphks "
         f"calibrate {' '.join(_argv_of(args))} --resume {job.paths[0]}" if finished[0] else
         "no iterate had finished; nothing was written")
-    log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr,
-                                                                      flush=True))
+    live = _LiveLine(sys.stderr)
+
+    def log(line):
+        if not args.quiet:
+            live.clear()   # the live line erased, the log line in its place
+            print(line, file=sys.stderr, flush=True)
+
     try:
-        done = run(job, log=log, on_progress=lambda count: finished.__setitem__(0, count))
+        try:
+            done = run(job, log=log, on_progress=lambda count: finished.__setitem__(0, count),
+                       on_chunk=None if args.quiet else _measuring(live, finished))
+        except KeyboardInterrupt:
+            raise   # the live line stays; the interruption's line follows it
+        except BaseException:
+            live.clear()
+            raise
+        live.clear()
     except SimulationUnstable as err:
         print(f"sphks: calibration stopped, a run went unstable: {err}", file=sys.stderr)
         return EXIT_UNSTABLE
@@ -719,9 +795,34 @@ def _calibrate(args) -> int:
     return 0 if done.converged else EXIT_NOT_CONVERGED
 
 
+def _measuring(live: _LiveLine, finished: list):
+    """The calibration's ``on_chunk``: the live line of the measurement under way, e.g.
+    "iterate 3: 4 members, t = 1.25 of 4.50 s simulated, ETA 40 s" (iterates counted from
+    0 as the "iter  3" log lines: the one after the ``finished[0]`` saved ones; "iterate 3
+    difference sides", "confirmation")."""
+    at = dict(what=None, simulated=float("inf"), started=0.0, first=None, first_done=0.0,
+              last=time.perf_counter())   # the last chunk's end: the next measurement's start
+
+    def on_chunk(what, members, simulated, planned):
+        now = time.perf_counter()
+        if what != at["what"] or simulated <= at["simulated"]:   # a new measurement
+            at.update(what=what, started=at["last"], first=None)
+        eta = _eta(at["started"], at["first"], simulated, at["first_done"], planned)
+        if at["first"] is None:
+            at.update(first=now, first_done=simulated)
+        at.update(simulated=simulated, last=now)
+        k = finished[0]
+        label = {"confirmation": "confirmation", "iterate": f"iterate {k}",
+                 "difference": f"iterate {k} difference sides"}.get(what, f"iterate {k} ({what})")
+        live.show(f"{label}: {members} member{'s' * (members != 1)}, t = {simulated:.2f} of "
+                  f"{planned:.2f} s simulated, {eta}")
+
+    return on_chunk
+
+
 def _argv_of(args) -> list[str]:
     """The calibrate arguments that fix the calibration (config, flags, --set overrides)."""
-    words = [args.config or QUICK_CONFIG]
+    words = [args.config]
     for flag, value in (("--target-n", args.target_n), ("--target-ks", args.target_ks),
                         ("--slope", args.slope), ("--depth", args.depth)):
         if value is not None:
