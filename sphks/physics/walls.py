@@ -60,17 +60,30 @@ def adami_wall_sums_terms(w_wf, pressure_f, density_f, velocity_f, r_wf, body_fo
                             w_wf * velocity_f])
 
 
-def adami_wall_state(sums):
+# A wall particle whose fluid weight sum_f W_wf is below this fraction of W(0) counts as
+# having no fluid neighbour. Such a sum comes from one fluid particle at the edge of the
+# support (q = 2 - 1e-7 in the benchmark channel, W = 6e-26 1/m^2 in float32): the
+# extrapolation's reverse pass divides by its square, which underflows to 0 in float32
+# (0/0 = NaN with the fluid at rest, and NaN in every parameter the flow depends on).
+# Below the floor, 1 - q/2 < 7e-4, so the wall particle's pair terms with that fluid
+# particle, which grow as (1 - q/2)^3, are under 3e-10 of their peak: dropping its
+# extrapolated pressure and velocity leaves the forward run as it was, well below float32
+# rounding (the benchmark channel's 50-step state is bit for bit the same).
+WEIGHT_FLOOR = 1e-12
+
+
+def adami_wall_state(sums, self_weight):
     """Pressure (Pa) and no-slip velocity (m/s) of wall particles, Adami et al. (2012).
 
     From the sums over each wall particle's fluid neighbours of ``adami_wall_sums_terms``:
     p_w = [sum_f p_f W_wf + g . sum_f rho_f r_wf W_wf] / sum_f W_wf and
     v_w = -sum_f v_f W_wf / sum_f W_wf (a wall at rest: 2 v_wall - v_tilde).
-    A wall particle with no fluid neighbour gets p_w = 0, v_w = 0. Returns p_w (n_wall,)
-    and v_w (d, n_wall).
+    self_weight: the kernel's W(0) (1/m^d). A wall particle with no fluid neighbour, or
+    with sum_f W_wf below ``WEIGHT_FLOOR`` W(0), gets p_w = 0, v_w = 0 (and a zero
+    gradient). Returns p_w (n_wall,) and v_w (d, n_wall).
     """
     w_sum, pressure_sum, velocity_sum = sums[0], sums[1], sums[2:]
-    has_fluid = w_sum > 0.0
+    has_fluid = w_sum > WEIGHT_FLOOR * self_weight
     safe = jnp.where(has_fluid, w_sum, 1.0)
     return (jnp.where(has_fluid, pressure_sum / safe, 0.0),
             jnp.where(has_fluid, -velocity_sum / safe, 0.0))

@@ -40,7 +40,8 @@ class NoSlip(WallModel):
 
         # Wall rows list fluid neighbours only (the mask drops boundary-boundary pairs).
         pressure, velocity = walls.adami_wall_state(passes.sums(
-            wall_terms, jnp.minimum(nbrs.idx[n_fluid:], n_fluid), n_fluid))
+            wall_terms, jnp.minimum(nbrs.idx[n_fluid:], n_fluid), n_fluid),
+            passes.kernel.value(0.0, h))
         return WallState(tait_density(pressure, rho0, c0), {"velocity": velocity})
 
     def relative_velocity(self, pairs):
