@@ -13,7 +13,8 @@ Cases:
                   a compiled warm-up chunk.
   gradient        jax.grad of the fluid momentum after K = 200 steps of the Poiseuille case
                   with respect to all Params, against the forward run of the same K steps
-                  in the same process (both compiled first).
+                  in the same process (both compiled first); nonfinite_gradient_fields
+                  lists the Params fields whose gradient is NaN or inf (none expected).
 
 ``SPHKS_CPU_THREADS=1 python benchmarks/bench_engine.py ...`` runs XLA on one CPU thread
 (README, "Performance notes"); each result records ``cpu_threads``.
@@ -135,8 +136,12 @@ def gradient(k_steps=200):
     t_forward = timed(forward)
     rss_forward = _peak_rss_mib()
     t_gradient = timed(backward)
+    paths, _ = jax.tree_util.tree_flatten_with_path(backward(case.params))
+    nonfinite = [jax.tree_util.keystr(path).lstrip(".") for path, leaf in paths
+                 if not bool(jnp.all(jnp.isfinite(leaf)))]
     return dict(case=f"gradient through {k_steps} steps (poiseuille 2D)",
                 particles=case.n_fluid + case.n_boundary, forward_s=t_forward,
+                nonfinite_gradient_fields=nonfinite,
                 gradient_s=t_gradient, gradient_over_forward=t_gradient / t_forward,
                 peak_rss_after_forward_mib=rss_forward, peak_rss_mib=_peak_rss_mib())
 
