@@ -208,17 +208,21 @@ def _parser() -> argparse.ArgumentParser:
                      help="output format (default: xdmf)")
 
     cal = sub.add_parser(
-        "calibrate", help="find the roughness layout (e, s) that gives a target Manning n",
-        description="Calibrate the raised roughness rows of a channel case: optax moves the row "
-        "elevation e and spacing s (within calibration.elevation_bounds / spacing_bounds) until "
+        "calibrate", help="find the roughness layout (e, s), or the log-law wall's k_s, that gives a "
+        "target Manning n",
+        description="Calibrate a channel case's wall roughness: optax moves what calibration.control "
+        "names, the raised rows' elevation e and spacing s (within calibration.elevation_bounds "
+        "/ spacing_bounds) or the log-law wall's k_s (calibration.wall_roughness_bounds; "
+        f"{MAIN_JOB} moves it), until "
         "the steady-state Manning n, the mean over calibration.replicas replicas run as one "
         "batch, is within calibration.tolerance of the target, warm-starting each iterate from "
         "the last steady flows; an ensemble of as many fresh starts from the initial state then "
         "confirms the layout. Writes STEM.h5, STEM.json, STEM.md and STEM_convergence.png. "
-        f"Exit status: 0 converged and confirmed, {EXIT_CONFIG} config error, {EXIT_UNSTABLE} "
+        f"Exit status: 0 converged and confirmed, {EXIT_CONFIG} bad input (a config key, a flag, "
+        f"an output or input file), {EXIT_UNSTABLE} "
         f"unstable run, {EXIT_UNREACHABLE} target outside the reachable range, "
         f"{EXIT_NOT_CONVERGED} not converged within calibration.max_iterations, stopped at "
-        "layouts whose replicas settle in two regimes, or not confirmed (the fresh starts' "
+        "layouts whose replicas' n split into two flows, or not confirmed (the fresh starts' "
         "mean off the target by more than the tolerance, or their 95 % half-width above it). "
         "With several slopes (--slope S1,S2,...) or depths (--depth H1,H2,...) one layout is "
         "calibrated for all: each depth x slope a condition (a depth's slopes in one batch, "
