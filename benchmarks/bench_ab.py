@@ -162,6 +162,7 @@ def calibration_measure(trees, rounds):
     """Both trees' ``DepthBatch.measure`` in this process, timed alternately."""
     import dataclasses
     import importlib
+    import inspect
 
     names = _import_names(trees)
     config = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "configs",
@@ -186,9 +187,12 @@ def calibration_measure(trees, rounds):
                       settings_module.WALL_CONTROL: settings_module.log_roughness(
                           float(cell.case.params.wall_roughness))}
 
-            def run(group=group, values=values, cell=cell):
+            # the older DepthBatch.measure (calibration/calibrator.py) took the warm start's list
+            list_arg = (None,) if "nbrs" in inspect.signature(group.measure).parameters else ()
+
+            def run(group=group, values=values, cell=cell, list_arg=list_arg):
                 flow, _ = group.measure(values, group.fresh(cell.case.state, 0),
-                                        cell.reference, None, 0.5)
+                                        cell.reference, *list_arg, 0.5)
                 flows = getattr(flow, "flows", (flow,))
                 return [float(f.manning_n) for f in flows]
 

@@ -65,7 +65,7 @@ def confirm(result: Result, last: Iterate, group, cell, log, started: float) -> 
                                  WALL_CONTROL: w},
                                 group.fresh(moving_at(cell.case.state, velocity),
                                             replicas * (1 + len(rounds))),
-                                cell.reference, None, settings.confirm_spin_up,
+                                cell.reference, settings.confirm_spin_up,
                                 what="confirmation")
         c = confirmation_summary(flow, settings.target_n)
         log(f"confirmation: n = {c.manning_n:.5g} ± {c.half_width:.2g} (95 %, {replicas} "
@@ -135,7 +135,7 @@ def confirm_conditions(result: Result, last: Iterate, groups: list, conditions: 
     for g in groups:
         start = g.confirmation_start(velocities[first:first + len(g.slopes)])
         first += len(g.slopes)
-        flow, _ = g.measure(values, start, g.cell.reference, None, settings.confirm_spin_up,
+        flow, _ = g.measure(values, start, g.cell.reference, settings.confirm_spin_up,
                             what="confirmation")
         flows += g.split(flow)
     # condition_depth: the cell's depth geometry.depth (m); the summary's depth is the flow's

@@ -136,12 +136,11 @@ class DepthBatch:
             return None
         return lambda simulated, planned: self.on_chunk(what, members, simulated, planned)
 
-    def measure(self, values: dict, state, layout_from, nbrs, spin_up: float,
-                what: str = "iterate"):
+    def measure(self, values: dict, state, layout_from, spin_up: float, what: str = "iterate"):
         """The flow at ``values`` from ``state`` (the members' stacked states, or one
-        member's state), and its layout (spin_up in s). ``nbrs``: the warm start's list,
-        not needed (every batch allocates its members' lists). ``what``: the measurement's
-        name for ``on_chunk`` (the loop's purpose, or "confirmation")."""
+        member's state; every batch allocates its members' neighbour lists), and its layout
+        (spin_up in s). ``what``: the measurement's name for ``on_chunk`` (the loop's
+        purpose, or "confirmation")."""
         states, layout = self.move(values, _stacked(state), layout_from)
         flows = self.runner.measure_batch(states, [layout] * self.size, self.base_of(values),
                                           spin_up=spin_up, average=self.settings.average,

@@ -46,11 +46,11 @@ class WarmStarts:
         flows, layout_from = ((self.calm["flow"], self.calm["layout"]) if calm
                               else (self.flow, self.layout))
         if flows is None:
-            new = [g.measure(values, g.fresh(g.cell.case.state, 0), g.cell.reference, None,
+            new = [g.measure(values, g.fresh(g.cell.case.state, 0), g.cell.reference,
                              settings.initial_spin_up, what=purpose) for g in self.groups]
         else:
             spin_up = settings.settle_spin_up if purpose == "settle" else settings.spin_up
-            new = [g.measure(values, f.state, layout_from, f.nbrs, spin_up, what=purpose)
+            new = [g.measure(values, f.state, layout_from, spin_up, what=purpose)
                    for g, f in zip(self.groups, flows)]
         flows, layout = [f for f, _ in new], new[0][1]
         result = self.measured(flows)
