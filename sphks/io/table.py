@@ -11,14 +11,17 @@ import csv
 import io
 import re
 
+from ..geometry.common import SWEPT_PHYSICS, PhysicsOptions
+from ..parameters import declarations
 from .atomic import write_text
 
 # the unit of each numeric column, SI (the channel table, the sweep's member columns, the
-# cavity columns); an interval column ``KEY_fit_low``, ``KEY_blocks_high`` ... has KEY's
+# cavity columns); an interval column ``KEY_fit_low``, ``KEY_blocks_high`` ... has KEY's.
+# The swept physical parameters' units are their declarations' (``PhysicsOptions``).
 M, DIMENSIONLESS = "m", "-"
 UNITS = {
-    "slope": DIMENSIONLESS, "elevation": M, "spacing": M, "wall_strength": "m^2/s^2",
-    "wall_range": M, "initial_velocity": "m/s", "wall_roughness": M,
+    **{name: declarations(PhysicsOptions)[name].unit for name in SWEPT_PHYSICS},
+    "slope": DIMENSIONLESS, "elevation": M, "spacing": M, "initial_velocity": "m/s",
     "depth": M, "bed_offset": M, "volume_depth": M, "dilation": DIMENSIONLESS,
     "hydraulic_radius": M, "bulk_velocity": "m/s",
     "unit_discharge": "m^2/s", "discharge": "m^3/s", "froude": DIMENSIONLESS,
