@@ -347,13 +347,23 @@ def _interrupts_delivered():
     previous = signal.getsignal(signal.SIGINT)
     ours = (threading.current_thread() is threading.main_thread()
             and previous is signal.default_int_handler)
+    unraisable = sys.unraisablehook
+
+    def quiet_dropped_interrupt(info):
+        """A KeyboardInterrupt Python dropped (in a finalizer or weakref callback) prints
+        no "Exception ignored" traceback: ``_on_interrupt`` raises it again."""
+        if not (ours and issubclass(info.exc_type, KeyboardInterrupt)):
+            unraisable(info)
+
     if ours:
         signal.signal(signal.SIGINT, _on_interrupt)
+        sys.unraisablehook = quiet_dropped_interrupt
     try:
         yield
     finally:
         if ours:
             signal.signal(signal.SIGINT, previous)
+            sys.unraisablehook = unraisable
         _INTERRUPT_PENDING.clear()
 
 

@@ -325,27 +325,38 @@ def test_too_many_cpu_threads_are_refused(tmp_path, monkeypatch, capsys):
 
 
 def test_a_ctrl_c_that_python_drops_is_raised_again_until_the_command_honours_it():
-    # Python drops a KeyboardInterrupt raised inside a finalizer or weakref callback; the
-    # command's handler raises it again every half second until it is honoured
+    # Python drops a KeyboardInterrupt raised inside a finalizer or weakref callback (and
+    # prints "Exception ignored ... Traceback"); the command's handler raises it again every
+    # half second until it is honoured, and the dropped one prints nothing
     import signal
+    import sys
     import time
+    from collections import namedtuple
+
+    UnraisableHookArgs = namedtuple("UnraisableHookArgs",
+                                    "exc_type exc_value exc_traceback err_msg object")
 
     from sphks import cli
 
     before = signal.signal(signal.SIGINT, signal.default_int_handler)   # as in a terminal
+    hook, reported = sys.unraisablehook, []
+    sys.unraisablehook = reported.append   # Python's own prints the traceback
     try:
         with cli._interrupts_delivered():
             assert signal.getsignal(signal.SIGINT) is cli._on_interrupt
             try:
                 signal.raise_signal(signal.SIGINT)
-            except KeyboardInterrupt:
-                pass   # dropped, as in a weakref callback
+            except KeyboardInterrupt as dropped:   # as Python drops it in a weakref callback,
+                sys.unraisablehook(UnraisableHookArgs(   # reported to the hook
+                    KeyboardInterrupt, dropped, dropped.__traceback__, None, None))
             started = time.monotonic()
             with pytest.raises(KeyboardInterrupt):
                 while time.monotonic() - started < 5:
                     time.sleep(0.01)
             assert time.monotonic() - started < 2
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert reported == []   # the dropped interrupt reported nowhere
         time.sleep(0.7)   # and nothing is raised once the command is over
     finally:
         signal.signal(signal.SIGINT, before)
+        sys.unraisablehook = hook
