@@ -381,7 +381,9 @@ class BatchRunner:
                 message = fault(Health(*(v[k] for v in found)), cell.case.params,
                                 guards, where, overflowed=overflowed)
                 if message is not None:
-                    raise stop(f"member {k} ({members[k]}): {message}")
+                    err = stop(f"member {k} ({members[k]}): {message}")
+                    err.member = k   # which member (a batch's caller may rerun the others)
+                    raise err
 
         while chunk < n_chunks:
             params = params_at(t)

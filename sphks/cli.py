@@ -284,6 +284,39 @@ def _parser() -> argparse.ArgumentParser:
                      "be in that file)")
     swp.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
 
+    atl = sub.add_parser(
+        "atlas", help="map n and the flow state over a grid of row layouts and slopes, or look "
+        "up the layouts of a target n in an atlas",
+        description="sphks atlas CONFIG: run every point of the [atlas] grid (row elevation x "
+        "spacing x slope x depth) from each start (atlas.start_n's or atlas.initial_velocity's "
+        "uniform velocities) with calibration.replicas seeded replicas, as vmapped batches; "
+        "each point gets n and n_f with 95 %% intervals, its regimes, profile verdict, ks and a "
+        "flow state: one flow, two flows (the starts or the replicas disagree in n) or no "
+        "uniform flow (still speeding up at the limit). Writes STEM.h5 (after every batch: "
+        "--resume continues it), STEM.csv, STEM.md and the charts STEM_map.png, "
+        "STEM_discharge.png (figure 10), STEM_ks.png (figure 9). sphks atlas ATLAS.h5 "
+        "--target-n N: the layouts inside the one-flow region whose interpolated n meets N.")
+    atl.add_argument("source", metavar="CONFIG|ATLAS.h5",
+                     help="a TOML config with an [atlas] section, or a finished atlas file")
+    atl.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
+    atl.add_argument("--output", "-o", default=None, help="atlas file STEM.h5 (default: "
+                     "atlas.output)")
+    atl.add_argument("--resume", metavar="ATLAS.h5", default=None,
+                     help="continue an interrupted atlas (same config and --set values); it "
+                     "is the output")
+    atl.add_argument("--quiet", action="store_true", help="no progress line (default: shown)")
+    atl.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
+    atl.add_argument("--pdf", action="store_true", help="also write the charts as PDF")
+    atl.add_argument("--target-n", type=_POSITIVE, default=None, metavar="N",
+                     help="lookup: the target Manning n, s/m^(1/3)")
+    atl.add_argument("--target-ks", type=_POSITIVE, default=None, metavar="K",
+                     help="lookup: a target sand roughness k_s, m (n from the study's eq. 7 "
+                     "at each point's depth)")
+    atl.add_argument("--slope", type=_FRACTION, default=None, metavar="S",
+                     help="lookup: the bed slope (one of the atlas's, or between two of them: "
+                     "n interpolated in ln S; default: every slope of the atlas)")
+
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
     val.add_argument("config", metavar="CONFIG", help="TOML config file")
@@ -383,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
             warnings.showwarning = _one_line_warning
             return {"run": _run, "validate": _validate, "analyze": _analyze, "plot": _plot,
                     "export": _export, "calibrate": _calibrate,
-                    "sweep": _sweep}[args.command](args)
+                    "sweep": _sweep, "atlas": _atlas}[args.command](args)
     except ConfigError as err:
         print(f"sphks: config error: {err}", file=sys.stderr)
     except OutputError as err:
@@ -757,6 +790,61 @@ def _sweep(args) -> int:
               f"{r['manning_n']:.5f}  {r['profile_shape']}{'' if r['steady'] else ' (drifting)'}")
     print("\n".join(paths))
     return 0
+
+
+def _atlas(args) -> int:
+    from .atlas import job_from_config, run
+    from .batch import default_devices
+    from .driver import SimulationUnstable
+    from .io.atlas_file import is_atlas_file
+
+    if is_atlas_file(args.source):
+        return _atlas_lookup(args)
+    if args.target_n is not None or args.target_ks is not None:
+        raise ConfigError("--target-n", args.target_n, "a lookup reads a finished atlas file "
+                          "(sphks atlas ATLAS.h5 --target-n N), not a config")
+    job = job_from_config(args.source, args.overrides, output=args.output, resume=args.resume,
+                          overwrite=args.overwrite, devices=len(default_devices()))
+    done = [0 if job.resumed is None else job.resumed["done"]]
+    args.saved = lambda: (f"{done[0]} of {len(job.batches)} batches are in {job.output}; "
+                          f"continue with: sphks atlas {args.source} "
+                          f"{' '.join(repr(o) for o in args.overrides)} --resume {job.output}"
+                          if done[0] else "no batch had finished; nothing was written")
+    live, started = _LiveLine(sys.stderr), time.perf_counter()
+    first = [None]
+    print(f"sphks atlas: {len(job.points)} points x {len(job.members) // len(job.points)} "
+          f"members ({len(job.members)}), {len(job.batches)} batches of {job.batch_size}; "
+          f"each member at most {job.settings.ramp_time + job.settings.limit:g} s"
+          + (f"; resumed after {done[0]} batches" if done[0] else ""), file=sys.stderr)
+
+    def progress(p):
+        if args.quiet:
+            return
+        if first[0] is None:
+            first[0] = (time.perf_counter(), p.fraction)
+        eta = _eta(started, first[0][0], p.fraction, first[0][1], 1.0)
+        live.show(f"batch {p.batch}/{p.batches} ({p.members} members): t = {p.simulated:.2f} "
+                  f"of {p.planned:.2f} s simulated, {eta}")
+
+    try:
+        result = run(job, on_progress=progress,
+                     on_batch=lambda k, _records: done.__setitem__(0, k + 1))
+    except SimulationUnstable as err:
+        live.end()
+        print(f"sphks: atlas stopped, a batch went unstable: {err}; the finished batches "
+              f"({done[0]}) are in {job.output}", file=sys.stderr)
+        return EXIT_UNSTABLE
+    live.end()
+    from .atlas.report import reachable
+    for depth, slope, low, high, count in reachable(result.points):
+        span = f"n {low:.4f} - {high:.4f} ({count} points)" if count else "no point"
+        print(f"H = {depth:g} m, S = {slope:g}: one flow at {span}")
+    print("\n".join(result.paths))
+    return 0
+
+
+def _atlas_lookup(args) -> int:
+    raise ConfigError("--target-n", args.target_n, "the lookup is not built yet")
 
 
 def _calibration_overrides(args) -> list[str]:

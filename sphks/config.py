@@ -21,6 +21,7 @@ import numpy as np
 from .case import (DENSITY_DIFFUSIONS, DENSITY_SCHEMES, MIXING_LENGTH_STRAINS, TURBULENCE_MODELS,
                    VISCOSITY_MODELS, WALL_MODELS, Model)
 from . import _xla_cpu
+from .atlas_settings import ATLAS, AtlasSettings
 from .calibration_settings import CALIBRATION, Settings
 from .geometry import BUILDERS, PhysicsOptions
 from .geometry.roughness import PRESETS, RoughnessLayout, preset
@@ -193,6 +194,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         **keys_of(Settings, CALIBRATION),
         "output": Key(str, "calibration.h5", "report file (STEM.h5, STEM.json, STEM.md, "
                       "STEM_convergence.png)", **_rule(non_empty_path())),
+    },
+    # declared on AtlasSettings' fields (sphks/atlas_settings.py), and the atlas's file
+    ATLAS: {
+        **keys_of(AtlasSettings, ATLAS),
+        "output": Key(str, "atlas.h5", "atlas file (STEM.h5, STEM.csv, STEM.md and the "
+                      "charts STEM_map.png, STEM_discharge.png, STEM_ks.png)",
+                      **_rule(non_empty_path())),
     },
 }
 
@@ -479,6 +487,23 @@ def calibration_settings(cfg: dict) -> Settings:
         raise ConfigError("calibration.checkpoint_steps", cal["checkpoint_steps"],
                           f"must divide calibration.window_steps = {cal['window_steps']}")
     return settings
+
+
+def atlas_settings(cfg: dict) -> AtlasSettings:
+    """The ``AtlasSettings`` of a validated config (lists as tuples of floats; slope and
+    depth default to the geometry's). The grid against the cell (spacings dividing the
+    length, elevations below the depth) is checked by ``sphks.atlas.grid``."""
+    section = cfg[ATLAS]
+    for name in ("elevation", "spacing"):
+        if section[name] is None:
+            raise ConfigError(f"atlas.{name}", None, f"required: "
+                              f"{declarations(AtlasSettings)[name].rule.allowed} (m)")
+    values = {name: section[name] for name in keys_of(AtlasSettings, ATLAS)}
+    values.setdefault("slope", None)
+    values["slope"] = values["slope"] or [cfg["geometry"]["slope"]]
+    values["depth"] = values["depth"] or [cfg["geometry"]["depth"]]
+    return AtlasSettings(**{name: tuple(float(c) for c in v) if isinstance(v, list) else v
+                            for name, v in values.items()})
 
 
 def physics_options(cfg: dict) -> PhysicsOptions:

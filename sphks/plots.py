@@ -17,7 +17,7 @@ from .hydraulic_laws import (KARMAN, LOG_LAW_CONSTANT, ks_from_n_loglaw,  # noqa
 from .io.atomic import replacing  # noqa: E402
 
 
-def _save(fig, path: str, pdf: bool) -> list[str]:
+def save_figure(fig, path: str, pdf: bool) -> list[str]:
     """``path`` (PNG) and, with ``pdf``, the PDF beside it, each written atomically."""
     written = [path] + ([os.path.splitext(path)[0] + ".pdf"] if pdf else [])
     for target, fmt in zip(written, ("png", "pdf")):
@@ -58,7 +58,7 @@ def plot_profile(result: dict, path: str, pdf: bool = False, title: str = "") ->
     ax.set_title(title or f"n = {result['manning_n']:.4f}, V = {result['bulk_velocity']:.2f} m/s, "
                  f"{result.get('profile_shape', '')} profile".rstrip(", "))
     ax.legend(fontsize=8, loc="upper left")
-    return _save(fig, path, pdf)
+    return save_figure(fig, path, pdf)
 
 
 def plot_snapshot(position, velocity, boundary, path: str, pdf: bool = False,
@@ -75,7 +75,7 @@ def plot_snapshot(position, velocity, boundary, path: str, pdf: bool = False,
     ax.set_aspect("equal")
     ax.set_title(title)
     ax.legend(fontsize=8, loc="upper right")
-    return _save(fig, path, pdf)
+    return save_figure(fig, path, pdf)
 
 
 def _groups(rows):
@@ -141,7 +141,7 @@ def plot_ks_against_n(rows, path: str, pdf: bool = False) -> list[str]:
     # readable at the saved size: beside the axes, not over the points
     ax.legend(fontsize=9, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     fig.tight_layout()
-    return _save(fig, path, pdf)
+    return save_figure(fig, path, pdf)
 
 
 def plot_against_discharge(rows, path: str, pdf: bool = False) -> list[str]:
@@ -172,4 +172,4 @@ def plot_against_discharge(rows, path: str, pdf: bool = False) -> list[str]:
         if ax is ax2 or with_ks:
             ax.legend(fontsize=9)
     fig.tight_layout()
-    return _save(fig, path, pdf)
+    return save_figure(fig, path, pdf)

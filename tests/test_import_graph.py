@@ -25,12 +25,14 @@ LAYERS = [
     ["sphks.space", "sphks.neighbours", "sphks.rebuild", "sphks.rhs", "sphks.integrate",
      "sphks.step"],
     ["sphks.driver", "sphks.batch"],                     # single and batched run loops
-    ["sphks.calibration_settings"],                      # plain data
+    ["sphks.calibration_settings", "sphks.atlas_settings"],   # plain data
     # TOML -> Case, Settings; what a config needs of the machine (memory, step counts)
     ["sphks.config", "sphks.resources"],
     # the channel table, a run file's table (with its config), figures
     ["sphks.analysis", "sphks.plots", "sphks.validation"],
     ["sphks.calibration", "sphks.sweep"],                # workflows
+    ["sphks.atlas"],                                     # the atlas: layouts measured by
+                                                         # the calibration's steady runner
     ["sphks.cli", "sphks"],                              # the command line, the public API
 ]
 APART = [("sphks.calibration", "sphks.sweep")]   # neither workflow imports the other

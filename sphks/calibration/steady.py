@@ -63,7 +63,8 @@ class SteadyFlow(NamedTuple):
     layer's top); ``summary`` gives its ``cavity_*`` columns. profile_shape,
     profile_verdict_reasons: the profile verdict of the window (``analysis.verdict``, as
     ``sphks analyze`` gives it: "log-law", "parabolic" or "neither"; "" with the reason
-    when the window is too short or the cell too shallow for the fits).
+    when the window is too short or the cell too shallow for the fits); profile_ks: the
+    log-law fit's ks, m, under a log-law verdict only (else NaN).
     """
 
     manning_n: float
@@ -87,12 +88,13 @@ class SteadyFlow(NamedTuple):
     cavity: CavityExchange | None = None
     profile_shape: str = ""
     profile_verdict_reasons: str = ""
+    profile_ks: float = math.nan
 
     def summary(self) -> dict:
         """The scalar fields and the cavity regime's columns, for reports."""
         out = {k: (bool(v) if k == "steady" else float(v)) for k, v in self._asdict().items()
                if k not in ("state", "nbrs", "samples", "cavity", "profile_shape",
-                            "profile_verdict_reasons")}
+                            "profile_verdict_reasons", "profile_ks")}
         out.update(profile_shape=self.profile_shape,
                    profile_verdict_reasons=self.profile_verdict_reasons)
         if self.cavity is not None:
@@ -143,8 +145,9 @@ class SteadyRunner:
         return max(1, math.ceil(seconds / (self.dt * self.steps_per_chunk)))
 
     def _profile_verdict(self, times, positions, velocities, impulse, mass, params: Params,
-                         slope: float) -> tuple[str, str]:
-        """(profile_shape, its reasons) of a window at bed slope ``slope``, by
+                         slope: float) -> tuple[str, str, float]:
+        """(profile_shape, its reasons, the fitted ks in m under a log-law verdict else NaN)
+        of a window at bed slope ``slope``, by
         ``analysis.analyze_channel`` over the whole window (the wall model's effective bed
         as the origin, the fits from the roughness layer's top, as ``sphks analyze`` does)."""
         model = self.cell.case.model
@@ -168,8 +171,9 @@ class SteadyRunner:
                     float(params.smoothing_length), float(params.sound_speed)),
                 bed_offset=offset, bed_origin=origin)
         except ValueError as err:   # too few samples for the fits
-            return "", f"no verdict: {err}"
-        return table["profile_shape"], table["profile_verdict_reasons"]
+            return "", f"no verdict: {err}", math.nan
+        ks = float(table["ks_fit"]) if table["profile_shape"] == "log-law" else math.nan
+        return table["profile_shape"], table["profile_verdict_reasons"], ks
 
     def _slopes(self, layouts: list, slopes) -> list[float]:
         """The members' bed slopes: ``slopes`` (one per layout) or the runner's ``slope``."""
@@ -293,7 +297,7 @@ class SteadyRunner:
         for k, m in enumerate(member):
             params = member_params(self.cell, m)
             final, nbrs = (_member(x, k) for x in last[0])
-            shape, reasons = self._profile_verdict(
+            shape, reasons, ks = self._profile_verdict(
                 window.time, window.positions[:, k], window.velocities[:, k],
                 window.wall_impulse[:, k], window.masses[k], params, m.slope)
             flows.append(self._flow(
@@ -302,7 +306,7 @@ class SteadyRunner:
                 slope=m.slope, simulated=float(final.time) - started, state=final, nbrs=nbrs,
                 samples=tuple((_member(kept[first + i][0], k), _member(kept[first + i][1], k))
                               for i in picks),
-                profile_shape=shape, profile_verdict_reasons=reasons))
+                profile_shape=shape, profile_verdict_reasons=reasons, profile_ks=ks))
         return flows
 
     def _flow(self, times, velocity, impulse, positions, drift, params: Params, mass: float,

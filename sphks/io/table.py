@@ -38,6 +38,14 @@ UNITS = {
     "cavity_exchanges": DIMENSIONLESS, "cavity_replaced_fraction": DIMENSIONLESS,
     "cavity_mean_count": DIMENSIONLESS, "cavity_exits": DIMENSIONLESS, "cavity_window": "s",
     "cavity_top": M,
+    # the atlas's members and points (sphks atlas)
+    "depth_nominal": M, "friction_n": "s/m^(1/3)", "manning_error": DIMENSIONLESS,
+    "friction_error": DIMENSIONLESS, "bed_shear": "Pa", "simulated": "s",
+    "elevation_over_range": DIMENSIONLESS, "spacing_over_elevation": DIMENSIONLESS,
+    "elevation_over_fluid_spacing": DIMENSIONLESS, "members": DIMENSIONLESS,
+    "manning_half_width": "s/m^(1/3)", "friction_half_width": "s/m^(1/3)",
+    "start_velocities": "m/s", "start_n": "s/m^(1/3)", "start_half_width": "s/m^(1/3)",
+    "hysteresis": DIMENSIONLESS,
 }
 _INTERVAL = re.compile(r"^(.*)_(fit|blocks)_(low|high)$")
 _HEADED = re.compile(r"^(.*?) \[[^\]]*\]$")

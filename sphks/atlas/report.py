@@ -1,0 +1,79 @@
+"""The atlas's text outputs: STEM.csv (one row per point, units in the header) and STEM.md
+(the grid, the reachable range of n with one flow per depth and slope, every point's row
+and verdict), and its charts (``charts``)."""
+
+from __future__ import annotations
+
+import math
+
+from ..io.atomic import write_text
+from ..io.paths import derived
+from ..io.table import write_csv
+from .charts import CHARTS
+from .points import POINT_COLUMNS
+from .verdict import ONE, STATES
+
+
+def _cell(value) -> str:
+    if isinstance(value, tuple):
+        return ";".join(_cell(v) for v in value)
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.6g}"
+    return str(value)
+
+
+def reachable(points: list[dict]) -> list[tuple[float, float, float, float, int]]:
+    """(depth, slope, lowest n, highest n, one-flow points) of the one-flow points of each
+    depth and slope (NaN where none is one flow)."""
+    out = []
+    for key in sorted({(p["depth_nominal"], p["slope"]) for p in points}):
+        n = [p["manning_n"] for p in points if (p["depth_nominal"], p["slope"]) == key
+             and p["flow_state"] == ONE]
+        out.append((*key, min(n) if n else math.nan, max(n) if n else math.nan, len(n)))
+    return out
+
+
+def markdown(job, points: list[dict]) -> str:
+    s = job.settings
+    lines = [
+        "# Roughness atlas", "",
+        f"Grid: e = {', '.join(f'{1e3 * e:g}' for e in s.elevation)} mm; s = "
+        f"{', '.join(f'{1e3 * v:g}' for v in s.spacing)} mm; S = "
+        f"{', '.join(f'{v:g}' for v in s.slope)}; H = {', '.join(f'{v:g}' for v in s.depth)} m. "
+        f"Each point: {len(points[0]['start_velocities']) if points else 0} starts x "
+        f"{job.calibration.replicas} replicas; rows risen over {s.ramp_time:g} s, spin-up "
+        f"{s.spin_up:g} s, window {s.average:g} s (extended up to {s.max_extensions} times "
+        f"while drifting). n: Manning's with the bed slope and the volume depth, s/m^(1/3), "
+        f"mean over the members with its 95 % interval.", "",
+        "## Where the rows give one flow", "",
+        "| H (m) | S | n with one flow | one-flow points |", "|---|---|---|---|"]
+    for depth, slope, low, high, count in reachable(points):
+        span = f"{low:.4f} - {high:.4f}" if count else "none"
+        lines.append(f"| {depth:g} | {slope:g} | {span} | {count} |")
+    counts = ", ".join(f"{sum(p['flow_state'] == st for p in points)} {st}" for st in STATES)
+    lines += ["", f"Points: {counts}.", "", "## Every point", "",
+              "| H | S | e (mm) | s (mm) | e/r0 | s/e | n | +- | n_f | starts' n | state | "
+              "regimes | profile | ks fit (mm) | ks eq. 7 (mm) | ks eq. 8 (mm) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for p in points:
+        starts = ", ".join(f"{v:.4f}" for v in p["start_n"])
+        lines.append(
+            f"| {p['depth_nominal']:g} | {p['slope']:g} | {1e3 * p['elevation']:.3g} | "
+            f"{1e3 * p['spacing']:.3g} | {p['elevation_over_range']:.2f} | "
+            f"{p['spacing_over_elevation']:.3g} | {p['manning_n']:.4f} | "
+            f"{p['manning_half_width']:.4f} | {p['friction_n']:.4f} | {starts} | "
+            f"{p['flow_state']}: {p['flow_state_reason']} | {p['regimes']} | "
+            f"{p['profile_shapes']} | {_cell(1e3 * p['ks_fit'])} | "
+            f"{1e3 * p['ks_loglaw_from_n']:.3g} | {1e3 * p['ks_strickler_from_n']:.3g} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(job, points: list[dict], records: list[dict], pdf: bool = False) -> list[str]:
+    """STEM.csv, STEM.md and the charts of a finished atlas; their paths."""
+    csv_path, md_path = derived(job.output, ".csv"), derived(job.output, ".md")
+    write_csv(csv_path, POINT_COLUMNS, [[_cell(p[k]) for k in POINT_COLUMNS] for p in points])
+    write_text(md_path, markdown(job, points))
+    paths = [csv_path, md_path]
+    for suffix, chart in CHARTS.items():
+        paths += chart(points, derived(job.output, f"{suffix}.png"), pdf)
+    return paths

@@ -1,0 +1,90 @@
+"""The atlas file (``sphks atlas``): every finished member's record and, once every batch
+has run, every grid point's row.
+
+STEM.h5: attrs format = "sphks-atlas", provenance (JSON), config (the TOML text), overrides
+(JSON), settings (the [atlas] settings, JSON), grid (its points, JSON), batches (the member
+indices of each batch, JSON), done (batches finished), capacities (each depth's neighbour
+list capacities after the last finished batch, JSON: a resumed atlas takes them, so its
+lists have the shapes, and its members the digits, of an uninterrupted run), complete;
+/members/<column> (M,) in member order; /points/<column> (P,) or (P, starts) when complete.
+The file is rewritten whole, atomically, after every batch (it holds scalars only).
+"""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+
+from .atomic import replacing
+from .checks import reading
+from .provenance import origin
+
+FORMAT = "sphks-atlas"
+ATLAS_FILE = "an sphks atlas file (from sphks atlas)"
+
+
+def _column(values):
+    """An HDF5-ready array of one column: text as bytes, tuples as rows."""
+    if any(isinstance(v, str) for v in values):
+        return np.asarray([str(v).encode() for v in values], dtype="S")
+    return np.asarray(values, dtype=float)
+
+
+def write_atlas_file(path: str, *, config_text: str, overrides, settings: dict, grid: list,
+                     batches: list, done: int, capacities: dict, members: dict,
+                     points: list[dict] | None) -> str:
+    """Write the atlas file ``path`` atomically (see the module's docstring); ``members``:
+    column -> values of the finished members; ``points``: the points' rows, or None while
+    batches remain."""
+    with replacing(path) as partial, h5py.File(partial, "w") as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["provenance"] = json.dumps(origin())
+        f.attrs["config"] = config_text
+        f.attrs["overrides"] = json.dumps(list(overrides))
+        f.attrs["settings"] = json.dumps(settings)
+        f.attrs["grid"] = json.dumps(grid)
+        f.attrs["batches"] = json.dumps(batches)
+        f.attrs["done"] = int(done)
+        f.attrs["capacities"] = json.dumps({str(k): v for k, v in capacities.items()})
+        f.attrs["complete"] = points is not None
+        for key, values in members.items():
+            f[f"members/{key}"] = _column(list(values))
+        for key in (points[0] if points else ()):
+            f[f"points/{key}"] = _column([r[key] for r in points])
+    return path
+
+
+def _text(array) -> list:
+    return [v.decode() if isinstance(v, bytes) else v for v in array.tolist()]
+
+
+def read_atlas_file(path: str) -> dict:
+    """An atlas file's attributes (config, overrides, settings, grid, batches, done,
+    capacities, complete) and its tables: "members" and "points" (column -> array or, for
+    text, list of str; points is {} until complete)."""
+    with reading(path, ATLAS_FILE, FORMAT) as f:
+        out = {key: json.loads(f.attrs[key]) for key in
+               ("overrides", "settings", "grid", "batches", "capacities", "provenance")}
+        out.update(config=str(f.attrs["config"]), done=int(f.attrs["done"]),
+                   complete=bool(f.attrs["complete"]))
+        for group in ("members", "points"):
+            table = {}
+            if group in f:
+                for key in f[group]:
+                    data = f[group][key][()]
+                    table[key] = _text(data) if data.dtype.kind == "S" else data
+            out[group] = table
+    out["capacities"] = {k: {int(c): int(v) for c, v in caps.items()}
+                         for k, caps in out["capacities"].items()}
+    return out
+
+
+def is_atlas_file(path: str) -> bool:
+    """Whether ``path`` is an HDF5 file marked as an atlas file (False for anything else)."""
+    try:
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("format") == FORMAT
+    except (OSError, ValueError):
+        return False
