@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import _thread
 import argparse
+import math
 import os
 import signal
 import sys
@@ -844,7 +845,38 @@ def _atlas(args) -> int:
 
 
 def _atlas_lookup(args) -> int:
-    raise ConfigError("--target-n", args.target_n, "the lookup is not built yet")
+    from .analysis.atlas_map import AtlasMap
+    from .io.atlas_file import read_atlas_file
+
+    data = read_atlas_file(args.source)
+    if not data["complete"]:
+        raise BadFile(args.source, f"an unfinished atlas ({data['done']} of "
+                      f"{len(data['batches'])} batches); continue it with sphks atlas CONFIG "
+                      f"--resume {args.source}")
+    if (args.target_n is None) == (args.target_ks is None):
+        raise ConfigError("--target-n", args.target_n, "a lookup takes one of --target-n N or "
+                          "--target-ks K")
+    atlas = AtlasMap(data["points"])
+    lo, hi = float(atlas.slopes[0]), float(atlas.slopes[-1])
+    if args.slope is not None and not lo * (1 - 1e-9) <= args.slope <= hi * (1 + 1e-9):
+        raise ConfigError("--slope", args.slope, f"a slope within the atlas's [{lo:g}, {hi:g}]")
+    found = atlas.candidates(args.target_n, slope=args.slope, target_ks=args.target_ks)
+    flag, target = (("--target-n", args.target_n) if args.target_ks is None
+                    else ("--target-ks", args.target_ks))
+    if not found:
+        ranges = "; ".join(
+            f"H = {h:g} m, S = {s:g}: " + ("none" if math.isnan(a) else f"{a:.4f} - {b:.4f}")
+            for h in atlas.depths for s in ([args.slope] if args.slope else atlas.slopes)
+            for a, b in [atlas.reachable(float(h), float(s))])
+        raise ConfigError(flag, target, f"no one-flow layout of the atlas meets it; its n "
+                          f"with one flow: {ranges}")
+    print(f"{len(found)} layouts of {args.source} inside the one-flow region meet {flag} "
+          f"{target:g} (interpolated; 95 % half-width):")
+    for c in found:
+        print(f"  H = {c.depth:g} m  S = {c.slope:<6g} e = {c.elevation * 1e3:6.2f} mm  "
+              f"s = {c.spacing * 1e3:6.2f} mm  n = {c.manning_n:.4f} +- {c.half_width:.4f}  "
+              f"(between e, s = {', '.join(f'{a * 1e3:.3g}/{b * 1e3:.3g}' for a, b in c.edge)} mm)")
+    return 0
 
 
 def _calibration_overrides(args) -> list[str]:

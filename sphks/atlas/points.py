@@ -35,14 +35,14 @@ def point_row(point: Point, records: list[dict], *, agreement: float, wall_range
     r0 and the fluid spacing h_f (m) scale e and s."""
     flows = [MemberFlow(r["start"], r["manning_n"], r["manning_error"], r["cavity_regime"],
                         r["steady"], r["speeding_up"], bool(r["unstable"])) for r in records]
-    records = [r for r in records if not r["unstable"]] or records
     state = flow_state(flows, agreement)
+    starts = sorted({(r["start"], r["initial_velocity"]) for r in records})
+    records = [r for r in records if not r["unstable"]] or records
     friction = summarise([r["friction_n"] for r in records],
                          [r["friction_error"] for r in records])
     n = state.n.mean
     log_law = [r["ks_fit"] for r in records if r["profile_shape"] == "log-law"
                and math.isfinite(r["ks_fit"])]
-    starts = sorted({(r["start"], r["initial_velocity"]) for r in records})
     depth = float(np.mean([r["depth"] for r in records]))
     shapes = Counter(r["profile_shape"] for r in records)
 

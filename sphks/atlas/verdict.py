@@ -70,16 +70,18 @@ def flow_state(members: list[MemberFlow], agreement: float) -> FlowState:
     """The verdict of one point from its members (see the module's docstring); members
     whose run went unstable make it "no uniform flow", its n the others'."""
     broken, total = sum(m.unstable for m in members), len(members)
+    indices = sorted({m.start for m in members})
     members = [m for m in members if not m.unstable] or members
     values = [m.n for m in members]
     errors = [m.error for m in members]
     regimes = regime_verdict([m.regime for m in members], values, errors)
     everything = summarise(values, errors)
     starts = []
-    for j in sorted({m.start for m in members}):
-        own = [m for m in members if m.start == j]
-        starts.append(summarise([m.n for m in own], [m.error for m in own]))
-    means = [s.mean for s in starts]
+    for j in indices:   # a start whose every member went unstable: its n NaN
+        own = [m for m in members if m.start == j and not m.unstable]
+        starts.append(summarise([m.n for m in own], [m.error for m in own]) if own else
+                      Ensemble(math.nan, math.nan, math.nan, 0, "none", ()))
+    means = [s.mean for s in starts if math.isfinite(s.mean)]
     hysteresis = (max(means) - min(means)) / abs(np.mean(means)) if len(means) > 1 else 0.0
     running = [m for m in members if m.speeding_up]
     if broken:
