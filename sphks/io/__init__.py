@@ -9,6 +9,8 @@
 - ``sweep_file``: the sweep file of ``sphks sweep``
 - ``calibration_report``: the report file of ``sphks calibrate`` (resumable)
 - ``xdmf``, ``vtk``: particle files for ParaView; ``table``: CSV tables
+- ``transfer``: the transfer block (what another SPH code must reproduce to use a layout
+  or a k_s) and the layout's particle file (``sphks transfer``, the calibration report)
 - ``provenance``: package versions and the device, the commit and the command, for file headers
 """
 

@@ -1,4 +1,5 @@
-"""CSV tables (``sphks analyze``'s RUN.csv, ``sphks sweep``'s STEM.csv) and their units.
+"""CSV tables (``sphks analyze``'s RUN.csv, ``sphks sweep``'s STEM.csv, a layout's particles)
+and their units.
 
 The header carries each column's unit in brackets, ``manning_n [s/m^(1/3)]``,
 ``bulk_velocity [m/s]``, ``froude [-]`` (dimensionless); a column of words or flags
@@ -38,6 +39,7 @@ UNITS = {
     "cavity_exchanges": DIMENSIONLESS, "cavity_replaced_fraction": DIMENSIONLESS,
     "cavity_mean_count": DIMENSIONLESS, "cavity_exits": DIMENSIONLESS, "cavity_window": "s",
     "cavity_top": M,
+    "x": M, "y": M, "z": M,   # particle positions (a layout's row particles, io.transfer)
 }
 _INTERVAL = re.compile(r"^(.*)_(fit|blocks)_(low|high)$")
 _HEADED = re.compile(r"^(.*?) \[[^\]]*\]$")
