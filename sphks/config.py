@@ -192,7 +192,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     CALIBRATION: {
         **keys_of(Settings, CALIBRATION),
         "output": Key(str, "calibration.h5", "report file (STEM.h5, STEM.json, STEM.md, "
-                      "STEM_convergence.png)", **_rule(non_empty_path())),
+                      "STEM_convergence.png; rows: STEM_layout.csv)", **_rule(non_empty_path())),
     },
 }
 

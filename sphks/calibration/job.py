@@ -156,7 +156,8 @@ def job_from_config(config: str, overrides: Sequence[str] = (), *, target_n=None
     output, flag = resumed_output(resume, output, cfg["calibration"]["output"],
                                   "calibration.output")
     check_given_output(flag, output)   # a folder is no report's stem
-    paths = tuple(report_paths(output, pdf))
+    rows_move = settings.moved(cfg["model"]["wall"]) != (WALL_CONTROL,)   # a layout file
+    paths = tuple(report_paths(output, pdf, layout=rows_move))
     # a resumed report is continued in place
     check_outputs(flag, paths, inputs=(config,), overwrite=overwrite or resume is not None)
     if resume is not None:
@@ -276,9 +277,11 @@ def run(job: Job, *, log: Callable[[str], None] = lambda line: None,
         raise BadFile(job.resume, f"its iterates do not follow from this config ({err})"
                       ) from None
     except TargetUnreachable as err:
-        written = write_report(err.result, job.output, pdf=job.pdf, **provenance)
+        written = write_report(err.result, job.output, case=job.cells[0].case, pdf=job.pdf,
+                               **provenance)
         return Done(err.result, tuple(written), err)
-    return Done(result, tuple(write_report(result, job.output, pdf=job.pdf, **provenance)))
+    return Done(result, tuple(write_report(result, job.output, case=job.cells[0].case,
+                                           pdf=job.pdf, **provenance)))
 
 
 def final_lines(done: Done) -> list[str]:

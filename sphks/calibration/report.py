@@ -3,9 +3,12 @@ convergence plot, each written atomically (``io.atomic``).
 
 ``STEM.h5`` holds the numbers, the history and, while the calibration runs, what
 ``--resume`` continues from (it is rewritten after every finished iterate);
-``STEM.json`` (the same numbers), ``STEM.md`` (a table a person reads),
+``STEM.json`` (the same numbers, and under "transfer" the transfer block,
+``io.transfer``: what another SPH code must reproduce to use the result), ``STEM.md`` (a
+table a person reads, with the block as its section "Use the result elsewhere"),
 ``STEM_convergence.png`` (n against iteration with the target band, and what moved: e
-and s, or the wall roughness k_s when it is the control) are written at the end.
+and s, or the wall roughness k_s when it is the control) and, when rows moved,
+``STEM_layout.csv`` (one periodic cell's row particles) are written at the end.
 """
 
 from __future__ import annotations
@@ -13,23 +16,31 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 
 import numpy as np
 
 from ..calibration_settings import WALL_CONTROL
+from ..geometry.roughness import RoughnessLayout
 from ..io.atomic import replacing, write_text
 from ..io.calibration_report import IN_PROGRESS, write_report_file
 from ..io.paths import derived
 from ..io.provenance import origin
+from ..io.transfer import transfer_block, transfer_text, write_layout_csv
 from .confirm import confirmation_problems
 from .lines import condition_label
 from .records import Confirmation, Iterate, Result
 
 
-def report_paths(output: str, pdf: bool = False) -> list[str]:
+LAYOUT_SUFFIX = "_layout.csv"
+
+
+def report_paths(output: str, pdf: bool = False, layout: bool = True) -> list[str]:
     """The files a calibration writes for ``output``: STEM.h5, .json, .md, _convergence.png
-    (and _convergence.pdf with ``pdf``)."""
-    suffixes = [".h5", ".json", ".md", "_convergence.png"] + (["_convergence.pdf"] if pdf else [])
+    (and _convergence.pdf with ``pdf``), and with ``layout`` (the rows moved, not the
+    log-law wall's k_s) _layout.csv."""
+    suffixes = ([".h5", ".json", ".md", "_convergence.png"] + (["_convergence.pdf"] if pdf else [])
+                + ([LAYOUT_SUFFIX] if layout else []))
     return [derived(output, suffix) for suffix in suffixes]
 
 
@@ -70,8 +81,41 @@ def control_series(result: Result) -> tuple[str, list[tuple[str, str, list[float
                            ("row spacing s", "s-", [h.spacing * 1e3 for h in result.history])]
 
 
-def markdown(result: Result) -> str:
-    """The report as markdown (what moved: k_s with the wall control, else e and s)."""
+def result_transfer(result: Result, case) -> dict:
+    """The transfer block (``io.transfer``) of ``result`` in its cell ``case`` (the first
+    depth's): the rows found (none with the wall control: they are parked), the wall's
+    k_s (the one found with the wall control), every condition with its target n."""
+    info, wall = case.info, moved_wall(result)
+    conditions = [dict(depth=c.depth, slope=c.slope, target_n=c.target_n)
+                  for c in result.settings.conditions(info.depth, info.slope)]
+    return transfer_block(case, RoughnessLayout(0.0, 0.0) if wall else result.layout,
+                          wall_roughness=result.wall_roughness if wall else None,
+                          conditions=conditions)
+
+
+def transfer_markdown(block: dict, layout_file: str | None, wall: bool) -> list[str]:
+    """The report's section "Use the result elsewhere": the block as text, and the layout
+    file (``layout_file``, its name) or why there is none (``wall``: the log-law wall's
+    k_s is the result, else the rows came down to e = 0)."""
+    particles = (f"The rows' particles of one periodic cell, ready for another code's "
+                 f"boundary file: `{layout_file}` (x, z or x, y, z in m with the bed at "
+                 "z = 0, and each particle's row; the rows only, not the flat bed)."
+                 if layout_file else
+                 "No layout file: the log-law wall's k_s is the result (the rows parked "
+                 "below the bed), so there are no rows to carry over; another code needs "
+                 "the wall law and k_s above." if wall else
+                 "No layout file: the rows were calibrated down to e = 0, the bed plane, "
+                 "so no row stands above it.")
+    return ["", "## Use the result elsewhere", "",
+            "What another SPH code must reproduce for this result to give the target n "
+            "(STEM.json's \"transfer\"; docs/transfer.md):", "",
+            "```", *transfer_text(block).rstrip("\n").splitlines(), "```", "", particles]
+
+
+def markdown(result: Result, transfer: dict | None = None,
+             layout_file: str | None = None) -> str:
+    """The report as markdown (what moved: k_s with the wall control, else e and s); with
+    the ``transfer`` block its section "Use the result elsewhere" (``transfer_markdown``)."""
     s = result.settings
     wall = moved_wall(result)
     found = ([f"| wall roughness k_s (log-law wall, rows parked) | "
@@ -123,6 +167,8 @@ def markdown(result: Result) -> str:
                 if result.history and result.history[0].conditions else []),
               header, "|" + "---|" * (header.count("|") - 1)]
     lines += _history_rows(result, wall)
+    if transfer is not None:
+        lines += transfer_markdown(transfer, layout_file, wall)
     return "\n".join(lines) + "\n"
 
 
@@ -388,13 +434,29 @@ def hdf5_attrs(values: dict) -> dict:
     return {k: attr(v) for k, v in values.items()}
 
 
-def write_report(result: Result, output: str, *, config_text: str = "", overrides=(),
+def _write_layout(paths: list[str], transfer: dict) -> list[str]:
+    """STEM_layout.csv (``paths[-1]``) of the block's rows; rows calibrated down to e = 0
+    raise nothing: no file (an earlier report's, checked replaceable, removed), and the
+    paths without it."""
+    if transfer["rows"] is not None:
+        write_layout_csv(paths[-1], transfer)
+        return paths
+    if os.path.exists(paths[-1]):
+        os.remove(paths[-1])
+    return paths[:-1]
+
+
+def write_report(result: Result, output: str, *, case, config_text: str = "", overrides=(),
                  versions: dict | None = None, pdf: bool = False) -> list[str]:
     """Write the report files for ``output`` (``STEM.h5`` etc.; with ``pdf`` also
-    ``STEM_convergence.pdf``); returns their paths."""
-    paths = report_paths(output, pdf)
+    ``STEM_convergence.pdf``; when rows moved ``STEM_layout.csv``), the transfer block of
+    ``case`` (the calibrated cell, ``result_transfer``) in the JSON and the markdown;
+    returns their paths."""
+    layout = not moved_wall(result)
+    paths = report_paths(output, pdf, layout)
     made = origin()   # the code's commit and the command, in the JSON and the HDF5 alike
-    data = dict(_clean(result.as_dict()), provenance=made)
+    transfer = result_transfer(result, case)
+    data = dict(_clean(result.as_dict()), transfer=_clean(transfer), provenance=made)
     attrs = dict(_provenance(result.settings, config_text, overrides, versions, made),
                  target_n=result.settings.target_n, achieved_n=result.achieved_n,
                  converged=result.converged, status=result.status,
@@ -416,8 +478,12 @@ def write_report(result: Result, output: str, *, config_text: str = "", override
     write_report_file(paths[0], attrs, _history(result.history),
                       confirmation=confirmation, conditions=conditions, final_state=final)
     write_text(paths[1], json.dumps(data, indent=2) + "\n")
-    write_text(paths[2], markdown(result))
-    for path, fmt in zip(paths[3:], ("png", "pdf")):
+    if layout:
+        paths = _write_layout(paths, transfer)
+    layout_file = paths[-1] if paths[-1].endswith(LAYOUT_SUFFIX) else None
+    write_text(paths[2], markdown(result, transfer,
+                                  layout_file and os.path.basename(layout_file)))
+    for path, fmt in zip(paths[3:3 + pdf + 1], ("png", "pdf")):
         with replacing(path) as partial:
             plot_convergence(result, partial, fmt)
     return paths

@@ -85,6 +85,12 @@ def test_the_report_files_carry_the_ensemble(calibrated):
     md = out.with_suffix(".md").read_text()
     assert "converged and confirmed" in md and "its 95 % interval" in md
     assert out.with_name("cal_convergence.png").stat().st_size > 1000
+    # the transfer block of the layout found, and its rows' particles beside the report
+    rows = report["transfer"]["rows"]
+    assert rows["elevation"] == pytest.approx(report["layout"]["elevation"], rel=1e-6)
+    assert rows["spacing"] == pytest.approx(report["layout"]["spacing"], rel=1e-6)
+    assert len(out.with_name("cal_layout.csv").read_text().splitlines()) == 1 + 4
+    assert "## Use the result elsewhere" in md
 
 
 def test_the_report_records_the_commit_and_the_command(calibrated):

@@ -61,7 +61,11 @@ def test_the_written_report_records_the_commit_and_the_command(tmp_path):
 
     from sphks.calibration.report import write_report
 
-    paths = write_report(result(), str(tmp_path / "cal.h5"))
+    from sphks.cli import QUICK_CONFIG
+    from sphks.config import build_case, load
+
+    paths = write_report(result(), str(tmp_path / "cal.h5"),
+                         case=build_case(load(QUICK_CONFIG)[0]))
     made = json.loads((tmp_path / "cal.json").read_text())["provenance"]
     assert set(made) == {"commit", "command", "written"}
     head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True,
