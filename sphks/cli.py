@@ -217,7 +217,8 @@ def _parser() -> argparse.ArgumentParser:
         "the steady-state Manning n, the mean over calibration.replicas replicas run as one "
         "batch, is within calibration.tolerance of the target, warm-starting each iterate from "
         "the last steady flows; an ensemble of as many fresh starts from the initial state then "
-        "confirms the layout. Writes STEM.h5, STEM.json, STEM.md and STEM_convergence.png. "
+        "confirms the layout. Writes STEM.h5, STEM.json, STEM.md, STEM_convergence.png and "
+        "(rows) STEM_layout.csv, with what another code needs (sphks transfer). "
         f"Exit status: 0 converged and confirmed, {EXIT_CONFIG} bad input (a config key, a flag, "
         f"an output or input file), {EXIT_UNSTABLE} "
         f"unstable run, {EXIT_UNREACHABLE} target outside the reachable range, "
@@ -283,6 +284,24 @@ def _parser() -> argparse.ArgumentParser:
                      "for sweep.end_time more seconds (the members are the config's; each must "
                      "be in that file)")
     swp.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
+
+    tra = sub.add_parser(
+        "transfer", help="what another SPH code must reproduce to use a layout or a k_s",
+        description="Print the transfer block of a channel config or of a finished "
+        "calibration (its STEM.json): e and s in m and in units of h_f and r0, the rows per "
+        "periodic cell, h_f, h_c, the smoothing length, the wall law and its parameters, "
+        "the viscosity and turbulence closure, c0, the rest density, the depth and slope, "
+        "and how far n moved when h_f was halved (docs/transfer.md). With --output, write "
+        "one periodic cell's row particles as CSV (x, z or x, y, z in m, the bed at z = 0).")
+    tra.add_argument("source", metavar="CONFIG_OR_CALIBRATION.json",
+                     help="TOML config of a channel, or a calibration's STEM.json")
+    tra.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="SECTION.KEY=VALUE",
+                     help="override a config value (repeatable; a config only)")
+    tra.add_argument("--output", "-o", default=None, metavar="OUT.csv",
+                     help="write the rows' particles of one periodic cell to OUT.csv "
+                     "(default: none written)")
+    tra.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
 
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
@@ -383,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
             warnings.showwarning = _one_line_warning
             return {"run": _run, "validate": _validate, "analyze": _analyze, "plot": _plot,
                     "export": _export, "calibrate": _calibrate,
-                    "sweep": _sweep}[args.command](args)
+                    "sweep": _sweep, "transfer": _transfer}[args.command](args)
     except ConfigError as err:
         print(f"sphks: config error: {err}", file=sys.stderr)
     except OutputError as err:
@@ -571,6 +590,36 @@ def _validate(args) -> int:
           f"dt = {float(case.params.dt):.3e} s, c0 = {float(case.params.sound_speed):.3g} m/s; "
           f"estimated before building: {estimate(cfg).line()}; run.end_time takes "
           f"{steps:.3g} steps)")
+    return 0
+
+
+def _transfer(args) -> int:
+    from .io.transfer import no_rows_reason, read_transfer, transfer_text, write_layout_csv
+
+    if args.output is not None:
+        check_output("--output", args.output, inputs=(args.source,), overwrite=args.overwrite)
+    if args.source.endswith(".json"):
+        if args.overrides:
+            raise ConfigError("--set", args.overrides[0], "only with a config: a "
+                              "calibration's JSON holds the block it was calibrated with")
+        block = read_transfer(args.source)
+    else:
+        from .config import build_case
+        from .io.transfer import transfer_block
+
+        cfg, _ = _load_checked(args.source, args.overrides)
+        if cfg["case"]["geometry"] != "channel":
+            raise ConfigError("case.geometry", cfg["case"]["geometry"], "a channel (the "
+                              "transfer block describes a channel's bed and walls)")
+        block = transfer_block(build_case(cfg))
+    if args.output is not None and block["rows"] is None:
+        raise ConfigError("--output", args.output, f"{args.source} has no raised rows "
+                          f"({no_rows_reason(block)}): no layout file to write; leave "
+                          "--output out to print the transfer block")
+    print(transfer_text(block), end="")
+    if args.output is not None:
+        write_layout_csv(args.output, block)
+        print(args.output)
     return 0
 
 
