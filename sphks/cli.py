@@ -218,7 +218,8 @@ def _parser() -> argparse.ArgumentParser:
         "the steady-state Manning n, the mean over calibration.replicas replicas run as one "
         "batch, is within calibration.tolerance of the target, warm-starting each iterate from "
         "the last steady flows; an ensemble of as many fresh starts from the initial state then "
-        "confirms the layout. Writes STEM.h5, STEM.json, STEM.md and STEM_convergence.png. "
+        "confirms the layout. Writes STEM.h5, STEM.json, STEM.md, STEM_convergence.png and "
+        "(rows) STEM_layout.csv, with what another code needs (sphks transfer). "
         f"Exit status: 0 converged and confirmed, {EXIT_CONFIG} bad input (a config key, a flag, "
         f"an output or input file), {EXIT_UNSTABLE} "
         f"unstable run, {EXIT_UNREACHABLE} target outside the reachable range, "
@@ -291,7 +292,7 @@ def _parser() -> argparse.ArgumentParser:
         description="sphks atlas CONFIG: run every point of the [atlas] grid (row elevation x "
         "spacing x slope x depth) from each start (atlas.start_n's or atlas.initial_velocity's "
         "uniform velocities) with calibration.replicas seeded replicas, as vmapped batches; "
-        "each point gets n and n_f with 95 %% intervals, its regimes, profile verdict, ks and a "
+        "each point gets n and n_f with 95 % intervals, its regimes, profile verdict, ks and a "
         "flow state: one flow, two flows (the starts or the replicas disagree in n) or no "
         "uniform flow (still speeding up at the limit). Writes STEM.h5 (after every batch: "
         "--resume continues it), STEM.csv, STEM.md and the charts STEM_map.png, "
@@ -317,6 +318,23 @@ def _parser() -> argparse.ArgumentParser:
     atl.add_argument("--slope", type=_FRACTION, default=None, metavar="S",
                      help="lookup: the bed slope (one of the atlas's, or between two of them: "
                      "n interpolated in ln S; default: every slope of the atlas)")
+    tra = sub.add_parser(
+        "transfer", help="what another SPH code must reproduce to use a layout or a k_s",
+        description="Print the transfer block of a channel config or of a finished "
+        "calibration (its STEM.json): e and s in m and in units of h_f and r0, the rows per "
+        "periodic cell, h_f, h_c, the smoothing length, the wall law and its parameters, "
+        "the viscosity and turbulence closure, c0, the rest density, the depth and slope, "
+        "and how far n moved when h_f was halved (docs/transfer.md). With --output, write "
+        "one periodic cell's row particles as CSV (x, z or x, y, z in m, the bed at z = 0).")
+    tra.add_argument("source", metavar="CONFIG_OR_CALIBRATION.json",
+                     help="TOML config of a channel, or a calibration's STEM.json")
+    tra.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="SECTION.KEY=VALUE",
+                     help="override a config value (repeatable; a config only)")
+    tra.add_argument("--output", "-o", default=None, metavar="OUT.csv",
+                     help="write the rows' particles of one periodic cell to OUT.csv "
+                     "(default: none written)")
+    tra.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
 
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
@@ -417,7 +435,8 @@ def main(argv: list[str] | None = None) -> int:
             warnings.showwarning = _one_line_warning
             return {"run": _run, "validate": _validate, "analyze": _analyze, "plot": _plot,
                     "export": _export, "calibrate": _calibrate,
-                    "sweep": _sweep, "atlas": _atlas}[args.command](args)
+                    "sweep": _sweep, "atlas": _atlas,
+                    "transfer": _transfer}[args.command](args)
     except ConfigError as err:
         print(f"sphks: config error: {err}", file=sys.stderr)
     except OutputError as err:
@@ -605,6 +624,36 @@ def _validate(args) -> int:
           f"dt = {float(case.params.dt):.3e} s, c0 = {float(case.params.sound_speed):.3g} m/s; "
           f"estimated before building: {estimate(cfg).line()}; run.end_time takes "
           f"{steps:.3g} steps)")
+    return 0
+
+
+def _transfer(args) -> int:
+    from .io.transfer import no_rows_reason, read_transfer, transfer_text, write_layout_csv
+
+    if args.output is not None:
+        check_output("--output", args.output, inputs=(args.source,), overwrite=args.overwrite)
+    if args.source.endswith(".json"):
+        if args.overrides:
+            raise ConfigError("--set", args.overrides[0], "only with a config: a "
+                              "calibration's JSON holds the block it was calibrated with")
+        block = read_transfer(args.source)
+    else:
+        from .config import build_case
+        from .io.transfer import transfer_block
+
+        cfg, _ = _load_checked(args.source, args.overrides)
+        if cfg["case"]["geometry"] != "channel":
+            raise ConfigError("case.geometry", cfg["case"]["geometry"], "a channel (the "
+                              "transfer block describes a channel's bed and walls)")
+        block = transfer_block(build_case(cfg))
+    if args.output is not None and block["rows"] is None:
+        raise ConfigError("--output", args.output, f"{args.source} has no raised rows "
+                          f"({no_rows_reason(block)}): no layout file to write; leave "
+                          "--output out to print the transfer block")
+    print(transfer_text(block), end="")
+    if args.output is not None:
+        write_layout_csv(args.output, block)
+        print(args.output)
     return 0
 
 
