@@ -212,6 +212,12 @@ class Settings:
     wall_roughness_bounds: tuple[float, float] = parameter(
         (0.0, 0.2), doc="[low, high] of the log-law wall roughness k_s (within [0, 0.2])",
         unit="m", rule=increasing_pair(), section=CALIBRATION)
+    initial_gradient: tuple[float, float] | None = parameter(
+        None, doc="[dn/de, dn/ds] the loop's first gradient takes instead of central "
+        "differences (the rows, one condition; sphks calibrate --start-from ATLAS.h5 sets it "
+        "from the atlas's interpolant)", unit="1/m",
+        rule=Rule(list, lambda v: len(v) == 2 and list_of_numbers(v, -1e6, 1e6),
+                  "a list [dn/de, dn/ds] of two finite numbers"), section=CALIBRATION)
 
     def conditions(self, depth: float, slope: float) -> list[Condition]:
         """The conditions calibrated together: every depth of ``depths`` (else ``depth``,

@@ -247,6 +247,11 @@ def _parser() -> argparse.ArgumentParser:
                      "condition of the same batch with calibration.replicas replicas "
                      "(calibration.slopes); converged when every condition is within the "
                      "tolerance")
+    cal.add_argument("--start-from", metavar="ATLAS.h5", default=None,
+                     help="start from a finished atlas of the same cell (sphks atlas): the "
+                     "layout its lookup gives for the target, bounds inside its one-flow "
+                     "region, its interpolant's gradient as the first (exit 4 with the "
+                     "atlas's one-flow range when no layout meets the target)")
     cal.add_argument("--depth", type=_depths, default=None, metavar="H[,H...]",
                      help="flow depth, m (default: geometry.depth); a comma list (0.08,0.1) "
                      "calibrates one layout for every depth x slope: each depth its own cell "
@@ -938,13 +943,21 @@ def _calibration_overrides(args) -> list[str]:
 
 
 def _calibrate(args) -> int:
-    from .calibration.job import final_lines, job_from_config, run
+    from .calibration.job import OutsideAtlas, final_lines, job_from_config, run
     from .driver import SimulationUnstable
 
+    try:
+        return _calibrate_job(args, job_from_config, run, final_lines, SimulationUnstable)
+    except OutsideAtlas as err:
+        print(f"sphks: calibration not started: {err.allowed}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+
+
+def _calibrate_job(args, job_from_config, run, final_lines, SimulationUnstable) -> int:
     job = job_from_config(args.config, args.overrides, target_n=args.target_n,
                           target_ks=args.target_ks, slope=args.slope, depth=args.depth,
                           output=args.output, resume=args.resume, pdf=args.pdf,
-                          overwrite=args.overwrite)
+                          overwrite=args.overwrite, start_from=args.start_from)
     finished = [0]
     args.saved = lambda: (
         f"{finished[0]} finished iterates are in {job.paths[0]}; continue with: sphks "
@@ -1007,7 +1020,8 @@ def _argv_of(args) -> list[str]:
     """The calibrate arguments that fix the calibration (config, flags, --set overrides)."""
     words = [args.config]
     for flag, value in (("--target-n", args.target_n), ("--target-ks", args.target_ks),
-                        ("--slope", args.slope), ("--depth", args.depth)):
+                        ("--slope", args.slope), ("--depth", args.depth),
+                        ("--start-from", args.start_from)):
         if value is not None:
             words += [flag, ",".join(map(repr, value)) if isinstance(value, tuple)
                       else repr(value)]

@@ -477,7 +477,9 @@ def calibration_settings(cfg: dict) -> Settings:
                   optimise=tuple(cal["optimise"]), steps_per_chunk=cfg["run"]["steps_per_chunk"],
                   slopes=None if cal["slopes"] is None else tuple(float(v) for v in cal["slopes"]),
                   depths=None if cal["depths"] is None else tuple(depths),
-                  wall_roughness_bounds=tuple(cal["wall_roughness_bounds"]))
+                  wall_roughness_bounds=tuple(cal["wall_roughness_bounds"]),
+                  initial_gradient=None if cal["initial_gradient"] is None else
+                  tuple(float(v) for v in cal["initial_gradient"]))
     settings = Settings(**values)
     problem = settings.bounds_problem((e0, s0), min(depths),   # the shallowest cell's
                                       case["boundary_spacing"] or 0.5 * case["spacing"])

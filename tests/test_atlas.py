@@ -147,16 +147,22 @@ def test_the_lookup_finds_the_layouts_of_a_known_interpolant():
     assert grad["elevation"] == pytest.approx(2.0)
 
 
-def test_a_lookup_outside_the_atlas_names_the_flag_and_the_range(tmp_path, capsys):
-    path = tmp_path / "synthetic.h5"
+def _synthetic_file(path, config_text="", overrides="[]"):
+    """An atlas file holding ``_synthetic_points`` (as if made from ``config_text``)."""
     points = _synthetic_points()
     with h5py.File(path, "w") as f:
-        f.attrs.update(format="sphks-atlas", config="", overrides="[]", settings="{}",
-                       grid="[]", batches="[[0]]", capacities="{}", provenance="{}", done=1,
-                       complete=True)
+        f.attrs.update(format="sphks-atlas", config=config_text, overrides=overrides,
+                       settings="{}", grid="[]", batches="[[0]]", capacities="{}",
+                       provenance="{}", done=1, complete=True)
         for k, v in points.items():
             f[f"points/{k}"] = np.asarray([str(x).encode() for x in v]) if isinstance(
                 v[0], str) else np.asarray(v, float)
+    return points
+
+
+def test_a_lookup_outside_the_atlas_names_the_flag_and_the_range(tmp_path, capsys):
+    path = tmp_path / "synthetic.h5"
+    _synthetic_file(path)
     assert main(["atlas", str(path), "--target-n", "0.2"]) == 2
     err = capsys.readouterr().err.strip()
     assert "--target-n" in err and "0.0208 - 0.0395" in err
@@ -230,3 +236,39 @@ def test_sigkill_then_resume_gives_the_same_file(tiny, tmp_path):
                 assert got[group][key] == values, key
             else:
                 np.testing.assert_array_equal(got[group][key], values, err_msg=key)
+
+
+def test_a_calibration_starts_from_the_atlas(tmp_path, capsys):
+    """--start-from: the layout of the lookup's first candidate at a grid spacing, bounds
+    inside the one-flow run around it, the interpolant's gradient as the first; a target
+    outside the atlas's one-flow range exits 4 with it, an atlas of another cell exits 2."""
+    from sphks.calibration.job import job_from_config
+
+    path = tmp_path / "quick_atlas.h5"
+    points = _synthetic_file(path, open(QUICK_CONFIG).read())
+    job = job_from_config(QUICK_CONFIG, target_n=0.03, output=str(tmp_path / "cal.h5"),
+                          start_from=str(path))
+    atlas = AtlasMap(points)
+    first = [c for c in atlas.candidates(0.03, slope=0.01, depth=0.1)
+             if any(math.isclose(c.spacing, v) for v in atlas.spacings)][0]
+    geo, settings = job.config["geometry"], job.settings
+    assert (geo["roughness_elevation"], geo["roughness_spacing"]) == pytest.approx(
+        (first.elevation, first.spacing))
+    assert settings.elevation_bounds[0] <= first.elevation <= settings.elevation_bounds[1]
+    one = [(e, s) for e, s, st in zip(points["elevation"], points["spacing"],
+                                      points["flow_state"]) if st == ONE]
+    assert (settings.elevation_bounds[0], first.spacing) in one
+    assert (settings.elevation_bounds[1], first.spacing) in one
+    gradient = atlas.gradient(atlas.sheet(0.1, 0.01), first.elevation, first.spacing)
+    assert settings.initial_gradient == pytest.approx(
+        (gradient["elevation"], gradient["spacing"]))
+    assert job.started_from[0].startswith(f"start from {path}")
+    out = tmp_path / "far.h5"
+    assert main(["calibrate", QUICK_CONFIG, "--target-n", "0.2", "--start-from", str(path),
+                 "-o", str(out)]) == 4
+    assert "0.0208 - 0.0395" in capsys.readouterr().err and not out.exists()
+    other = tmp_path / "other.h5"
+    _synthetic_file(other, open(QUICK_CONFIG).read(), '["physics.wall_strength=20.0"]')
+    assert main(["calibrate", QUICK_CONFIG, "--target-n", "0.03", "--start-from",
+                 str(other), "-o", str(out)]) == 2
+    assert "wall_strength" in capsys.readouterr().err and not out.exists()

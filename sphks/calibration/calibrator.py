@@ -115,6 +115,12 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
             raise ValueError(f"calibration.{key} = {list(values)}: the adjoint gradient "
                              f"follows one trajectory at one {what}; use calibration.gradient "
                              f"= \"finite_difference\" with several {what}s")
+    if settings.initial_gradient is not None and (
+            settings.gradient != "finite_difference"
+            or settings.moved(cell.case.model.wall) == (WALL_CONTROL,)):
+        raise ValueError(f"calibration.initial_gradient = {list(settings.initial_gradient)}: "
+                         "the rows' first gradient with calibration.gradient = "
+                         "\"finite_difference\" (its later ones are secant updates)")
     if settings.gradient == "adjoint" and settings.replicas > 1:
         raise ValueError(f"calibration.replicas = {settings.replicas}: the adjoint gradient "
                          "follows one trajectory; use calibration.replicas = 1 with "

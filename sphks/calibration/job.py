@@ -44,6 +44,7 @@ from .lines import condition_label
 from .records import Result
 from .report import control_text, report_paths, write_progress, write_report
 from .resume import ResumeMismatch
+from .start import OutsideAtlas, atlas_start  # noqa: F401 (OutsideAtlas: the command's exit 4)
 
 
 class SettingsError(ConfigError):
@@ -72,6 +73,7 @@ class Job:
     paths: tuple[str, ...]        # the report's files (report.report_paths)
     pdf: bool = False
     resume: str | None = None     # the report continued (it is ``output``)
+    started_from: tuple[str, ...] = ()   # what --start-from ATLAS.h5 chose (log lines)
 
     @property
     def conditions(self) -> int:
@@ -122,12 +124,14 @@ def _load_checked(path: str, overrides) -> tuple[dict, str]:
 def job_from_config(config: str, overrides: Sequence[str] = (), *, target_n=None,
                     target_ks=None, slope=None, depth=None, output: str | None = None,
                     resume: str | None = None, pdf: bool = False,
-                    overwrite: bool = False) -> Job:
+                    overwrite: bool = False, start_from: str | None = None) -> Job:
     """The checked calibration of the TOML file ``config`` with ``overrides``
     ("SECTION.KEY=VALUE") and the command's flags: ``target_n``, ``target_ks``, ``slope``
     (a float, or a tuple of slopes), ``depth`` (likewise), ``output`` (STEM.h5, default
     calibration.output), ``resume`` (an unfinished report to continue: the output),
-    ``pdf``, ``overwrite``. Nothing is written."""
+    ``pdf``, ``overwrite``, ``start_from`` (a finished atlas of the same cell: the layout,
+    bounds and first gradient from it, ``calibration.start``; appended to the overrides).
+    Nothing is written."""
     if target_n is not None and target_ks is not None:
         raise ConfigError("--target-ks", target_ks, "give --target-n or --target-ks, "
                           "not both (--target-ks sets every condition's target n by eq. 7)")
@@ -139,6 +143,13 @@ def job_from_config(config: str, overrides: Sequence[str] = (), *, target_n=None
                           f"= {cfg['calibration']['target_ks']!r}, which sets the target n; "
                           "give one of them")
     settings = calibration_settings(cfg)
+    started_from = ()
+    if start_from is not None:
+        extra, started_from = atlas_start(start_from, cfg, settings.target_n,
+                                          several=bool(settings.slopes or settings.depths))
+        overrides += extra
+        cfg, text = _load_checked(config, overrides)
+        settings = calibration_settings(cfg)
     conditions = len(settings.slopes or ()) or 1   # per depth: its batch's slopes
     depths = tuple(settings.depths or (cfg["geometry"]["depth"],))
     # each depth's cell: the same config with geometry.depth set to it
@@ -172,7 +183,8 @@ def job_from_config(config: str, overrides: Sequence[str] = (), *, target_n=None
                settings=settings, cells=cells, depths=depths, slope=cfg["geometry"]["slope"],
                guards=Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"],
                              cfg["run"]["max_courant"]),
-               output=output, paths=paths, pdf=pdf, resume=resume)
+               output=output, paths=paths, pdf=pdf, resume=resume,
+               started_from=tuple(started_from))
 
 
 def _check_written_with(path: str, text: str, overrides) -> None:
@@ -236,7 +248,7 @@ def header_lines(job: Job) -> list[str]:
         f"{'' if len(job.cells) == 1 else f'H = {h:g} m: '}{c.case.n_fluid} fluid + "
         f"{c.case.n_boundary} boundary particles, dt = {float(c.case.params.dt):.3e} s"
         for h, c in zip(job.depths, job.cells))
-    return [f"sphks calibrate: {target}{ks}, slope{'s' * (job.conditions > 1)} {slopes}, "
+    return [*job.started_from, f"sphks calibrate: {target}{ks}, slope{'s' * (job.conditions > 1)} {slopes}, "
             f"depth{'s' * (len(job.depths) > 1)} {', '.join(f'{h:g}' for h in job.depths)} m; "
             f"{particles}; {settings.bounds_text(moved)}",
             f"  each finished iterate is saved to {job.paths[0]}; after an interruption "

@@ -46,7 +46,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..calibration_settings import MOVABLE, ROUGHNESS_SCALE, WALL_CONTROL, Settings, roughness_of
+from ..calibration_settings import (MOVABLE, PARAMETERS, ROUGHNESS_SCALE, WALL_CONTROL, Settings,
+                                    roughness_of)
 from .differences import conditions_of, differences
 from .lines import _iterate_line, _named, _point, condition_labels, iterate_line, misses
 from .records import ConditionIterate, Iterate, Measured, Outcome, Verdict
@@ -251,6 +252,13 @@ class _Loop:
         """The gradients at a layout the loop steps from (``self.gradients``); their source."""
         if at.settled and self.gradients is not None:
             return "kept"   # same layout: the gradients stay
+        if self.gradients is None and self.settings.initial_gradient is not None:
+            # the atlas's interpolant (--start-from): the first gradient, then secant updates
+            given = dict(zip(PARAMETERS, self.settings.initial_gradient))
+            self.gradients = [{p: given[p] for p in self.names} for _ in self.targets]
+            self.log("  gradient from the atlas's interpolant: " + ", ".join(
+                f"dn/d{p[0]} = {given[p]:.4g} /m" for p in self.names))
+            return "atlas"
         if self.settings.gradient in ("adjoint", "log_law"):   # one condition (Settings)
             self.gradients = [self.adjoint(dict(self.values), at.conditions[0].manning_n)]
             return self.settings.gradient

@@ -294,3 +294,19 @@ def test_each_iterate_is_saved_before_its_line_is_logged():
                    on_iterate=lambda history: saved.append(len(history)))
     assert out.converged, out.status
     assert sum(line.startswith("iter ") for line in lines) == len(out.history) == len(saved)
+
+
+def test_an_initial_gradient_replaces_the_first_central_differences():
+    """calibration.initial_gradient (an atlas's interpolant): no difference side is measured,
+    the first step's gradient is the one given, and the loop still converges (secant updates
+    from it). The given gradient is the law's own at the start, so it is the right one."""
+    start = {"elevation": 0.008, "spacing": 0.04}
+    h = 1e-7
+    exact = [(law(dict(start, **{p: start[p] + h})) - law(dict(start, **{p: start[p] - h})))
+             / (2 * h) for p in ("elevation", "spacing")]
+    evaluate = Recorder()
+    out = optimise(evaluate, settings(target_n=0.030, initial_gradient=tuple(exact)), start)
+    assert out.converged, out.status
+    assert not [p for _, p in evaluate.calls if p == "difference"]
+    assert out.history[0].gradient_source == "atlas"
+    assert out.history[0].dn_de == pytest.approx(exact[0])
