@@ -859,7 +859,8 @@ def _atlas(args) -> int:
         raise ConfigError("--target-n", args.target_n, "a lookup reads a finished atlas file "
                           "(sphks atlas ATLAS.h5 --target-n N), not a config")
     job = job_from_config(args.source, args.overrides, output=args.output, resume=args.resume,
-                          overwrite=args.overwrite, devices=len(default_devices()))
+                          overwrite=args.overwrite, devices=len(default_devices()),
+                          pdf=args.pdf)
     done = [0 if job.resumed is None else job.resumed["done"]]
     args.saved = lambda: (f"{done[0]} of {len(job.batches)} batches are in {job.output}; "
                           f"continue with: sphks atlas {args.source} "

@@ -26,10 +26,12 @@ PER_DEVICE, MOST = 2, 16   # the automatic batch: members per device, at most
 CHARTS = ("_map", "_discharge", "_ks")
 
 
-def outputs_of(output: str) -> list[str]:
-    """Every file an atlas writes beside STEM.h5: the CSV, the summary and the charts."""
+def outputs_of(output: str, pdf: bool = False) -> list[str]:
+    """Every file an atlas writes: STEM.h5, the CSV, the summary and the charts (PNG, and
+    PDF with ``pdf``)."""
     return [derived(output, ".h5"), derived(output, ".csv"), derived(output, ".md"),
-            *(derived(output, f"{c}.png") for c in CHARTS)]
+            *(derived(output, f"{c}{suffix}") for c in CHARTS
+              for suffix in ((".png", ".pdf") if pdf else (".png",)))]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,6 +53,7 @@ class AtlasJob:
     output: str
     guards: Guards
     resumed: dict | None = None
+    pdf: bool = False
 
     @property
     def depths(self) -> tuple:
@@ -86,7 +89,7 @@ def _batch_size(cfg: dict, settings: AtlasSettings, members: int, devices: int) 
 
 def job_from_config(path: str, overrides=(), *, output: str | None = None,
                     resume: str | None = None, overwrite: bool = False,
-                    devices: int = 1) -> AtlasJob:
+                    devices: int = 1, pdf: bool = False) -> AtlasJob:
     """The ``AtlasJob`` of config ``path`` (``ConfigError``, ``OutputError`` or ``BadFile``
     before anything is written); ``resume``: an atlas file of the same config to continue
     (it is the output)."""
@@ -111,13 +114,13 @@ def job_from_config(path: str, overrides=(), *, output: str | None = None,
             raise ConfigError("--resume", resume, "an atlas of another config, --set "
                               "overrides or grid; resume with the config and --set values it "
                               "was started with")
-    check_outputs(flag, outputs_of(out), inputs=(path,),
+    check_outputs(flag, outputs_of(out, pdf), inputs=(path,),
                   overwrite=overwrite or resume is not None)
     run = cfg["run"]
     return AtlasJob(cfg, text, tuple(overrides), settings, calibration, tuple(points),
                     tuple(members), tuple(tuple(b) for b in batches), size,
                     derived(out, ".h5"), Guards(run["max_speed"], run["max_escaped"],
-                                                run["max_courant"]), resumed)
+                                                run["max_courant"]), resumed, pdf)
 
 
 class AtlasDone(NamedTuple):
@@ -187,5 +190,6 @@ def run(job: AtlasJob, on_progress: Callable | None = None,
                         wall_range=float(cell.cell.case.params.wall_range),
                         spacing=cell.spacing)
     path = _save(job, records, total, capacities, points)
-    return AtlasDone(points, records, [path, *write_outputs(job, points, records)])
+    return AtlasDone(points, records, [path, *write_outputs(job, points, records,
+                                                            case=cell.cell.case, pdf=job.pdf)])
 

@@ -9,6 +9,7 @@ import math
 from ..io.atomic import write_text
 from ..io.paths import derived
 from ..io.table import write_csv
+from ..io.transfer import transfer_block, transfer_text
 from .charts import CHARTS
 from .points import POINT_COLUMNS
 from .verdict import ONE, STATES
@@ -33,7 +34,22 @@ def reachable(points: list[dict]) -> list[tuple[float, float, float, float, int]
     return out
 
 
-def markdown(job, points: list[dict]) -> str:
+def transfer_section(job, case) -> list[str]:
+    """The atlas's "use the result elsewhere": what another code must reproduce for any of
+    its layouts (the transfer block of its cell, the rows left out), and how to get one
+    layout's block and particle file."""
+    block = transfer_block(case, conditions=[dict(depth=h, slope=s) for h in job.settings.depth
+                                             for s in job.settings.slope])
+    block.pop("rows")   # each point's own: e, s in the table (e / r0 there too)
+    return ["## Use the result elsewhere", "",
+            "A layout's n holds with everything below as the atlas ran it. For one layout's "
+            "block and its particles (CSV for another code's boundary file): `sphks transfer "
+            "CONFIG --set geometry.roughness_elevation=E --set geometry.roughness_spacing=S "
+            "--set geometry.length=L -o layout.csv` (L: the cell, a whole number of rows s "
+            "apart; docs/transfer.md).", "", "```", transfer_text(block).rstrip(), "```", ""]
+
+
+def markdown(job, points: list[dict], case=None) -> str:
     s = job.settings
     lines = [
         "# Roughness atlas", "",
@@ -65,14 +81,18 @@ def markdown(job, points: list[dict]) -> str:
             f"{p['flow_state']}: {p['flow_state_reason']} | {p['regimes']} | "
             f"{p['profile_shapes']} | {_cell(1e3 * p['ks_fit'])} | "
             f"{1e3 * p['ks_loglaw_from_n']:.3g} | {1e3 * p['ks_strickler_from_n']:.3g} |")
+    if case is not None:
+        lines += [""] + transfer_section(job, case)
     return "\n".join(lines) + "\n"
 
 
-def write_outputs(job, points: list[dict], records: list[dict], pdf: bool = False) -> list[str]:
-    """STEM.csv, STEM.md and the charts of a finished atlas; their paths."""
+def write_outputs(job, points: list[dict], records: list[dict], case=None,
+                  pdf: bool = False) -> list[str]:
+    """STEM.csv, STEM.md (with the transfer block of ``case``, the atlas's cell) and the
+    charts of a finished atlas; their paths."""
     csv_path, md_path = derived(job.output, ".csv"), derived(job.output, ".md")
     write_csv(csv_path, POINT_COLUMNS, [[_cell(p[k]) for k in POINT_COLUMNS] for p in points])
-    write_text(md_path, markdown(job, points))
+    write_text(md_path, markdown(job, points, case))
     paths = [csv_path, md_path]
     for suffix, chart in CHARTS.items():
         paths += chart(points, derived(job.output, f"{suffix}.png"), pdf)
