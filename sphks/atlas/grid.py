@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 from ..atlas_settings import AtlasSettings
 from ..config import ConfigError
-from ..geometry.roughness import row_count
+from ..geometry.roughness import PRESETS, row_count
 
 
 class Point(NamedTuple):
@@ -74,8 +74,11 @@ def cell_config(cfg: dict, settings: AtlasSettings, depth: float) -> dict:
     it; every member's rows rise from the bed over the ramp)."""
     out = copy.deepcopy(cfg)
     geo = out["geometry"]
+    own = (geo["roughness_elevation"] if geo["roughness"] == "custom" else
+           PRESETS[geo["roughness"]][0] if geo["roughness"] in PRESETS else None)
+    elevation = min(settings.elevation) if own is None else own
     geo.update(depth=float(depth), roughness="custom", roughness_spacing=min(settings.spacing),
-               roughness_elevation=min(max(geo["roughness_elevation"], min(settings.elevation)),
+               roughness_elevation=min(max(elevation, min(settings.elevation)),
                                        max(settings.elevation)))
     return out
 
