@@ -11,6 +11,7 @@ it into one line on stderr and exit status 2.
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import tomllib
@@ -221,8 +222,10 @@ def validate(raw: dict) -> dict:
     allowed_sections = set(SCHEMA) | {"geometry"}
     for section in raw:
         if section not in allowed_sections:
-            raise ConfigError(section, raw[section], "unknown section; allowed: "
-                              + ", ".join(sorted(allowed_sections)))
+            close = difflib.get_close_matches(section, sorted(allowed_sections), n=1)
+            guess = f" (did you mean [{close[0]}]?)" if close else ""
+            raise ConfigError("<section>", section, f"unknown section{guess}; allowed: "
+                              + ", ".join(f"[{name}]" for name in sorted(allowed_sections)))
         if not isinstance(raw[section], dict):
             raise ConfigError(section, raw[section], "expected a table of keys")
     case = dict(raw.get("case", {}))
@@ -352,7 +355,7 @@ def check_speeds(cfg: dict, case) -> None:
         raise ConfigError("physics.sound_speed", c0, f"must be well above {source}, "
                           f"{speed:g} m/s (about {MACH_MARGIN:g} x, {MACH_MARGIN * speed:g} "
                           "m/s): at or below it the flow is supersonic for the model")
-    if c0 < MACH_MARGIN * speed * (1 - 1e-9):
+    if c0 < MACH_MARGIN * speed * (1 - 1e-6):   # the float32 c0 of a default 10 U passes
         warnings.warn(f"physics.sound_speed = {c0:g} m/s is only {c0 / speed:.2g} x {source} "
                       f"({speed:g} m/s); below {MACH_MARGIN:g} x the density errors exceed "
                       "about 1 %", PhysicsWarning, stacklevel=2)

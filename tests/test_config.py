@@ -90,7 +90,18 @@ def test_shipped_configs_validate(path):
 def test_unknown_section():
     raw = copy.deepcopy(FALLING_BLOCK)
     raw["solver"] = {"order": 2}
-    assert_config_error(raw, "solver", {"order": 2}, mentions=("unknown section", "physics"))
+    err = assert_config_error(raw, "<section>", "solver",
+                              mentions=("unknown section", "[physics]"))
+    assert "did you mean" not in str(err) and "order" not in str(err)
+
+
+def test_misspelled_section_is_named_with_the_one_it_resembles():
+    raw = copy.deepcopy(FALLING_BLOCK)
+    raw["geomtry"] = raw.pop("geometry")
+    err = assert_config_error(raw, "<section>", "geomtry",
+                              mentions=("unknown section (did you mean [geometry]?)",))
+    assert str(err).endswith("allowed: [calibration], [case], [geometry], [model], [physics], "
+                             "[run], [sweep]")
 
 
 def test_unknown_key():
