@@ -289,6 +289,10 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("config", metavar="CONFIG", help="TOML config file")
     val.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
+    val.add_argument("--cost", action="store_true",
+                     help="price the run and the calibration at this machine's speed, "
+                     "measured by running the config's case for about 2 s after compiling it "
+                     "(default: a stored figure, printed with its date and machine)")
     return parser
 
 
@@ -557,20 +561,52 @@ def _export(args) -> int:
 
 
 def _validate(args) -> int:
+    import numpy as np
+
+    from . import advice
     from .config import build_case, calibration_settings
-    from .resources import estimate
+    from .driver import steps_for
+    from .resources import memory_text
 
     cfg, _ = _load_checked(args.config, args.overrides)
-    if cfg["calibration"]["target_n"] is not None:
-        calibration_settings(cfg)
+    cal = cfg["calibration"]
+    targeted = cal["target_n"] is not None or cal["target_ks"] is not None
+    settings = calibration_settings(cfg) if targeted else None
     case = build_case(cfg)
-    _check_duration("run.end_time", cfg["run"]["end_time"], case)
-    steps = -(-cfg["run"]["end_time"] // float(case.params.dt))
+    run = cfg["run"]
+    _check_duration("run.end_time", run["end_time"], case)
+    dt, particles = float(case.params.dt), case.n_fluid + case.n_boundary
+    chunks, per_chunk = steps_for(case, run["end_time"], run["steps_per_chunk"])
     print(f"{args.config}: ok ({cfg['case']['geometry']}, {case.model.dimension}D, "
           f"{case.n_fluid} fluid + {case.n_boundary} boundary particles, "
-          f"dt = {float(case.params.dt):.3e} s, c0 = {float(case.params.sound_speed):.3g} m/s; "
-          f"estimated before building: {estimate(cfg).line()}; run.end_time takes "
-          f"{steps:.3g} steps)")
+          f"dt = {dt:.3e} s, c0 = {float(case.params.sound_speed):.3g} m/s, memory "
+          f"{memory_text(cfg, particles)}; run.end_time = {run['end_time']:g} s takes "
+          f"{chunks * per_chunk} steps = {chunks} chunks of {per_chunk}, ending at "
+          f"{chunks * per_chunk * dt:.4g} s)")
+    g = float(np.linalg.norm(np.asarray(case.params.gravity)))
+    lines = advice.suggestions(cfg, float(case.params.sound_speed), g)
+    if lines:
+        print("suggestions (rules of thumb; docs/your_channel.md):")
+        print("\n".join(s.line() for s in lines))
+    elif cfg["case"]["geometry"] == "channel":
+        print("suggestions: none (no calibration.target_n or target_ks, whose uniform flow "
+              "the rules of thumb start from)")
+    if args.cost:
+        from .driver import SimulationUnstable
+        from .throughput import measure_rate
+
+        try:
+            probe = measure_rate(case, run["steps_per_chunk"])
+        except SimulationUnstable as err:
+            raise ConfigError("--cost", True, f"the probe's run went unstable ({err})") from None
+        rate = probe.particle_steps_per_second
+        source = (f"measured now: {probe.steps} steps after {probe.compile_seconds:.0f} s "
+                  "of compilation")
+    else:
+        rate = advice.STORED_RATE
+        source = f"stored: {advice.STORED_RATE_SOURCE}; --cost measures this machine"
+    moved = settings.moved(cfg["model"]["wall"]) if settings is not None else None
+    print(advice.cost_line(cfg, moved, dt, particles, chunks * per_chunk, rate, source))
     return 0
 
 

@@ -75,22 +75,40 @@ def _wall_extent(cfg: dict, sizes: list[float], height: float) -> float:
     return 2.0 * width * breadth + 2.0 * (width + breadth) * height
 
 
+def _boundary_spacing(cfg: dict) -> float:
+    """h_c (m): case.boundary_spacing, else dx/2 for repulsive walls and dx for no-slip."""
+    dx = cfg["case"]["spacing"]
+    return cfg["case"]["boundary_spacing"] or (0.5 * dx if cfg["model"]["wall"] != "no_slip"
+                                               else dx)
+
+
 def estimate(cfg: dict) -> Estimate:
     """Particles and memory of a validated config, before it is built."""
-    case, phys, run = cfg["case"], cfg["physics"], cfg["run"]
-    dim, dx = case["dimension"], case["spacing"]
-    repulsive = cfg["model"]["wall"] != "no_slip"
-    hc = case["boundary_spacing"] or (0.5 * dx if repulsive else dx)
+    dim, dx = cfg["case"]["dimension"], cfg["case"]["spacing"]
+    hc = _boundary_spacing(cfg)
     sizes, height = _extents(cfg)
     fluid = math.prod(s / dx for s in sizes)
-    layers = 1 if repulsive else NO_SLIP_LAYERS
+    layers = 1 if cfg["model"]["wall"] != "no_slip" else NO_SLIP_LAYERS
     boundary = _wall_extent(cfg, sizes, height) / hc ** (dim - 1) * layers
+    return Estimate(fluid, boundary, (fluid + boundary) * bytes_per_particle(cfg))
+
+
+def bytes_per_particle(cfg: dict) -> float:
+    """Memory per particle of a validated config (bytes): its state, its neighbour list's
+    row (the particles within the cutoff plus the skin, with 25 % headroom) and the force
+    loop's per-pair temporaries."""
+    case, phys, run = cfg["case"], cfg["physics"], cfg["run"]
+    dim, dx, hc = case["dimension"], case["spacing"], _boundary_spacing(cfg)
     reach = 2.0 * phys["smoothing_ratio"] + run["neighbor_skin"]   # in units of dx
     ball = math.pi * reach**2 if dim == 2 else 4.0 / 3.0 * math.pi * reach**3
     capacity = 1.25 * ball * (1.0 + (dx / hc) ** dim)
     itemsize = 8 if case["dtype"] == "float64" else 4
-    per_particle = capacity * (4 + itemsize * (2 * dim + 4)) + 48 * itemsize
-    return Estimate(fluid, boundary, (fluid + boundary) * per_particle)
+    return capacity * (4 + itemsize * (2 * dim + 4)) + 48 * itemsize
+
+
+def memory_text(cfg: dict, particles: int) -> str:
+    """"about 1.4 MiB": the memory of ``particles`` particles of a validated config."""
+    return f"about {_size(particles * bytes_per_particle(cfg))}"
 
 
 def memory_limit() -> tuple[float, str]:

@@ -180,10 +180,12 @@ def test_what_cannot_work_is_refused_before_allocation(capsys, overrides, words)
     assert all(w in line for w in words), line
 
 
-def test_validate_shows_the_estimate_and_warns_about_a_low_sound_speed(capsys):
+def test_validate_shows_the_memory_and_warns_about_a_low_sound_speed(capsys):
     assert main(["validate", str(QUICK)]) == 0
     captured = capsys.readouterr()
-    assert "estimated before building: about" in captured.out and "MiB" in captured.out
+    # the memory at the built counts, and no particle estimate beside them
+    assert "152 fluid + 36 boundary particles" in captured.out
+    assert "memory about 1.41 MiB" in captured.out and "estimated" not in captured.out
     assert captured.err == ""
     assert main(["validate", str(QUICK), "--set", "physics.sound_speed=10"]) == 0
     err = capsys.readouterr().err.strip().splitlines()

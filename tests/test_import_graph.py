@@ -26,8 +26,9 @@ LAYERS = [
      "sphks.step"],
     ["sphks.driver", "sphks.batch"],                     # single and batched run loops
     ["sphks.calibration_settings"],                      # plain data
-    # TOML -> Case, Settings; what a config needs of the machine (memory, step counts)
-    ["sphks.config", "sphks.resources"],
+    # TOML -> Case, Settings; what a config needs of the machine (memory, step counts, its
+    # speed) and the rules of thumb validate advises
+    ["sphks.config", "sphks.resources", "sphks.throughput", "sphks.advice"],
     # the channel table, a run file's table (with its config), figures
     ["sphks.analysis", "sphks.plots", "sphks.validation"],
     ["sphks.calibration", "sphks.sweep"],                # workflows
