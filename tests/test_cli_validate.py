@@ -80,3 +80,33 @@ def test_the_default_sound_speed_does_not_warn_against_itself(tmp_path, capsys):
     assert captured.err == ""
     assert f"c0 = {10 * 2 * math.sqrt(9.81 * 0.2):.3g} m/s" in captured.out
     assert "suggestions: none (no calibration.target_n or target_ks" in captured.out
+
+
+def test_cost_flag_prices_at_the_probed_rate(monkeypatch, capsys):
+    from sphks import throughput
+
+    calls = []
+
+    def probe(case, steps_per_chunk):
+        calls.append(steps_per_chunk)
+        return throughput.Rate(1.0e5, 2.0, 1000)
+
+    monkeypatch.setattr(throughput, "measure_rate", probe)
+    assert main(["validate", str(TEMPLATE), "--cost"]) == 0
+    cost = capsys.readouterr().out.splitlines()[6]
+    assert calls == [500]   # the config's own chunks
+    assert cost.startswith("  cost at 1e+05 particle-steps/s (measured now: 1000 steps after "
+                           "2 s of compilation)")
+    seconds = advice.cost_seconds(190.0, 4.022e-4, 188, 2, 1.0e5)
+    assert f"calibration about {seconds / 60:.0f} min" in cost
+
+
+def test_the_probe_times_whole_chunks_after_the_first():
+    from sphks.config import build_case, loads
+    from sphks.throughput import measure_rate
+
+    box = ROOT / "configs" / "validation" / "periodic_box.toml"
+    case = build_case(loads(box.read_text(), ["geometry.side=0.05"]))
+    rate = measure_rate(case, 5, seconds=0.05)
+    assert rate.steps > 0 and rate.steps % 5 == 0
+    assert rate.particle_steps_per_second > 0 and rate.compile_seconds > 0
