@@ -291,7 +291,7 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
     val.add_argument("--cost", action="store_true",
                      help="price the run and the calibration at this machine's speed, "
-                     "measured by running the config's case for about 2 s after compiling it "
+                     "measured by running the config's case for about 1.5 s after compiling it "
                      "(default: a stored figure, printed with its date and machine)")
     return parser
 
