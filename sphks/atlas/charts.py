@@ -15,6 +15,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.tri as mtri  # noqa: E402
+from matplotlib.ticker import ScalarFormatter  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..plots import plot_against_discharge, plot_ks_against_n, save_figure  # noqa: E402
@@ -40,14 +41,19 @@ def plot_map(points: list[dict], path: str, pdf: bool = False) -> list[str]:
         y = np.array([p["spacing_over_elevation"] for p in group])
         n = np.array([p["manning_n"] for p in group])
         one = np.array([p["flow_state"] == ONE for p in group])
+        contoured = False
         if one.sum() >= 3 and len(set(x[one])) > 1 and len(set(y[one])) > 1:
             try:
                 tri = mtri.Triangulation(x[one], np.log(y[one]))
                 lines = ax.tricontour(tri.x, np.exp(tri.y), tri.triangles, n[one], levels=6,
                                       colors="0.35", linewidths=0.8)
                 ax.clabel(lines, fmt="%.3f", fontsize=8)
+                contoured = True
             except (ValueError, RuntimeError):   # collinear points: no contour to draw
                 pass
+        if not contoured:
+            ax.text(0.02, 0.02, f"no n contours: {int(one.sum())} one-flow point(s), "
+                    "3 not in a line needed", transform=ax.transAxes, fontsize=8, color="0.3")
         for state, colour in COLOURS.items():
             pick = np.array([p["flow_state"] == state for p in group])
             if pick.any():
@@ -58,6 +64,9 @@ def plot_map(points: list[dict], path: str, pdf: bool = False) -> list[str]:
                 ax.annotate(f"{ni:.3f}", (xi, yi), textcoords="offset points", xytext=(5, 4),
                             fontsize=8)
         ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(ScalarFormatter())
+        ax.yaxis.set_minor_formatter(ScalarFormatter())
+        ax.tick_params(axis="y", which="minor", labelsize=7)
         ax.set_xlabel("row elevation e / r0")
         ax.set_ylabel("row spacing s / e")
         ax.set_title(f"S = {slope:g}, H = {depth:g} m")
