@@ -37,22 +37,24 @@ from .geometry import (PhysicsOptions, RoughnessLayout, RowList, assemble_case, 
                        channel, dam_break, falling_block, hydrostatic_tank, periodic_box,
                        poiseuille)
 from .geometry.cell import LayoutCell, layout_cell, layout_params  # noqa: E402
+from .hydraulic_laws import DEPTH  # noqa: E402
 from .process import setup_process  # noqa: E402
 from .step import make_simulation  # noqa: E402
 from .sweep import members_of, read_sweep, sweep_table, write_sweep  # noqa: E402
 
 
 def analyze(run_file: str, *, window: float | None = None, band=None, tolerance: float = 0.02,
-            depth: str = "surface") -> dict:
+            depth: str = DEPTH) -> dict:
     """The channel table of a run file (see ``sphks analyze``): a dict of H, R, V, q, Fr, u*
     (and whether it was fitted or set to sqrt(g R S)), tau_b, S_f, n, ks (fit, eq. 7,
     eq. 8), d, fit qualities, the profile verdict ("log-law", "parabolic" or "neither",
     with its reasons), intervals, steadiness, plus the ``profile`` and the fits
     themselves. ks, d and the ks-n numbers are None unless the verdict is "log-law"
     (``ks_absent_reason`` says why). The table's ``warnings`` are also issued as Python
-    warnings (UserWarning), as ``sphks analyze`` prints them. ``depth``: "surface" or
-    "volume", the depth of R, n, u*, Fr and the ks-n relations
-    (``analysis.run_file.analyze_run``)."""
+    warnings (UserWarning), as ``sphks analyze`` prints them. ``depth``: "volume"
+    (default: the calibration's, so that its n is the calibration's) or "surface", the
+    depth of R, n, u*, Fr and the ks-n relations; ``manning_n_volume`` and
+    ``manning_n_surface`` hold n with each (``analysis.run_file.analyze_run``)."""
     table = analyze_run(run_file, window, band, tolerance, depth)[2]
     for warning in filter(None, table["warnings"].split(" | ")):
         warnings.warn(f"{run_file}: {warning}", UserWarning, stacklevel=2)

@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from .hydraulic_laws import DEPTHS, n_from_ks_loglaw
+from .hydraulic_laws import DEPTH, DEPTHS, n_from_ks_loglaw
 from .parameters import (Rule, choice, increasing_pair, integer, list_of_numbers, number_range,
                          parameter, positive, subset)
 
@@ -165,7 +165,7 @@ class Settings:
                                      "rule, from the Manning law (2 f) or the windows",
                                      rule=choice(CLOSURES), section=CALIBRATION)
     depth: str = parameter(
-        "volume", doc="the depth in R and n: the depth the fluid's mass fills at rest density, "
+        DEPTH, doc="the depth in R and n: the depth the fluid's mass fills at rest density, "
         "or the free surface's mean height (higher where surface particles spread apart at "
         "high Froude numbers)", rule=choice(DEPTHS), section=CALIBRATION)
 

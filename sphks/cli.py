@@ -21,6 +21,7 @@ from contextlib import contextmanager
 from . import _xla_cpu
 from .analysis.cavity import CAVITY_COLUMNS
 from .analysis.channel_run import DEPTHS, INTERVAL_COLUMNS
+from .hydraulic_laws import DEPTH
 from .analysis.run_file import analyze_run
 from .config import ConfigError, PhysicsWarning
 from .io.checks import BadFile, FileNote
@@ -174,9 +175,12 @@ def _parser() -> argparse.ArgumentParser:
 
     ana = sub.add_parser("analyze", help="the channel table of a run: H, R, V, q, Fr, u*, d, ks, n",
                          description="Analyse a channel run: time-averaged profile in the control "
-                         "volume, steady-state check, log-law and parabola fits, Manning n, ks. "
-                         "Prints the table, writes RUN.csv and an /analysis group into RUN.h5.")
-    ana.add_argument("run", help="HDF5 run file of a channel case")
+                         "volume, steady-state check, log-law and parabola fits, Manning n "
+                         "(with the volume depth, as the calibration, and with the surface "
+                         "depth beside it), ks. Prints the table, writes RUN.csv and an "
+                         "/analysis group into RUN.h5.")
+    ana.add_argument("run", help="HDF5 run file of a channel case (what sphks run writes; "
+                     "not its RUN.csv)")
     ana.add_argument("--window", type=_POSITIVE, default=None,
                      help="averaging window at the end of the run, s (default: last half)")
     ana.add_argument("--band", type=_HEIGHT, nargs=2, default=None, metavar=("ZMIN", "ZMAX"),
@@ -186,10 +190,12 @@ def _parser() -> argparse.ArgumentParser:
     ana.add_argument("--tolerance", type=_FRACTION, default=0.02,
                      help="steady when V and kinetic energy drift less than this over the window "
                      "(relative, default 0.02)")
-    ana.add_argument("--depth", choices=DEPTHS, default="surface",
-                     help="the depth of R, n, u*, Fr and the ks-n relations: the free surface's "
-                     "level (surface, as the study measured it; default) or the depth the "
-                     "fluid's mass fills at rest density (volume)")
+    ana.add_argument("--depth", choices=DEPTHS, default=DEPTH,
+                     help=f"the depth of R, n, u*, Fr and the ks-n relations: the depth the "
+                     f"fluid's mass fills at rest density (volume; default {DEPTH}, as "
+                     "calibration.depth: the n of a calibrated layout's run is the "
+                     "calibration's) or the free surface's level (surface, as the study "
+                     "measured it); the table gives n with both depths either way")
 
     plo = sub.add_parser("plot", help="draw the profile with its log law and a particle snapshot",
                          description="Draw RUN_profile.png (velocity profile, fitted log law at the "
@@ -459,10 +465,19 @@ def _number_text(value: float, spec: str) -> str:
     return text[1:] if text.startswith("-") and float(text) == 0 else text
 
 
+# what the table's lines of n say beside their numbers: which depth each uses
+N_LABELS = {"manning_n_volume": "n (volume depth)", "manning_n_surface": "n (surface depth)"}
+
+
 def _analyze(args) -> int:
-    from .io.run_file import write_analysis
+    from .io.checks import reading
+    from .io.run_file import FORMAT, SNAPSHOTS, write_analysis
     from .io.table import unit_of, write_csv
 
+    # a CSV table or another file is refused as the input it is, before RUN.csv is checked
+    with reading(args.run, "an sphks run file, RUN.h5 from sphks run (analyze writes "
+                 "RUN.csv from it)", FORMAT, SNAPSHOTS):
+        pass
     csv_path = derived(args.run, ".csv")
     check_output("run", csv_path, inputs=(args.run,))   # RUN.csv is replaced: it is derived
     _, _, result = analyze_run(args.run, args.window, args.band, args.tolerance, args.depth)
@@ -482,6 +497,9 @@ def _analyze(args) -> int:
                 if result.get(lo) is not None)
         else:
             text = str(value)
+        label = (f"n ({result['reference_depth']} depth)" if key == "manning_n"
+                 else N_LABELS.get(key))
+        text += f"  {label}" if label and value is not None else ""
         print(f"{key:>{width}s}  {unit_of(key) or '':<9s}  {text}")
     print(f"{'':>{width}s}  {'':<9s}  {result['intervals_note']}")
     for warning in filter(None, result["warnings"].split(" | ")):

@@ -1,7 +1,7 @@
 """The study's open-channel laws, below every module that needs them: von Karman's
 constant, the rough-wall log law's constant, g, the ks-n relations (the depth-averaged log
 law equated with Manning's, study eq. 7, and Manning-Strickler, eq. 8) and the two depths a
-flow's hydraulic quantities can use (``DEPTHS``).
+flow's hydraulic quantities can use (``DEPTHS``) and the one they use by default (``DEPTH``).
 
 Plain numpy, no sphks imports: the config (``calibration.target_ks`` to n), the calibration
 settings (each condition's target, ``Settings.depth``) and the analysis (``sphks.analysis``)
@@ -23,6 +23,11 @@ LOG_LAW_CONSTANT = 8.5  # rough-wall log law: u/u* = ln(z/ks)/kappa + 8.5 (study
 # and the calibrator's, ``Settings.depth``): "volume", the depth the fluid's mass fills at
 # rest density, or "surface", the free surface's level as the study measured it
 DEPTHS = ("volume", "surface")
+# the one default of every n sphks reports (the calibration's, ``sphks analyze``'s, a
+# sweep's): the volume depth, V times which is the unit discharge exactly; the free surface
+# of a weakly compressible fluid stands 5-37 % above it as its surface particles spread
+# apart (docs/calibration.md), so n with the surface depth drifts with that artefact
+DEPTH = "volume"
 
 
 def n_from_ks_loglaw(ks, depth, kappa=KARMAN, g=GRAVITY):

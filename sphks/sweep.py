@@ -18,6 +18,7 @@ import numpy as np
 from .analysis.bed import effective_bed
 from .analysis.cavity import evenly_spaced_rows
 from .analysis.channel_run import analyze_channel
+from .hydraulic_laws import DEPTH
 from .analysis.verdict import wall_viscosity
 from .batch import (BatchRunner, Member, SweepResult, member_params, member_state,  # noqa: F401
                     stack)
@@ -71,10 +72,10 @@ def with_initial_velocities(members: list[Member], velocities) -> list[Member]:
 
 
 def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None = None,
-                tolerance: float = 0.02, depth: str = "surface") -> list[dict]:
+                tolerance: float = 0.02, depth: str = DEPTH) -> list[dict]:
     """The channel table (``analysis.analyze_channel``) of every member, over the last
     ``window`` s of the snapshots (default: the last half); ``depth``: the depth its
-    hydraulic quantities use ("surface" or "volume"). Each row holds its member's cavity
+    hydraulic quantities use ("volume", the default as in the calibration, or "surface"). Each row holds its member's cavity
     regime (``cavity_*`` columns, ``analysis.cavity``)."""
     info = cell.case.info
     offset = np.asarray(info.origin_offset)

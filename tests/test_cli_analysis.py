@@ -72,13 +72,28 @@ def test_analyze_reports_the_cavity_regime_between_the_runs_rows(channel_run):
         assert f["analysis"].attrs["cavity_regime"] == table["cavity_regime"]
 
 
-def test_analyze_with_the_volume_depth(channel_run, capsys):
-    assert main(["analyze", str(channel_run), "--depth", "volume"]) == 0
-    with h5py.File(channel_run, "r") as f:
-        table = dict(f["analysis"].attrs)
-    assert table["reference_depth"] == "volume"
-    assert table["hydraulic_radius"] == pytest.approx(table["volume_depth"], rel=1e-9)
-    assert table["manning_n"] == pytest.approx(table["manning_n_volume"], rel=1e-9)
+def test_analyze_uses_the_calibrations_volume_depth_and_shows_the_surface_n_beside(
+        channel_run, capsys):
+    """The default depth is the calibration's (calibration.depth = "volume"); the other
+    depth's n stands beside it, each line labelled with its depth."""
+    from sphks.calibration_settings import Settings
+
+    assert Settings(0.03, (0.0, 0.01), (0.03, 0.05)).depth == "volume"
+    for flags, depth, radius in (([], "volume", "volume_depth"),
+                                 (["--depth", "surface"], "surface", "depth")):
+        capsys.readouterr()
+        assert main(["analyze", str(channel_run), *flags]) == 0
+        printed = capsys.readouterr().out
+        with h5py.File(channel_run, "r") as f:
+            table = dict(f["analysis"].attrs)
+        assert table["reference_depth"] == depth
+        assert table["hydraulic_radius"] == pytest.approx(table[radius], rel=1e-9)
+        assert table["manning_n"] == pytest.approx(table[f"manning_n_{depth}"], rel=1e-9)
+        lines = {line.split()[0]: line for line in printed.splitlines() if line.strip()}
+        assert lines["manning_n"].endswith(f"n ({depth} depth)")
+        assert lines["manning_n_volume"].endswith("n (volume depth)")
+        assert lines["manning_n_surface"].endswith("n (surface depth)")
+    assert table["manning_n_volume"] != table["manning_n_surface"]
     capsys.readouterr()
     with pytest.raises(SystemExit) as stop:
         main(["analyze", str(channel_run), "--depth", "bed"])
@@ -132,3 +147,15 @@ def test_analyze_refuses_a_non_channel_run(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "analyze needs a channel run" in err and len(err.strip().splitlines()) == 1
     assert main(["analyze", str(tmp_path / "missing.h5")]) == 2
+
+
+def test_analyze_refuses_a_csv_table_as_the_input_it_is(tmp_path, capsys):
+    """``sphks analyze r.csv``: one line saying it is not a run file and what analyze takes
+    (not an output error about RUN.csv); the file is left as it was."""
+    table = tmp_path / "r.csv"
+    table.write_text("depth [m],manning_n [s/m^(1/3)]\n0.1,0.04\n")
+    assert main(["analyze", str(table)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "output error" not in err
+    assert "r.csv: is not an HDF5 file" in err and "RUN.h5 from sphks run" in err
+    assert table.read_text() == "depth [m],manning_n [s/m^(1/3)]\n0.1,0.04\n"

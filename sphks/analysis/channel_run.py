@@ -11,7 +11,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .cavity import cavity_exchange
-from ..hydraulic_laws import DEPTHS, GRAVITY, ks_from_n_loglaw, ks_from_n_strickler
+from ..hydraulic_laws import DEPTH, DEPTHS, GRAVITY, ks_from_n_loglaw, ks_from_n_strickler
 from .hydraulics import channel_section, energy_slope, flow_regime, froude_number, manning_n
 from .intervals import LEVEL, block_interval, loglaw_fit_intervals
 from .loglaw import fit_log_law, fit_parabola
@@ -117,7 +117,7 @@ FRICTION_VELOCITY_MISMATCH = 0.2
 def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length, spacing,
                     breadth=None, rest_density=1000.0, window=None, band=None,
                     friction_velocity=None, fit_friction_velocity=False, tolerance=0.02,
-                    wall_impulse=None, depth="surface", fit_from=0.0,
+                    wall_impulse=None, depth=DEPTH, fit_from=0.0,
                     kinematic_viscosity=WATER_VISCOSITY, blocks=TIME_BLOCKS,
                     level=LEVEL, bed_offset=0.0, bed_origin="origin at the bed surface",
                     rows=None, cavity_top=None, shear_impulse=None) -> dict:
@@ -137,9 +137,11 @@ def analyze_channel(time, position, velocity, mass, wall_force, *, slope, length
     the roughness, which the study expressed by shifting its profiles to the pseudo-bottom;
     below it the fluid trapped between rows is nearly at rest).
     ``depth``: the depth the hydraulic quantities use (R, n, u*, Fr and the ks-n
-    relations): "surface", the free surface's level as the study measured it, or
-    "volume", the depth the fluid's mass fills at rest density (DEPTHS). The table's
-    ``depth`` is the surface level and ``volume_depth`` the other in both cases; the
+    relations): "volume" (the default, ``hydraulic_laws.DEPTH``, as the calibration
+    measures n), the depth the fluid's mass fills at rest density, or "surface", the free
+    surface's level as the study measured it (DEPTHS). The table's ``depth`` is the
+    surface level and ``volume_depth`` the other in both cases, and ``manning_n_volume``
+    and ``manning_n_surface`` are n with each (``manning_n`` is the chosen one's); the
     velocity profile and the fit band stay in the particles' own z. ``energy_slope`` is
     ``hydraulics.energy_slope``, the drag against the fluid's weight: the same whichever
     depth is chosen.

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..case import Model
 from ..config import ConfigError, loads
+from ..hydraulic_laws import DEPTH
 from ..geometry.channel import ChannelInfo
 from ..geometry.roughness import roughness_layer_top
 from ..io import read_snapshots
@@ -26,12 +27,12 @@ from .verdict import wall_viscosity
 
 
 def analyze_run(path: str, window: float | None = None, band=None, tolerance: float = 0.02,
-                depth: str = "surface") -> tuple[dict, dict, dict]:
+                depth: str = DEPTH) -> tuple[dict, dict, dict]:
     """(snapshots, info, table) of the channel run file ``path``: the snapshots as
     ``io.read_snapshots`` gives them, the builder's info, and ``analyze_channel``'s table
     over the last ``window`` s (default: the last half); ``band``: (z_min, z_max) of the
     fits, m above the bed (default: from ``roughness_top`` to 0.9 H); ``depth``:
-    "surface" or "volume"."""
+    "volume" (default: the calibration's) or "surface"."""
     data = read_snapshots(path)  # checks.BadFile for a missing, foreign or damaged file
     info = json.loads(data["attrs"]["info"])
     if info.get("geometry") != "channel":

@@ -70,6 +70,14 @@ def control_series(result: Result) -> tuple[str, list[tuple[str, str, list[float
                            ("row spacing s", "s-", [h.spacing * 1e3 for h in result.history])]
 
 
+# the depth in R and n of every n a report gives (``Settings.depth``), as ``sphks analyze``
+# names it: its default is the calibration's, so a calibrated layout's run reproduces n
+DEPTH_TEXT = {"volume": "the volume depth M / (rho0 L B) (sphks analyze's default, "
+                        "manning_n_volume)",
+              "surface": "the free surface's level (sphks analyze --depth surface, "
+                         "manning_n_surface)"}
+
+
 def markdown(result: Result) -> str:
     """The report as markdown (what moved: k_s with the wall control, else e and s)."""
     s = result.settings
@@ -84,6 +92,7 @@ def markdown(result: Result) -> str:
         "| quantity | value |", "|---|---|",
         f"| target n | {s.target_n:.5f} |",
         f"| achieved n (last iterate) | {result.achieved_n:.5f} |",
+        f"| depth of every n (in R) | {s.depth}: {DEPTH_TEXT[s.depth]} |",
         *found,
         f"| iterations | {len(result.history)} |",
         f"| wall time | {result.wall_seconds:.0f} s |",

@@ -25,7 +25,7 @@ from ..analysis.channel_run import analyze_channel, free_surface_level, steady_s
 from ..analysis.hydraulics import channel_section, energy_slope, manning_n
 from ..analysis.verdict import wall_viscosity
 from ..batch import BatchRunner, Member, member_params
-from ..calibration_settings import DEPTHS
+from ..hydraulic_laws import DEPTH, DEPTHS
 from ..case import Params, State
 from ..driver import Guards
 from ..geometry.cell import LayoutCell
@@ -125,7 +125,7 @@ class SteadyRunner:
 
     def __init__(self, cell: LayoutCell, *, slope: float, steps_per_chunk: int = 250,
                  tolerance: float = 0.02, n_samples: int = 4, max_extensions: int = 3,
-                 guards: Guards = Guards(), depth: str = "volume"):
+                 guards: Guards = Guards(), depth: str = DEPTH):
         self.cell, self.slope = cell, slope
         self.sim = make_simulation(cell.case)
         self.steps_per_chunk = steps_per_chunk

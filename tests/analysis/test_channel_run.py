@@ -32,8 +32,9 @@ def synthetic_run(n_snapshots=10, noise=0.0, seed=0):
 def test_recovers_the_imposed_flow():
     time, position, velocity, mass, wall_force, u_star = synthetic_run()
     top = position[0, :, 1].max() + 0.5 * DX
+    # the imposed log law's u* is sqrt(g H S) with the surface depth H: measured with it
     r = analyze_channel(time, position, velocity, mass, wall_force, slope=S, length=LENGTH,
-                        spacing=DX, window=1.0)
+                        spacing=DX, window=1.0, depth="surface")
     assert r["depth"] == pytest.approx(top, abs=1e-9)
     # the lattice holds one particle per DX^2 of its rows, from z = D + 0.01 up
     rows = position.shape[1] / round(LENGTH / DX)
@@ -91,11 +92,12 @@ def test_the_wall_laws_share_of_the_bed_shear_is_reported_beside_the_rest():
 
 
 def test_volume_depth_mode_uses_the_depth_the_mass_fills():
+    """The volume depth is the default (the calibration's); the surface depth on request."""
     time, position, velocity, mass, wall_force, _ = synthetic_run()
     surface = analyze_channel(time, position, velocity, mass, wall_force, slope=S,
-                              length=LENGTH, spacing=DX, window=1.0)
+                              length=LENGTH, spacing=DX, window=1.0, depth="surface")
     volume = analyze_channel(time, position, velocity, mass, wall_force, slope=S,
-                             length=LENGTH, spacing=DX, window=1.0, depth="volume")
+                             length=LENGTH, spacing=DX, window=1.0)
     h_vol = mass.sum() / (RHO * LENGTH)
     v = surface["bulk_velocity"]
     assert volume["reference_depth"] == "volume" and surface["reference_depth"] == "surface"
@@ -124,7 +126,7 @@ def test_fits_start_at_the_roughness_layer_top():
     position = np.concatenate([np.repeat(trapped[None], len(time), axis=0), position], axis=1)
     velocity = np.concatenate([np.zeros((len(time), len(xs), 2)), velocity], axis=1)
     mass = np.concatenate([np.full(len(xs), mass[0]), mass])
-    kwargs = dict(slope=S, length=LENGTH, spacing=DX, window=1.0)
+    kwargs = dict(slope=S, length=LENGTH, spacing=DX, window=1.0, depth="surface")
     above = analyze_channel(time, position, velocity, mass, wall_force, fit_from=D + 0.01,
                             **kwargs)
     from_bed = analyze_channel(time, position, velocity, mass, wall_force, **kwargs)

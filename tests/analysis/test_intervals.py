@@ -66,7 +66,8 @@ def test_channel_table_block_intervals_cover_the_imposed_flow():
     zs = np.arange(D + 0.005, H, dx)
     grid = np.stack(np.meshgrid(xs, zs, indexing="ij"), -1).reshape(-1, 2)
     surface = grid[:, 1].max() + 0.5 * dx
-    u_star = np.sqrt(G * surface * S)   # the table sets u* = sqrt(g R S), R = H in 2D
+    # the table sets u* = sqrt(g R S), R = H in 2D: H the surface depth (depth="surface")
+    u_star = np.sqrt(G * surface * S)
     u_true = u_star / KAPPA * np.log((grid[:, 1] - D) / KS) + 8.5 * u_star
     n_true = surface ** (2 / 3) * np.sqrt(S) / u_true.mean()
     mass = np.full(len(grid), 1000.0 * dx**2)
@@ -80,7 +81,7 @@ def test_channel_table_block_intervals_cover_the_imposed_flow():
         velocity = np.zeros_like(position)
         velocity[..., 0] = u_true + 0.1 * rng.standard_normal((n_snap, len(grid)))
         table = analyze_channel(time, position, velocity, mass, wall_force, slope=S,
-                                length=length, spacing=dx, window=1.0)
+                                length=length, spacing=dx, window=1.0, depth="surface")
         assert table["profile_shape"] == "log-law"
         for key in covered:
             covered[key] += table[f"{key}_blocks_low"] <= truth[key] <= table[f"{key}_blocks_high"]

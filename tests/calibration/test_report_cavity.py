@@ -32,6 +32,8 @@ def result():
 
 def test_the_markdown_reports_the_confirmations_regime_and_verdict_and_each_iterates():
     text = markdown(result())
+    assert ("| depth of every n (in R) | volume: the volume depth M / (rho0 L B) (sphks "
+            "analyze's default, manning_n_volume) |") in text
     assert "| confirmation profile verdict | parabolic (log law: R^2 below 0.9) |" in text
     assert "| confirmation cavity regime | confined: residence ≥ 3 s" in text
     assert "cavities below 13 mm" in text
