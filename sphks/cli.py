@@ -575,12 +575,14 @@ def _export(args) -> int:
 
 
 def _validate(args) -> int:
-    from .config import build_case, calibration_settings
+    from .calibration.job import checked_cells, checked_settings
+    from .config import build_case
     from .resources import estimate
 
     cfg, _ = _load_checked(args.config, args.overrides)
-    if cfg["calibration"]["target_n"] is not None:
-        calibration_settings(cfg)
+    if cfg["calibration"]["target_n"] is not None or cfg["calibration"]["target_ks"] is not None:
+        # the checks sphks calibrate makes before it runs (its outputs aside)
+        checked_cells(*checked_settings(args.config, args.overrides, cfg))
     case = build_case(cfg)
     _check_duration("run.end_time", cfg["run"]["end_time"], case)
     steps = -(-cfg["run"]["end_time"] // float(case.params.dt))

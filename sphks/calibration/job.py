@@ -119,6 +119,43 @@ def _load_checked(path: str, overrides) -> tuple[dict, str]:
     return cfg, text
 
 
+def checked_settings(config: str, overrides: Sequence[str], cfg: dict
+                     ) -> tuple[Settings, list[dict]]:
+    """(the calibration's ``Settings``, each depth's config) of ``cfg``, the TOML file
+    ``config`` loaded with ``overrides`` (the flags' appended): each depth's config is
+    ``cfg`` with geometry.depth set to it (calibration.depths; else ``cfg`` alone), and the
+    members of the largest depth's batch must fit the machine. ``ConfigError``; nothing is
+    built or written (``sphks validate`` checks a calibration with it too)."""
+    settings = calibration_settings(cfg)
+    conditions = len(settings.slopes or ()) or 1   # per depth: its batch's slopes
+    depths = tuple(settings.depths or (cfg["geometry"]["depth"],))
+    cfgs = [cfg] if settings.depths is None else [
+        _load_checked(config, list(overrides) + [f"geometry.depth={h!r}"])[0] for h in depths]
+    deepest = max(range(len(depths)), key=lambda k: depths[k])   # the largest batch
+    too_many = replicas_limit(cfgs[deepest], settings.replicas * conditions)
+    if too_many is not None:
+        raise ConfigError("calibration.replicas", settings.replicas, too_many + (
+            f" (with {conditions} slopes every layout runs slopes x replicas = "
+            f"{conditions * settings.replicas} members: the limit is on that product)"
+            if conditions > 1 else "") + (
+            f" (counted for the largest depth's batch, H = {depths[deepest]:g} m: the "
+            "depths' batches run in turn)" if settings.depths else ""))
+    return settings, cfgs
+
+
+def checked_cells(settings: Settings, cfgs: Sequence[dict]) -> tuple[LayoutCell, ...]:
+    """Each depth's layout cell of ``cfgs`` (``checked_settings``), ``settings`` checked
+    against every one (``calibrator.check_settings``: what needs the built case, its time
+    step and wall model, e.g. the adjoint's one replica); ``SettingsError``."""
+    cells = tuple(layout_cell(build_case(c, variable_box=True)) for c in cfgs)
+    try:
+        for c in cells:
+            check_settings(settings, c)
+    except ValueError as err:
+        raise SettingsError(str(err)) from None
+    return cells
+
+
 def job_from_config(config: str, overrides: Sequence[str] = (), *, target_n=None,
                     target_ks=None, slope=None, depth=None, output: str | None = None,
                     resume: str | None = None, pdf: bool = False,
@@ -138,21 +175,8 @@ def job_from_config(config: str, overrides: Sequence[str] = (), *, target_n=None
         raise ConfigError("--target-n", target_n, "the config sets calibration.target_ks "
                           f"= {cfg['calibration']['target_ks']!r}, which sets the target n; "
                           "give one of them")
-    settings = calibration_settings(cfg)
-    conditions = len(settings.slopes or ()) or 1   # per depth: its batch's slopes
+    settings, cfgs = checked_settings(config, overrides, cfg)
     depths = tuple(settings.depths or (cfg["geometry"]["depth"],))
-    # each depth's cell: the same config with geometry.depth set to it
-    cfgs = [cfg] if settings.depths is None else [
-        _load_checked(config, overrides + [f"geometry.depth={h!r}"])[0] for h in depths]
-    deepest = max(range(len(depths)), key=lambda k: depths[k])   # the largest batch
-    too_many = replicas_limit(cfgs[deepest], settings.replicas * conditions)
-    if too_many is not None:
-        raise ConfigError("calibration.replicas", settings.replicas, too_many + (
-            f" (with {conditions} slopes every layout runs slopes x replicas = "
-            f"{conditions * settings.replicas} members: the limit is on that product)"
-            if conditions > 1 else "") + (
-            f" (counted for the largest depth's batch, H = {depths[deepest]:g} m: the "
-            "depths' batches run in turn)" if settings.depths else ""))
     output, flag = resumed_output(resume, output, cfg["calibration"]["output"],
                                   "calibration.output")
     check_given_output(flag, output)   # a folder is no report's stem
@@ -161,12 +185,7 @@ def job_from_config(config: str, overrides: Sequence[str] = (), *, target_n=None
     check_outputs(flag, paths, inputs=(config,), overwrite=overwrite or resume is not None)
     if resume is not None:
         _check_written_with(resume, text, overrides)
-    cells = tuple(layout_cell(build_case(c, variable_box=True)) for c in cfgs)
-    try:
-        for c in cells:
-            check_settings(settings, c)   # what needs the built case (its time step)
-    except ValueError as err:
-        raise SettingsError(str(err)) from None
+    cells = checked_cells(settings, cfgs)
     return Job(config_path=config, config_text=text, overrides=tuple(overrides), config=cfg,
                settings=settings, cells=cells, depths=depths, slope=cfg["geometry"]["slope"],
                guards=Guards(cfg["run"]["max_speed"], cfg["run"]["max_escaped"],

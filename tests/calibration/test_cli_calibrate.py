@@ -97,13 +97,20 @@ def test_more_replicas_than_memory_allows_is_a_config_error(tmp_path, monkeypatc
     assert len(err.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == []
 
 
-def test_adjoint_with_replicas_is_a_config_error(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("replicas", [[], ["--set", "calibration.replicas=4"]])
+def test_adjoint_with_replicas_is_a_config_error_that_validate_gives_too(
+        tmp_path, monkeypatch, capsys, replicas):
+    """The quick config's 6 replicas, or 4, with the adjoint: calibrate and validate refuse
+    it with the same line (validate runs the calibration settings' checks)."""
     monkeypatch.chdir(tmp_path)
-    code = main(["calibrate", QUICK_CONFIG, "--set", "calibration.gradient=\"adjoint\"",
-                 "--set", "calibration.replicas=4", "-o", str(tmp_path / "cal.h5")])
+    flags = ["--set", "calibration.gradient=\"adjoint\"", *replicas]
+    code = main(["calibrate", QUICK_CONFIG, *flags, "-o", str(tmp_path / "cal.h5")])
     err = capsys.readouterr().err
     assert code == EXIT_CONFIG
-    assert err.startswith("sphks: config error: calibration.replicas = 4: the adjoint")
+    count = 4 if replicas else 6
+    assert err.startswith(f"sphks: config error: calibration.replicas = {count}: the adjoint")
+    assert main(["validate", QUICK_CONFIG, *flags]) == EXIT_CONFIG
+    assert capsys.readouterr().err == err
     assert list(tmp_path.iterdir()) == []
 
 
