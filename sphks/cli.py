@@ -26,7 +26,7 @@ from .analysis.run_file import analyze_run
 from .config import ConfigError, PhysicsWarning
 from .io.checks import BadFile, FileNote
 from .io.paths import (OutputError, check_given_output, check_output, check_outputs, derived,
-                        resumed_output)
+                        derived_files, resumed_output)
 from .process import setup_process
 
 EXIT_CONFIG = 2
@@ -271,11 +271,15 @@ def _parser() -> argparse.ArgumentParser:
     cal.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
 
     swp = sub.add_parser(
-        "sweep", help="run a batch of channel members (slopes, layouts, D, r0) in one vmapped run",
+        "sweep", help="run a batch of channel members (slopes, layouts, D, r0, k_s, V0) in one "
+        "vmapped run",
         description="Run every combination of the [sweep] lists (slope, elevation, spacing, "
-        "wall_strength, wall_range) of a channel cell with evenly spaced rows as one batched "
+        "wall_strength, wall_range, wall_roughness: the log-law wall's k_s, layout: presets "
+        "such as [\"smooth\", \"R4\"] instead of elevation and spacing, initial_velocity: "
+        "each member's starting V0) of a channel cell with evenly spaced rows as one batched "
         "simulation (the member axis vmapped, and sharded over all visible devices), then "
-        "analyse each member. Writes STEM.h5 (member axis) and STEM.csv (H, V, q, Fr, u*, d, "
+        "analyse each member (n with the volume depth, as the calibration; the surface "
+        "depth's beside it). Writes STEM.h5 (member axis) and STEM.csv (H, V, q, Fr, u*, d, "
         "ks, n, ... per member).")
     swp.add_argument("config", metavar="CONFIG", help="TOML config of a channel with evenly spaced rows and a "
                      "[sweep] section")
@@ -478,7 +482,7 @@ def _analyze(args) -> int:
     with reading(args.run, "an sphks run file, RUN.h5 from sphks run (analyze writes "
                  "RUN.csv from it)", FORMAT, SNAPSHOTS):
         pass
-    csv_path = derived(args.run, ".csv")
+    (csv_path,) = derived_files("analyze", args.run)
     check_output("run", csv_path, inputs=(args.run,))   # RUN.csv is replaced: it is derived
     _, _, result = analyze_run(args.run, args.window, args.band, args.tolerance, args.depth)
     check_output("run", args.run)                       # /analysis is written into RUN.h5
@@ -519,17 +523,17 @@ def _plot(args) -> int:
 
     pdf = [".pdf"] if args.pdf else []
     sweep = is_sweep_file(args.run)
-    figures = ("_fig9", "_fig10") if sweep else ("_profile", "_snapshot")
-    check_outputs("run", [derived(args.run, f + ext) for f in figures for ext in [".png"] + pdf],
-                  inputs=(args.run,))
+    figures = derived_files("plot sweep" if sweep else "plot", args.run)
+    check_outputs("run", [os.path.splitext(f)[0] + ext for f in figures
+                          for ext in [".png"] + pdf], inputs=(args.run,))
     if sweep:
         return _plot_sweep(args.run, args.pdf)
     data, info, result = analyze_run(args.run, args.window)
     offset = np.asarray(info["origin_offset"])
-    written = plot_profile(result, derived(args.run, "_profile.png"), args.pdf)
+    profile_png, snapshot_png = figures
+    written = plot_profile(result, profile_png, args.pdf)
     written += plot_snapshot(data["position"][-1] - offset, data["velocity"][-1],
-                             data["boundary_position"] - offset,
-                             derived(args.run, "_snapshot.png"), args.pdf,
+                             data["boundary_position"] - offset, snapshot_png, args.pdf,
                              title=f"t = {data['time'][-1]:.2f} s")
     print("\n".join(written))
     return 0
@@ -548,8 +552,9 @@ def _plot_sweep(path: str, pdf: bool) -> int:
         row["layout"] = (f"e = {row['elevation'] * 1e3:g} mm, s = {row['spacing'] * 1e3:g} mm, "
                          f"D = {row['wall_strength']:g}")
         rows.append(row)
-    written = plot_ks_against_n(rows, derived(path, "_fig9.png"), pdf)
-    written += plot_against_discharge(rows, derived(path, "_fig10.png"), pdf)
+    fig9, fig10 = derived_files("plot sweep", path)
+    written = plot_ks_against_n(rows, fig9, pdf)
+    written += plot_against_discharge(rows, fig10, pdf)
     print("\n".join(written))
     return 0
 
@@ -559,7 +564,7 @@ def _export(args) -> int:
     from .io.run_file import check_run_file
 
     if args.format == "xdmf":
-        check_output("run", derived(args.run, ".xdmf"), inputs=(args.run,))
+        check_output("run", derived_files("export", args.run)[0], inputs=(args.run,))
     else:
         folder = derived(args.run, "_vtk")
         if os.path.exists(folder) and not os.path.isdir(folder):
@@ -684,7 +689,7 @@ def _sweep(args) -> int:
     output, flag = _output_of(args, sw["output"], "sweep.output", resume_is_output=False)
     check_given_output(flag, output)   # a folder is no sweep file's stem
     inputs = (args.config, args.resume)
-    check_outputs(flag, [derived(output, ".h5"), derived(output, ".csv")], inputs=inputs,
+    check_outputs(flag, derived_files("sweep", output), inputs=inputs,
                   overwrite=args.overwrite)
     kept = derived(output, ".unstable.h5")
     check_output(flag, kept, inputs=inputs)

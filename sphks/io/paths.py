@@ -31,6 +31,23 @@ def derived(path: str, suffix: str) -> str:
     return stem(path) + suffix
 
 
+# the files a command derives from the file it reads (analyze, plot, export) or from the
+# output it is given (sweep), as suffixes of that file's stem (a calibration's:
+# ``calibration.report.report_paths``; plot --pdf adds each PNG's PDF)
+DERIVED_FILES = {
+    "analyze": (".csv",),                        # and an /analysis group in RUN.h5
+    "plot": ("_profile.png", "_snapshot.png"),   # of a run file
+    "plot sweep": ("_fig9.png", "_fig10.png"),   # of a sweep file: the study's figures 9, 10
+    "export": (".xdmf",),                        # --format xdmf (vtk: the folder RUN_vtk/)
+    "sweep": (".h5", ".csv"),
+}
+
+
+def derived_files(command: str, path: str) -> list[str]:
+    """The files ``command`` (a key of ``DERIVED_FILES``) derives from ``path``."""
+    return [derived(path, suffix) for suffix in DERIVED_FILES[command]]
+
+
 def _same(a: str, b: str) -> bool:
     if os.path.exists(a) and os.path.exists(b):
         return os.path.samefile(a, b)
