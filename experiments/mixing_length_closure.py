@@ -87,8 +87,10 @@ def _status(path: str) -> str:
 
 def table_rows(case: str, path: str, args):
     rows = []
-    above = sphks.analyze(path, window=args.window)   # the default band: from the layer's top
-    whole = sphks.analyze(path, window=args.window, band=(0.0, 0.9 * above["depth"]))
+    # the surface depth, as its results were recorded (before the volume depth was the default)
+    above = sphks.analyze(path, window=args.window, depth="surface")   # the default band
+    whole = sphks.analyze(path, window=args.window, band=(0.0, 0.9 * above["depth"]),
+                          depth="surface")
     status = _status(path)
     for band_name, table in (("whole", whole), ("above roughness", above)):
         row = {k: table[k] for k in COLUMNS if k in table}

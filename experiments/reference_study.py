@@ -80,7 +80,7 @@ def run_case(name: str, end_time: float, overrides=(), tag: str = "") -> str:
 
 
 def analyse(path: str, name: str, window: float) -> dict:
-    table = sphks.analyze(path, window=window)
+    table = sphks.analyze(path, window=window, depth="surface")  # as recorded
     layout, slope_key = name.split("_")
     row = {k: table.get(k) for k in COLUMNS if k in table}
     row.update(case=name, layout=layout, slope=SLOPES[slope_key])

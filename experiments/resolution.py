@@ -86,7 +86,7 @@ def main(argv=None) -> int:
     rows = []
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
     for (closure, spacing), path in paths.items():
-        table = sphks.analyze(path, window=args.window)
+        table = sphks.analyze(path, window=args.window, depth="surface")  # as recorded
         with h5py.File(path, "r") as f:
             particles = int(f.attrs["n_fluid"])
         row = {k: table[k] for k in COLUMNS if k in table}

@@ -40,8 +40,8 @@ def main() -> None:
           "n (H_vol) | S_f | V drift | R² log / parabola |\n" + "|---" * 13 + "|")
     for end in args.end:
         result = until(whole, end)
-        for k, (m, r) in enumerate(zip(result.members,
-                                       sweep_table(cell, result, window=args.window))):
+        rows = sweep_table(cell, result, window=args.window, depth="surface")   # as recorded
+        for k, (m, r) in enumerate(zip(result.members, rows)):
             print(f"| {k} | {m.slope:g} | {m.elevation:g} | {m.spacing:g} | {end - args.window:g}"
                   f"-{end:g} | {r['depth']:.3f} | {r['dilation']:.3f} | {r['bulk_velocity']:.3f} | "
                   f"{r['manning_n']:.4f} | {r['manning_n_volume']:.4f} | {r['energy_slope']:.4f} | "

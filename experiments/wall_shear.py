@@ -200,7 +200,7 @@ def main(argv=None) -> int:
             impulse = f["snapshots/wall_impulse"][()][:, 0]
             mass = float(f["state/mass"][()].sum())
         window = min(args.window, 0.5 * float(t[-1]))
-        table = sphks.analyze(path, window=window)
+        table = sphks.analyze(path, window=window, depth="surface")  # as recorded
         radius = table["hydraulic_radius"]
         v = table["bulk_velocity"]
         friction_n = radius ** (2 / 3) * max(table["energy_slope"], 0.0) ** 0.5 / v

@@ -75,7 +75,7 @@ def one_run(ks, slope, end_time, replica, out):
     case = case.set(state=state)
     simulate(case, end_time, steps_per_chunk=1000, output=out, snapshot_every=2,
              config_text=text, overrides=tuple(sets))
-    table = sphks.analyze(out, window=0.5 * end_time)
+    table = sphks.analyze(out, window=0.5 * end_time, depth="surface")  # as recorded
     return table, wallclock.perf_counter() - started
 
 
