@@ -21,9 +21,9 @@ from contextlib import contextmanager
 from . import _xla_cpu
 from .analysis.cavity import CAVITY_COLUMNS
 from .analysis.channel_run import DEPTHS, INTERVAL_COLUMNS
-from .hydraulic_laws import DEPTH
 from .analysis.run_file import analyze_run
 from .config import ConfigError, PhysicsWarning
+from .hydraulic_laws import DEPTH
 from .io.checks import BadFile, FileNote
 from .io.paths import (OutputError, check_given_output, check_output, check_outputs, derived,
                         derived_files, resumed_output)
@@ -191,7 +191,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="steady when V and kinetic energy drift less than this over the window "
                      "(relative, default 0.02)")
     ana.add_argument("--depth", choices=DEPTHS, default=DEPTH,
-                     help=f"the depth of R, n, u*, Fr and the ks-n relations: the depth the "
+                     help="the depth of R, n, u*, Fr and the ks-n relations: the depth the "
                      f"fluid's mass fills at rest density (volume; default {DEPTH}, as "
                      "calibration.depth: the n of a calibrated layout's run is the "
                      "calibration's) or the free surface's level (surface, as the study "
@@ -224,7 +224,8 @@ def _parser() -> argparse.ArgumentParser:
         "batch, is within calibration.tolerance of the target, warm-starting each iterate from "
         "the last steady flows; an ensemble of as many fresh starts from the initial state then "
         "measures what it found (the rows' layout, or k_s). Every n uses calibration.depth "
-        "(the volume depth by default, as sphks analyze). Writes STEM.h5, STEM.json, STEM.md and STEM_convergence.png. "
+        "(the volume depth by default, as sphks analyze). Writes STEM.h5, STEM.json, STEM.md "
+        "and STEM_convergence.png. "
         f"Exit status: 0 converged and confirmed, {EXIT_CONFIG} bad input (a config key, a flag, "
         f"an output or input file), {EXIT_UNSTABLE} "
         f"unstable run, {EXIT_UNREACHABLE} target outside the reachable range, "

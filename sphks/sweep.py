@@ -75,8 +75,8 @@ def sweep_table(cell: LayoutCell, result: SweepResult, *, window: float | None =
                 tolerance: float = 0.02, depth: str = DEPTH) -> list[dict]:
     """The channel table (``analysis.analyze_channel``) of every member, over the last
     ``window`` s of the snapshots (default: the last half); ``depth``: the depth its
-    hydraulic quantities use ("volume", the default as in the calibration, or "surface"). Each row holds its member's cavity
-    regime (``cavity_*`` columns, ``analysis.cavity``)."""
+    hydraulic quantities use ("volume", the default as in the calibration, or "surface").
+    Each row holds its member's cavity regime (``cavity_*`` columns, ``analysis.cavity``)."""
     info = cell.case.info
     offset = np.asarray(info.origin_offset)
     spacing = float(info.spacing)

@@ -107,7 +107,10 @@ TESTED = [ROOT / "README.md", ROOT / "docs" / "tutorial.md"]
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.S | re.M)
 # a synopsis line of the README's command list: placeholders, optional parts, choices
 SYNOPSIS = re.compile(r"\[|\||\b(?:CONFIG|RUN\.h5|COMMAND|N|S|H|K)\b")
-OUTPUT_NAME = re.compile(r"(?<![\w.])([a-z]\w*(?:\.\{[\w,]+\}|[\w.]*\.(?:h5|csv|png|json|md|xdmf)))\b")
+# a file name quoted as written: quick.csv, quick_wall_calibration.{h5,json,md}; not
+# STEM.unstable.h5's tail
+OUTPUT_NAME = re.compile(
+    r"(?<![\w.])([a-z]\w*(?:\.\{[\w,]+\}|[\w.]*\.(?:h5|csv|png|json|md|xdmf)))\b")
 
 
 def _blocks(doc: Path, languages: tuple[str, ...]) -> list[str]:
