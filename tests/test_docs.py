@@ -395,3 +395,17 @@ def test_the_help_names_every_sweep_list_and_both_calibration_controls():
     assert "the log-law wall's k_s" in calibrate and "elevation e and spacing s" in calibrate
     analyze = " ".join(_subparser("analyze").format_help().split())
     assert "default volume, as calibration.depth" in analyze
+
+
+def test_the_quick_calibrations_cost_is_one_figure():
+    """The README, the tutorial and configs/quick.toml quote the same measured time of
+    ``sphks calibrate configs/quick.toml``, with the commit it was measured at."""
+    quoted = {}
+    for path in (*TESTED, ROOT / "configs" / "quick.toml"):
+        text = " ".join(path.read_text().replace("#", " ").split())
+        quoted[path.name] = re.findall(
+            r"(\d+ min on 2 idle (?:CPU )?cores)[^.]*?(\b[0-9a-f]{7}\b)", text)
+    figures = {name: {(m.replace("CPU ", ""), c) for m, c in found}
+               for name, found in quoted.items()}
+    assert all(figures.values()), quoted
+    assert len(set.union(*figures.values())) == 1, figures
