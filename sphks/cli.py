@@ -24,9 +24,10 @@ from .analysis.cavity import CAVITY_COLUMNS
 from .analysis.channel_run import DEPTHS, INTERVAL_COLUMNS
 from .analysis.run_file import analyze_run
 from .config import ConfigError, PhysicsWarning
+from .hydraulic_laws import DEPTH
 from .io.checks import BadFile, FileNote
 from .io.paths import (OutputError, check_given_output, check_output, check_outputs, derived,
-                        resumed_output)
+                        derived_files, resumed_output)
 from .process import setup_process
 
 EXIT_CONFIG = 2
@@ -175,9 +176,12 @@ def _parser() -> argparse.ArgumentParser:
 
     ana = sub.add_parser("analyze", help="the channel table of a run: H, R, V, q, Fr, u*, d, ks, n",
                          description="Analyse a channel run: time-averaged profile in the control "
-                         "volume, steady-state check, log-law and parabola fits, Manning n, ks. "
-                         "Prints the table, writes RUN.csv and an /analysis group into RUN.h5.")
-    ana.add_argument("run", help="HDF5 run file of a channel case")
+                         "volume, steady-state check, log-law and parabola fits, Manning n "
+                         "(with the volume depth, as the calibration, and with the surface "
+                         "depth beside it), ks. Prints the table, writes RUN.csv and an "
+                         "/analysis group into RUN.h5.")
+    ana.add_argument("run", help="HDF5 run file of a channel case (what sphks run writes; "
+                     "not its RUN.csv)")
     ana.add_argument("--window", type=_POSITIVE, default=None,
                      help="averaging window at the end of the run, s (default: last half)")
     ana.add_argument("--band", type=_HEIGHT, nargs=2, default=None, metavar=("ZMIN", "ZMAX"),
@@ -187,10 +191,12 @@ def _parser() -> argparse.ArgumentParser:
     ana.add_argument("--tolerance", type=_FRACTION, default=0.02,
                      help="steady when V and kinetic energy drift less than this over the window "
                      "(relative, default 0.02)")
-    ana.add_argument("--depth", choices=DEPTHS, default="surface",
-                     help="the depth of R, n, u*, Fr and the ks-n relations: the free surface's "
-                     "level (surface, as the study measured it; default) or the depth the "
-                     "fluid's mass fills at rest density (volume)")
+    ana.add_argument("--depth", choices=DEPTHS, default=DEPTH,
+                     help="the depth of R, n, u*, Fr and the ks-n relations: the depth the "
+                     f"fluid's mass fills at rest density (volume; default {DEPTH}, as "
+                     "calibration.depth: the n of a calibrated layout's run is the "
+                     "calibration's) or the free surface's level (surface, as the study "
+                     "measured it); the table gives n with both depths either way")
 
     plo = sub.add_parser("plot", help="draw the profile with its log law and a particle snapshot",
                          description="Draw RUN_profile.png (velocity profile, fitted log law at the "
@@ -218,8 +224,10 @@ def _parser() -> argparse.ArgumentParser:
         "the steady-state Manning n, the mean over calibration.replicas replicas run as one "
         "batch, is within calibration.tolerance of the target, warm-starting each iterate from "
         "the last steady flows; an ensemble of as many fresh starts from the initial state then "
-        "confirms the layout. Writes STEM.h5, STEM.json, STEM.md, STEM_convergence.png and "
-        "(rows) STEM_layout.csv, with what another code needs (sphks transfer). "
+        "measures what it found (the rows' layout, or k_s). Every n uses calibration.depth "
+        "(the volume depth by default, as sphks analyze). Writes STEM.h5, STEM.json, STEM.md, "
+        "STEM_convergence.png and (rows) STEM_layout.csv, with what another code needs "
+        "(sphks transfer). "
         f"Exit status: 0 converged and confirmed, {EXIT_CONFIG} bad input (a config key, a flag, "
         f"an output or input file), {EXIT_UNSTABLE} "
         f"unstable run, {EXIT_UNREACHABLE} target outside the reachable range, "
@@ -272,11 +280,15 @@ def _parser() -> argparse.ArgumentParser:
     cal.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
 
     swp = sub.add_parser(
-        "sweep", help="run a batch of channel members (slopes, layouts, D, r0) in one vmapped run",
+        "sweep", help="run a batch of channel members (slopes, layouts, D, r0, k_s, V0) in one "
+        "vmapped run",
         description="Run every combination of the [sweep] lists (slope, elevation, spacing, "
-        "wall_strength, wall_range) of a channel cell with evenly spaced rows as one batched "
+        "wall_strength, wall_range, wall_roughness: the log-law wall's k_s, layout: presets "
+        "such as [\"smooth\", \"R4\"] instead of elevation and spacing, initial_velocity: "
+        "each member's starting V0) of a channel cell with evenly spaced rows as one batched "
         "simulation (the member axis vmapped, and sharded over all visible devices), then "
-        "analyse each member. Writes STEM.h5 (member axis) and STEM.csv (H, V, q, Fr, u*, d, "
+        "analyse each member (n with the volume depth, as the calibration; the surface "
+        "depth's beside it). Writes STEM.h5 (member axis) and STEM.csv (H, V, q, Fr, u*, d, "
         "ks, n, ... per member).")
     swp.add_argument("config", metavar="CONFIG", help="TOML config of a channel with evenly spaced rows and a "
                      "[sweep] section")
@@ -521,11 +533,20 @@ def _number_text(value: float, spec: str) -> str:
     return text[1:] if text.startswith("-") and float(text) == 0 else text
 
 
+# what the table's lines of n say beside their numbers: which depth each uses
+N_LABELS = {"manning_n_volume": "n (volume depth)", "manning_n_surface": "n (surface depth)"}
+
+
 def _analyze(args) -> int:
-    from .io.run_file import write_analysis
+    from .io.checks import reading
+    from .io.run_file import FORMAT, SNAPSHOTS, write_analysis
     from .io.table import unit_of, write_csv
 
-    csv_path = derived(args.run, ".csv")
+    # a CSV table or another file is refused as the input it is, before RUN.csv is checked
+    with reading(args.run, "an sphks run file, RUN.h5 from sphks run (analyze writes "
+                 "RUN.csv from it)", FORMAT, SNAPSHOTS):
+        pass
+    (csv_path,) = derived_files("analyze", args.run)
     check_output("run", csv_path, inputs=(args.run,))   # RUN.csv is replaced: it is derived
     _, _, result = analyze_run(args.run, args.window, args.band, args.tolerance, args.depth)
     check_output("run", args.run)                       # /analysis is written into RUN.h5
@@ -544,6 +565,9 @@ def _analyze(args) -> int:
                 if result.get(lo) is not None)
         else:
             text = str(value)
+        label = (f"n ({result['reference_depth']} depth)" if key == "manning_n"
+                 else N_LABELS.get(key))
+        text += f"  {label}" if label and value is not None else ""
         print(f"{key:>{width}s}  {unit_of(key) or '':<9s}  {text}")
     print(f"{'':>{width}s}  {'':<9s}  {result['intervals_note']}")
     for warning in filter(None, result["warnings"].split(" | ")):
@@ -563,17 +587,17 @@ def _plot(args) -> int:
 
     pdf = [".pdf"] if args.pdf else []
     sweep = is_sweep_file(args.run)
-    figures = ("_fig9", "_fig10") if sweep else ("_profile", "_snapshot")
-    check_outputs("run", [derived(args.run, f + ext) for f in figures for ext in [".png"] + pdf],
-                  inputs=(args.run,))
+    figures = derived_files("plot sweep" if sweep else "plot", args.run)
+    check_outputs("run", [os.path.splitext(f)[0] + ext for f in figures
+                          for ext in [".png"] + pdf], inputs=(args.run,))
     if sweep:
         return _plot_sweep(args.run, args.pdf)
     data, info, result = analyze_run(args.run, args.window)
     offset = np.asarray(info["origin_offset"])
-    written = plot_profile(result, derived(args.run, "_profile.png"), args.pdf)
+    profile_png, snapshot_png = figures
+    written = plot_profile(result, profile_png, args.pdf)
     written += plot_snapshot(data["position"][-1] - offset, data["velocity"][-1],
-                             data["boundary_position"] - offset,
-                             derived(args.run, "_snapshot.png"), args.pdf,
+                             data["boundary_position"] - offset, snapshot_png, args.pdf,
                              title=f"t = {data['time'][-1]:.2f} s")
     print("\n".join(written))
     return 0
@@ -592,8 +616,9 @@ def _plot_sweep(path: str, pdf: bool) -> int:
         row["layout"] = (f"e = {row['elevation'] * 1e3:g} mm, s = {row['spacing'] * 1e3:g} mm, "
                          f"D = {row['wall_strength']:g}")
         rows.append(row)
-    written = plot_ks_against_n(rows, derived(path, "_fig9.png"), pdf)
-    written += plot_against_discharge(rows, derived(path, "_fig10.png"), pdf)
+    fig9, fig10 = derived_files("plot sweep", path)
+    written = plot_ks_against_n(rows, fig9, pdf)
+    written += plot_against_discharge(rows, fig10, pdf)
     print("\n".join(written))
     return 0
 
@@ -603,7 +628,7 @@ def _export(args) -> int:
     from .io.run_file import check_run_file
 
     if args.format == "xdmf":
-        check_output("run", derived(args.run, ".xdmf"), inputs=(args.run,))
+        check_output("run", derived_files("export", args.run)[0], inputs=(args.run,))
     else:
         folder = derived(args.run, "_vtk")
         if os.path.exists(folder) and not os.path.isdir(folder):
@@ -622,14 +647,18 @@ def _validate(args) -> int:
     import numpy as np
 
     from . import advice
-    from .config import build_case, calibration_settings
+    from .calibration.job import checked_cells, checked_settings
+    from .config import build_case
     from .driver import steps_for
     from .resources import memory_text
 
     cfg, _ = _load_checked(args.config, args.overrides)
     cal = cfg["calibration"]
     targeted = cal["target_n"] is not None or cal["target_ks"] is not None
-    settings = calibration_settings(cfg) if targeted else None
+    settings = None
+    if targeted:   # the checks sphks calibrate makes before it runs (its outputs aside)
+        settings, cfgs = checked_settings(args.config, args.overrides, cfg)
+        checked_cells(settings, cfgs)
     case = build_case(cfg)
     run = cfg["run"]
     _check_duration("run.end_time", run["end_time"], case)
@@ -788,7 +817,7 @@ def _sweep(args) -> int:
     output, flag = _output_of(args, sw["output"], "sweep.output", resume_is_output=False)
     check_given_output(flag, output)   # a folder is no sweep file's stem
     inputs = (args.config, args.resume)
-    check_outputs(flag, [derived(output, ".h5"), derived(output, ".csv")], inputs=inputs,
+    check_outputs(flag, derived_files("sweep", output), inputs=inputs,
                   overwrite=args.overwrite)
     kept = derived(output, ".unstable.h5")
     check_output(flag, kept, inputs=inputs)

@@ -112,6 +112,14 @@ def transfer_markdown(block: dict, layout_file: str | None, wall: bool) -> list[
             "```", *transfer_text(block).rstrip("\n").splitlines(), "```", "", particles]
 
 
+# the depth in R and n of every n a report gives (``Settings.depth``), as ``sphks analyze``
+# names it: its default is the calibration's, so a calibrated layout's run reproduces n
+DEPTH_TEXT = {"volume": "the volume depth M / (rho0 L B) (sphks analyze's default, "
+                        "manning_n_volume)",
+              "surface": "the free surface's level (sphks analyze --depth surface, "
+                         "manning_n_surface)"}
+
+
 def markdown(result: Result, transfer: dict | None = None,
              layout_file: str | None = None) -> str:
     """The report as markdown (what moved: k_s with the wall control, else e and s); with
@@ -128,6 +136,7 @@ def markdown(result: Result, transfer: dict | None = None,
         "| quantity | value |", "|---|---|",
         f"| target n | {s.target_n:.5f} |",
         f"| achieved n (last iterate) | {result.achieved_n:.5f} |",
+        f"| depth of every n (in R) | {s.depth}: {DEPTH_TEXT[s.depth]} |",
         *found,
         f"| iterations | {len(result.history)} |",
         f"| wall time | {result.wall_seconds:.0f} s |",
