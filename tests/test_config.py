@@ -100,8 +100,8 @@ def test_misspelled_section_is_named_with_the_one_it_resembles():
     raw["geomtry"] = raw.pop("geometry")
     err = assert_config_error(raw, "<section>", "geomtry",
                               mentions=("unknown section (did you mean [geometry]?)",))
-    assert str(err).endswith("allowed: [calibration], [case], [geometry], [model], [physics], "
-                             "[run], [sweep]")
+    assert str(err).endswith("allowed: [atlas], [calibration], [case], [geometry], [model], "
+                             "[physics], [run], [sweep]")
 
 
 def test_unknown_key():
