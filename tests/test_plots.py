@@ -21,7 +21,7 @@ def _figures(monkeypatch):
     from sphks import plots
 
     kept = []
-    monkeypatch.setattr(plots, "_save", lambda fig, path, pdf: kept.append(fig) or [path])
+    monkeypatch.setattr(plots, "save_figure", lambda fig, path, pdf: kept.append(fig) or [path])
     return plots, kept
 
 
