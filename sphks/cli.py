@@ -25,6 +25,7 @@ from .analysis.channel_run import DEPTHS, INTERVAL_COLUMNS
 from .analysis.run_file import analyze_run
 from .config import ConfigError, PhysicsWarning
 from .io.checks import BadFile, FileNote
+from .io.provenance import set_options
 from .io.paths import (OutputError, check_given_output, check_output, check_outputs, derived,
                         resumed_output)
 from .process import setup_process
@@ -748,7 +749,7 @@ def _run(args) -> int:
     every = cfg["run"]["checkpoint_every"]
     args.saved = lambda: (
         f"the last checkpoint is {checkpoint}; continue with: sphks run {args.config} "
-        f"{_sets(args.overrides)}--resume {output}" if os.path.isfile(checkpoint) else
+        f"{set_options(args.overrides)}--resume {output}" if os.path.isfile(checkpoint) else
         "nothing was written (no checkpoint yet: run.checkpoint_every = "
         f"{every} chunk(s))")
     print(f"sphks run: {case.n_fluid} fluid + {case.n_boundary} boundary particles, "
@@ -768,10 +769,6 @@ def _run(args) -> int:
         return EXIT_UNSTABLE
     print(output)
     return 0
-
-
-def _sets(overrides) -> str:
-    return "".join(f"--set '{o}' " for o in overrides)
 
 
 def _sweep(args) -> int:
@@ -887,11 +884,13 @@ def _atlas(args) -> int:
     from .atlas import job_from_config, run
     from .batch import default_devices
     from .driver import SimulationUnstable
-    from .io.atlas_file import is_atlas_file
+    from .io.atlas_file import is_hdf5_file
 
-    if is_atlas_file(args.source):
-        return _atlas_lookup(args)
-    if args.target_n is not None or args.target_ks is not None:
+    lookup = args.target_n is not None or args.target_ks is not None
+    missing = not os.path.isfile(args.source)
+    if is_hdf5_file(args.source) or (missing and (lookup or args.source.endswith(".h5"))):
+        return _atlas_lookup(args)   # an atlas file, or what is wrong with it
+    if lookup:
         raise ConfigError("--target-n", args.target_n, "a lookup reads a finished atlas file "
                           "(sphks atlas ATLAS.h5 --target-n N), not a config")
     job = job_from_config(args.source, args.overrides, output=args.output, resume=args.resume,
@@ -900,7 +899,7 @@ def _atlas(args) -> int:
     done = [0 if job.resumed is None else job.resumed["done"]]
     args.saved = lambda: (f"{done[0]} of {len(job.batches)} batches are in {job.output}; "
                           f"continue with: sphks atlas {args.source} "
-                          f"{' '.join(repr(o) for o in args.overrides)} --resume {job.output}"
+                          f"{set_options(args.overrides)}--resume {job.output}"
                           if done[0] else "no batch had finished; nothing was written")
     live, started = _LiveLine(sys.stderr), time.perf_counter()
     first = [None]
@@ -929,28 +928,29 @@ def _atlas(args) -> int:
     live.end()
     from .atlas.report import reachable
     for depth, slope, low, high, count in reachable(result.points):
-        span = f"n {low:.4f} - {high:.4f} ({count} points)" if count else "no point"
-        print(f"H = {depth:g} m, S = {slope:g}: one flow at {span}")
+        span = (f"one flow at n {low:.4f} - {high:.4f} ({count} points)" if count else
+                "no point with one flow")
+        print(f"H = {depth:g} m, S = {slope:g}: {span}")
     print("\n".join(result.paths))
     return 0
 
 
 def _atlas_lookup(args) -> int:
     from .analysis.atlas_map import AtlasMap
-    from .io.atlas_file import read_atlas_file
+    from .io.atlas_file import read_finished_atlas
 
-    data = read_atlas_file(args.source)
-    if not data["complete"]:
-        raise BadFile(args.source, f"an unfinished atlas ({data['done']} of "
-                      f"{len(data['batches'])} batches); continue it with sphks atlas CONFIG "
-                      f"--resume {args.source}")
-    if (args.target_n is None) == (args.target_ks is None):
-        raise ConfigError("--target-n", args.target_n, "a lookup takes one of --target-n N or "
-                          "--target-ks K")
+    data = read_finished_atlas(args.source)
+    if args.target_n is None and args.target_ks is None:
+        raise ConfigError("--target-n", "missing", "a lookup in an atlas file takes "
+                          "--target-n N or --target-ks K")
+    if args.target_n is not None and args.target_ks is not None:
+        raise ConfigError("--target-ks", args.target_ks, "a lookup takes --target-n N or "
+                          "--target-ks K, not both")
     atlas = AtlasMap(data["points"])
     lo, hi = float(atlas.slopes[0]), float(atlas.slopes[-1])
     if args.slope is not None and not lo * (1 - 1e-9) <= args.slope <= hi * (1 + 1e-9):
-        raise ConfigError("--slope", args.slope, f"a slope within the atlas's [{lo:g}, {hi:g}]")
+        raise ConfigError("--slope", args.slope, f"the atlas's slope {lo:g}" if lo == hi else
+                          f"a slope within the atlas's [{lo:g}, {hi:g}]")
     found = atlas.candidates(args.target_n, slope=args.slope, target_ks=args.target_ks)
     flag, target = (("--target-n", args.target_n) if args.target_ks is None
                     else ("--target-ks", args.target_ks))

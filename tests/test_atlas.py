@@ -2,6 +2,7 @@
 against a synthetic atlas with a known answer, a tiny atlas end to end (2 x 2 layouts, short
 windows) and its resume after SIGKILL, which gives the same file."""
 
+import json
 import math
 import os
 import signal
@@ -170,6 +171,53 @@ def test_a_lookup_outside_the_atlas_names_the_flag_and_the_range(tmp_path, capsy
     assert "--slope" in capsys.readouterr().err
     assert main(["atlas", str(path), "--target-n", "0.03"]) == 0
     assert "layouts" in capsys.readouterr().out
+
+
+def test_a_lookup_names_what_is_wrong_with_its_file(tmp_path, capsys):
+    """A damaged atlas, another sphks file or a missing one: one line naming the file and
+    what it is, not "not a config"; the lookup's flags: one of --target-n, --target-ks."""
+    good = tmp_path / "atlas.h5"
+    _synthetic_file(good)
+    damaged = tmp_path / "damaged.h5"
+    damaged.write_bytes(good.read_bytes()[:2000])
+    other = tmp_path / "run.h5"
+    with h5py.File(other, "w") as f:
+        f.attrs["format"] = "sphks-run"
+    for path, why in ((damaged, "damaged"), (other, "'sphks-run'"),
+                      (tmp_path / "none.h5", "no such file")):
+        for flags in (["--target-n", "0.03"], []):
+            assert main(["atlas", str(path), *flags]) == 2
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and str(path) in err[0] and why in err[0], err
+            assert "not a config" not in err[0]
+    assert main(["atlas", str(good)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--target-n" in err and "--target-ks" in err and "None" not in err
+    assert main(["atlas", str(good), "--target-n", "0.03", "--target-ks", "0.001"]) == 2
+    assert "not both" in capsys.readouterr().err
+
+
+def test_an_unfinished_atlas_says_the_command_that_continues_it(tmp_path, capsys):
+    """The lookup and --start-from on an unfinished atlas print the resume command with the
+    atlas's own --set values, quoted for the shell: pasted, it parses back to them."""
+    import shlex
+
+    from sphks.cli import _parser
+
+    overrides = ["atlas.elevation=[0.006, 0.01]", "calibration.replicas=1"]
+    path = tmp_path / "unfinished.h5"
+    _synthetic_file(path, overrides=json.dumps(overrides))
+    with h5py.File(path, "a") as f:
+        f.attrs.update(complete=False, done=1, batches="[[0], [1]]")
+    for command in (["atlas", str(path), "--target-n", "0.03"],
+                    ["calibrate", QUICK_CONFIG, "--start-from", str(path)]):
+        assert main(command) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "1 of 2 batches" in err[0], err
+        pasted = shlex.split(err[0].split("continue it first: sphks ")[1])
+        args = _parser().parse_args([QUICK_CONFIG if a == "CONFIG" else a for a in pasted])
+        assert args.command == "atlas" and args.overrides == overrides
+        assert args.resume == str(path)
 
 
 TINY = GRID + ["calibration.replicas=1", "atlas.spin_up=0.1", "atlas.average=0.2",

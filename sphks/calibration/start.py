@@ -16,8 +16,7 @@ import math
 
 from ..analysis.atlas_map import AtlasMap
 from ..config import ConfigError, loads
-from ..io.atlas_file import read_atlas_file
-from ..io.checks import BadFile
+from ..io.atlas_file import read_finished_atlas
 
 SAME_CELL = ("case", "model", "physics")   # the sections an atlas and its calibration share
 STRETCH = (0.75, 1.5)                       # the layout cell's spacing range around s0
@@ -46,10 +45,7 @@ def atlas_start(path: str, cfg: dict, target_n: float, several: bool) -> tuple[l
     the atlas ``path``; ``BadFile`` for a file that is no finished atlas, ``ConfigError``
     for an atlas of another cell, depth or slope, ``OutsideAtlas`` when no one-flow layout
     of the atlas meets the target."""
-    data = read_atlas_file(path)
-    if not data["complete"]:
-        raise BadFile(path, f"an unfinished atlas ({data['done']} of {len(data['batches'])} "
-                      "batches); finish it with sphks atlas CONFIG --resume first")
+    data = read_finished_atlas(path)
     if several:
         raise ConfigError("--start-from", path, "one depth and slope (a calibration of "
                           "several conditions starts from its config's layout)")

@@ -13,13 +13,14 @@ The file is rewritten whole, atomically, after every batch (it holds scalars onl
 from __future__ import annotations
 
 import json
+import os
 
 import h5py
 import numpy as np
 
 from .atomic import replacing
-from .checks import reading
-from .provenance import origin
+from .checks import BadFile, reading
+from .provenance import origin, set_options
 
 FORMAT = "sphks-atlas"
 ATLAS_FILE = "an sphks atlas file (from sphks atlas)"
@@ -81,10 +82,21 @@ def read_atlas_file(path: str) -> dict:
     return out
 
 
-def is_atlas_file(path: str) -> bool:
-    """Whether ``path`` is an HDF5 file marked as an atlas file (False for anything else)."""
+def read_finished_atlas(path: str) -> dict:
+    """``read_atlas_file`` of a finished atlas; ``BadFile`` for one with batches still to
+    run, with the command that continues it (its config's path is not stored: CONFIG)."""
+    data = read_atlas_file(path)
+    if not data["complete"]:
+        raise BadFile(path, f"an unfinished atlas ({data['done']} of {len(data['batches'])} "
+                      f"batches); continue it first: sphks atlas CONFIG "
+                      f"{set_options(data['overrides'])}--resume {path}")
+    return data
+
+
+def is_hdf5_file(path: str) -> bool:
+    """Whether ``path`` is a file that starts as HDF5 does: an atlas file, another program's
+    or sphks's other files, or a damaged one (``read_atlas_file`` says which)."""
     try:
-        with h5py.File(path, "r") as f:
-            return f.attrs.get("format") == FORMAT
+        return os.path.isfile(path) and h5py.is_hdf5(path)
     except (OSError, ValueError):
         return False

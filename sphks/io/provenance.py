@@ -44,6 +44,13 @@ def origin(command: list[str] | None = None) -> dict:
                 written=datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"))
 
 
+def set_options(overrides) -> str:
+    """The ``--set`` options that repeat ``overrides`` on a shell's command line, each quoted
+    as the shell needs and followed by a space ("" for none): the part of a resume command
+    that gives a file's overrides back."""
+    return "".join(f"--set {shlex.quote(o)} " for o in overrides)
+
+
 def package_version(package: str) -> str:
     """The installed version of ``package`` ("unknown" when it is not installed)."""
     try:
