@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import Counter
 
 import matplotlib
 
@@ -100,11 +101,26 @@ def _ks(r) -> float:
     return math.nan if r["ks_fit"] is None else float(r["ks_fit"])
 
 
+def _profile_counts(rows) -> Counter:
+    """The members' profile verdicts, counted: a row's ``profile_shape`` is one member's
+    verdict ("neither") or, for a row that stands for several members (an atlas point),
+    their counts ("2 neither, 1 parabolic")."""
+    counts: Counter = Counter()
+    for r in rows:
+        for part in str(r.get("profile_shape", "neither")).split(", "):
+            count, _, shape = part.partition(" ")
+            if count.isdigit() and shape:
+                counts[shape] += int(count)
+            else:
+                counts[part] += 1
+    return counts
+
+
 def _no_ks_text(rows) -> str:
-    """Why a panel of fitted ks is empty: each member's profile verdict."""
-    shapes = sorted({str(r.get("profile_shape", "neither")) for r in rows})
+    """Why a panel of fitted ks is empty: the members' profile verdicts, counted."""
+    shapes = ", ".join(f"{c} {s}" for s, c in sorted(_profile_counts(rows).items()))
     return ("no member has a log-law profile, so no ks was fitted\n(ks is the log law's, "
-            f"fitted only under a log-law verdict;\nthe members' profiles: {', '.join(shapes)})")
+            f"fitted only under a log-law verdict;\nthe members' profiles: {shapes})")
 
 
 def _say(ax, text: str) -> None:
@@ -113,11 +129,13 @@ def _say(ax, text: str) -> None:
             wrap=True, bbox=dict(boxstyle="round", fc="white", ec="0.6"))
 
 
-def plot_ks_against_n(rows, path: str, pdf: bool = False) -> list[str]:
+def plot_ks_against_n(rows, path: str, pdf: bool = False,
+                      hollow: str = "not steady") -> list[str]:
     """The study's figure 9: fitted ks against n for every run, with eq. 7 (the log law at the
     runs' mean hydraulic radius) and eq. 8 (Manning-Strickler). ``rows``: dicts with
     layout, slope, manning_n, ks_fit, hydraulic_radius (and reference_depth, if the table
-    used the volume depth)."""
+    used the volume depth); a row whose ``steady`` is false is drawn hollow, and the title
+    says what that means (``hollow``)."""
     fig, ax = plt.subplots(figsize=(8, 5))
     radius = float(np.mean([r["hydraulic_radius"] for r in rows]))
     n_line = np.linspace(0.005, max(0.06, 1.1 * max(r["manning_n"] for r in rows)), 200)
@@ -135,7 +153,7 @@ def plot_ks_against_n(rows, path: str, pdf: bool = False) -> list[str]:
     ax.set_yscale("log")
     ax.set_xlabel(f"Manning n{_depth_note(rows)} (s/m$^{{1/3}}$)")
     ax.set_ylabel("equivalent sand roughness ks, log-law fit (m)")
-    ax.set_title("ks against n (the study's figure 9; hollow: not steady)")
+    ax.set_title(f"ks against n (the study's figure 9; hollow: {hollow})")
     if not any(_has_ks(r) for r in rows):
         _say(ax, _no_ks_text(rows) + "\nshown: the reference curves only")
     # readable at the saved size: beside the axes, not over the points
@@ -144,8 +162,10 @@ def plot_ks_against_n(rows, path: str, pdf: bool = False) -> list[str]:
     return save_figure(fig, path, pdf)
 
 
-def plot_against_discharge(rows, path: str, pdf: bool = False) -> list[str]:
-    """The study's figure 10: ks and n against the unit discharge q, one line per layout."""
+def plot_against_discharge(rows, path: str, pdf: bool = False,
+                           hollow: str = "not steady") -> list[str]:
+    """The study's figure 10: ks and n against the unit discharge q, one line per layout;
+    a row whose ``steady`` is false is drawn hollow (the titles: ``hollow``)."""
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
     for (layout, group), colour in zip(_groups(rows).items(), plt.cm.tab10.colors):
         group = sorted(group, key=lambda r: r["unit_discharge"])
@@ -168,7 +188,7 @@ def plot_against_discharge(rows, path: str, pdf: bool = False) -> list[str]:
                             (ax2, f"Manning n{_depth_note(rows)} (s/m$^{{1/3}}$)", "n")):
         ax.set_xlabel("unit discharge q (m$^2$/s)")
         ax.set_ylabel(label)
-        ax.set_title(f"{what} against q (figure 10; hollow: not steady)")
+        ax.set_title(f"{what} against q (figure 10; hollow: {hollow})")
         if ax is ax2 or with_ks:
             ax.legend(fontsize=9)
     fig.tight_layout()

@@ -53,6 +53,30 @@ def test_sweep_figures_with_a_fitted_ks_draw_it_without_a_note(monkeypatch, tmp_
     assert kept[1].axes[0].get_yscale() == "log"
 
 
+def test_atlas_figures_count_the_members_verdicts_and_say_what_hollow_is(monkeypatch,
+                                                                         tmp_path):
+    """An atlas point stands for several members ("2 neither"): the note sums them, and
+    the titles say that hollow is "not one flow" there (a sweep's: "not steady")."""
+    from sphks.atlas.charts import plot_discharge, plot_ks
+
+    plots, kept = _figures(monkeypatch)
+    points = [dict(elevation=0.008, spacing=0.04, slope=s, manning_n=n, ks_fit=math.nan,
+                   hydraulic_radius=0.1, unit_discharge=q, flow_state=state,
+                   profile_shapes=shapes)
+              for s, n, q, state, shapes in ((0.01, 0.03, 0.065, "one flow", "2 neither"),
+                                             (0.02, 0.044, 0.066, "two flows",
+                                              "1 neither, 1 parabolic"))]
+    plot_ks(points, str(tmp_path / "ks.png"))
+    plot_discharge(points, str(tmp_path / "q.png"))
+    (ax9,), (left, right) = kept[0].axes, kept[1].axes
+    for ax in (ax9, left):
+        assert "the members' profiles: 3 neither, 1 parabolic)" in _texts(ax), _texts(ax)
+    assert all("hollow: not one flow" in ax.get_title() for ax in (ax9, left, right))
+    plots.plot_ks_against_n(_rows(), str(tmp_path / "f9.png"))
+    assert "hollow: not steady" in kept[2].axes[0].get_title()
+    assert "the members' profiles: 2 neither)" in _texts(kept[2].axes[0])
+
+
 def _profile_result(accepted: bool):
     profile = SimpleNamespace(velocity=np.array([0.3, 0.8, 1.0]),
                               z=np.array([0.02, 0.06, 0.12]), spread=np.full(3, 0.05))

@@ -52,8 +52,10 @@ def plot_map(points: list[dict], path: str, pdf: bool = False) -> list[str]:
             except (ValueError, RuntimeError):   # collinear points: no contour to draw
                 pass
         if not contoured:
-            ax.text(0.02, 0.02, f"no n contours: {int(one.sum())} one-flow point(s), "
-                    "3 not in a line needed", transform=ax.transAxes, fontsize=8, color="0.3")
+            k = int(one.sum())
+            ax.text(0.02, 0.02, f"no n contours: {k} one-flow point{'' if k == 1 else 's'} "
+                    "here; contours need 3 not all in a line", transform=ax.transAxes,
+                    fontsize=8, color="0.3")
         for state, colour in COLOURS.items():
             pick = np.array([p["flow_state"] == state for p in group])
             if pick.any():
@@ -76,9 +78,13 @@ def plot_map(points: list[dict], path: str, pdf: bool = False) -> list[str]:
     return save_figure(fig, path, pdf)
 
 
+HOLLOW = "not one flow"   # what a hollow marker of the study's figures means in the atlas's
+
+
 def _figure_rows(points: list[dict]) -> list[dict]:
     """The points as the study's figures' rows (``plots``): one layout label per (e, s);
-    a point that is not one flow is drawn hollow (as "not steady")."""
+    a point that is not one flow is drawn hollow (``HOLLOW``), its members' profile
+    verdicts counted ("2 neither, 1 parabolic")."""
     return [dict(layout=f"e = {1e3 * p['elevation']:.3g} mm, s = {1e3 * p['spacing']:.3g} mm",
                  slope=p["slope"], manning_n=p["manning_n"], ks_fit=p["ks_fit"],
                  hydraulic_radius=p["hydraulic_radius"], unit_discharge=p["unit_discharge"],
@@ -88,12 +94,12 @@ def _figure_rows(points: list[dict]) -> list[dict]:
 
 def plot_discharge(points: list[dict], path: str, pdf: bool = False) -> list[str]:
     """ks and n against q per layout (the study's figure 10; hollow: not one flow)."""
-    return plot_against_discharge(_figure_rows(points), path, pdf)
+    return plot_against_discharge(_figure_rows(points), path, pdf, hollow=HOLLOW)
 
 
 def plot_ks(points: list[dict], path: str, pdf: bool = False) -> list[str]:
     """Fitted ks against n with eqs. 7 and 8 (the study's figure 9; hollow: not one flow)."""
-    return plot_ks_against_n(_figure_rows(points), path, pdf)
+    return plot_ks_against_n(_figure_rows(points), path, pdf, hollow=HOLLOW)
 
 
 CHARTS = {"_map": plot_map, "_discharge": plot_discharge, "_ks": plot_ks}
