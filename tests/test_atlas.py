@@ -220,6 +220,37 @@ def test_an_unfinished_atlas_says_the_command_that_continues_it(tmp_path, capsys
         assert args.resume == str(path)
 
 
+def test_the_reports_transfer_command_runs_on_a_preset_config(tmp_path):
+    """The report's command for one layout's block and particles works on a config of the
+    study's preset rows (R4) too, and writes that layout's rows in the atlas's cell."""
+    import shlex
+
+    from sphks.atlas.report import TRANSFER
+
+    config = os.path.join(os.path.dirname(QUICK_CONFIG), "study", "R4_S001.toml")
+    out = tmp_path / "layout.csv"
+    command = shlex.split(TRANSFER.replace("CONFIG", config).replace("=e ", "=0.01 ")
+                          .replace("=s ", "=0.16 ").replace("layout.csv", str(out)))
+    assert command[0] == "sphks" and main(command[1:]) == 0
+    assert out.read_text().splitlines()[1:] == ["0.08,0.01,0", "0.24,0.01,1"]   # L = 0.32 m
+
+
+def test_the_report_counts_its_starts_and_replicas_in_words():
+    import dataclasses
+    from types import SimpleNamespace
+
+    from sphks.atlas.report import markdown
+
+    settings = atlas_settings(loads(open(QUICK_CONFIG).read(), ["atlas.max_extensions=0"]))
+    one = SimpleNamespace(settings=settings, calibration=SimpleNamespace(replicas=1))
+    text = markdown(one, [])
+    assert "x 1 replica;" in text and "(not extended)" in text
+    three = SimpleNamespace(settings=dataclasses.replace(settings, max_extensions=1),
+                            calibration=SimpleNamespace(replicas=3))
+    text = markdown(three, [])
+    assert "x 3 replicas;" in text and "extended up to 1 time while drifting" in text
+
+
 TINY = GRID + ["calibration.replicas=1", "atlas.spin_up=0.1", "atlas.average=0.2",
                "atlas.max_extensions=0", "atlas.ramp_time=0.1", "atlas.batch=4"]
 

@@ -23,6 +23,11 @@ def _cell(value) -> str:
     return str(value)
 
 
+def _count(k: int, noun: str) -> str:
+    """"1 replica", "2 replicas"."""
+    return f"{k} {noun}{'' if k == 1 else 's'}"
+
+
 def reachable(points: list[dict]) -> list[tuple[float, float, float, float, int]]:
     """(depth, slope, lowest n, highest n, one-flow points) of the one-flow points of each
     depth and slope (NaN where none is one flow)."""
@@ -34,6 +39,12 @@ def reachable(points: list[dict]) -> list[tuple[float, float, float, float, int]
     return out
 
 
+# one layout's transfer block and layout file, from the atlas's config (a preset R1-R4
+# config too: "custom" lets its e and s be set)
+TRANSFER = ("sphks transfer CONFIG --set geometry.roughness=custom --set "
+            "geometry.roughness_elevation=e --set geometry.roughness_spacing=s -o layout.csv")
+
+
 def transfer_section(job, case) -> list[str]:
     """The atlas's "use the result elsewhere": what another code must reproduce for any of
     its layouts (the transfer block of its cell, the rows left out), and how to get one
@@ -43,10 +54,11 @@ def transfer_section(job, case) -> list[str]:
     block.pop("rows")   # each point's own: e, s in the table (e / r0 there too)
     return ["## Use the result elsewhere", "",
             "A layout's n holds with everything below as the atlas ran it. For one layout's "
-            "block and its particles (CSV for another code's boundary file): `sphks transfer "
-            "CONFIG --set geometry.roughness_elevation=E --set geometry.roughness_spacing=S "
-            "--set geometry.length=L -o layout.csv` (L: the cell, a whole number of rows s "
-            "apart; docs/transfer.md).", "", "```", transfer_text(block).rstrip(), "```", ""]
+            f"block and its particles (CSV for another code's boundary file): `{TRANSFER}` "
+            "(e, s: the point's, in m; for a point at another depth or slope than the "
+            "config's add `--set geometry.depth=H --set geometry.slope=S`; the cell is the "
+            "atlas's, its length below, which every spacing of the grid divides; "
+            "docs/transfer.md).", "", "```", transfer_text(block).rstrip(), "```", ""]
 
 
 def markdown(job, points: list[dict], case=None) -> str:
@@ -56,11 +68,13 @@ def markdown(job, points: list[dict], case=None) -> str:
         f"Grid: e = {', '.join(f'{1e3 * e:g}' for e in s.elevation)} mm; s = "
         f"{', '.join(f'{1e3 * v:g}' for v in s.spacing)} mm; S = "
         f"{', '.join(f'{v:g}' for v in s.slope)}; H = {', '.join(f'{v:g}' for v in s.depth)} m. "
-        f"Each point: {len(points[0]['start_velocities']) if points else 0} starts x "
-        f"{job.calibration.replicas} replicas; rows risen over {s.ramp_time:g} s, spin-up "
-        f"{s.spin_up:g} s, window {s.average:g} s (extended up to {s.max_extensions} times "
-        f"while drifting). n: Manning's with the bed slope and the volume depth, s/m^(1/3), "
-        f"mean over the members with its 95 % interval.", "",
+        f"Each point: {_count(len(points[0]['start_velocities']) if points else 0, 'start')}"
+        f" x {_count(job.calibration.replicas, 'replica')}; rows risen over {s.ramp_time:g} s, "
+        f"spin-up {s.spin_up:g} s, window {s.average:g} s ("
+        + (f"extended up to {_count(s.max_extensions, 'time')} while drifting"
+           if s.max_extensions else "not extended") +
+        "). n: Manning's with the bed slope and the volume depth, s/m^(1/3), "
+        "mean over the members with its 95 % interval.", "",
         "## Where the rows give one flow", "",
         "| H (m) | S | n with one flow | one-flow points |", "|---|---|---|---|"]
     for depth, slope, low, high, count in reachable(points):
