@@ -963,10 +963,14 @@ def _atlas_lookup(args) -> int:
                           f"with one flow: {ranges}")
     print(f"{len(found)} layouts of {args.source} inside the one-flow region meet {flag} "
           f"{target:g} (interpolated; 95 % half-width):")
-    for c in found:
+    for c in sorted(found, key=lambda c: (c.depth, c.slope)):   # stable: best first in each
+        (e0, s0), (e1, s1) = c.edge
+        where = ("a grid point, the target within its 95 % interval" if c.edge[0] == c.edge[1]
+                 else f"between e/s = {e0 * 1e3:.3g}/{s0 * 1e3:.3g} and "
+                 f"{e1 * 1e3:.3g}/{s1 * 1e3:.3g} mm")
         print(f"  H = {c.depth:g} m  S = {c.slope:<6g} e = {c.elevation * 1e3:6.2f} mm  "
               f"s = {c.spacing * 1e3:6.2f} mm  n = {c.manning_n:.4f} +- {c.half_width:.4f}  "
-              f"(between e, s = {', '.join(f'{a * 1e3:.3g}/{b * 1e3:.3g}' for a, b in c.edge)} mm)")
+              f"({where})")
     return 0
 
 

@@ -173,6 +173,20 @@ def test_a_lookup_outside_the_atlas_names_the_flag_and_the_range(tmp_path, capsy
     assert "layouts" in capsys.readouterr().out
 
 
+def test_the_lookup_lists_by_slope_and_says_which_layout_is_a_grid_point(tmp_path, capsys):
+    path = tmp_path / "synthetic.h5"
+    _synthetic_file(path)
+    target = 0.01 + 2 * 0.008 + 0.004 * math.log(2.0)   # the grid point (8 mm, 80 mm), S = 0.01
+    assert main(["atlas", str(path), "--target-n", f"{target:.6f}"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()[1:]
+    slopes = [float(line.split("S = ")[1].split()[0]) for line in lines]
+    assert slopes == sorted(slopes) and set(slopes) == {0.01, 0.02}
+    points = [line for line in lines if "a grid point" in line]
+    assert len(points) == 1 and "S = 0.01 " in points[0] and "e =   8.00 mm" in points[0]
+    assert "s =  80.00 mm" in points[0]
+    assert all("between e/s = " in line for line in lines if line not in points)
+
+
 def test_a_lookup_names_what_is_wrong_with_its_file(tmp_path, capsys):
     """A damaged atlas, another sphks file or a missing one: one line naming the file and
     what it is, not "not a config"; the lookup's flags: one of --target-n, --target-ks."""
