@@ -631,6 +631,11 @@ def _validate(args) -> int:
     cal = cfg["calibration"]
     targeted = cal["target_n"] is not None or cal["target_ks"] is not None
     settings = calibration_settings(cfg) if targeted else None
+    if cfg["atlas"]["elevation"] is not None or cfg["atlas"]["spacing"] is not None:
+        from .atlas.grid import check_grid
+        from .config import atlas_settings
+
+        check_grid(cfg, atlas_settings(cfg))   # the grid against the cell, as sphks atlas
     case = build_case(cfg)
     run = cfg["run"]
     _check_duration("run.end_time", run["end_time"], case)

@@ -110,3 +110,16 @@ def test_the_probe_times_whole_chunks_after_the_first():
     rate = measure_rate(case, 5, seconds=0.05)
     assert rate.steps > 0 and rate.steps % 5 == 0
     assert rate.particle_steps_per_second > 0 and rate.compile_seconds > 0
+
+
+@pytest.mark.parametrize("setting, key", [
+    ("atlas.spacing=[0.07]", "atlas.spacing"),       # does not divide the 0.16 m cell
+    ("atlas.elevation=[0.006, 0.2]", "atlas.elevation"),   # above half the depth
+])
+def test_an_atlas_grid_the_cell_cannot_hold_is_refused(capsys, setting, key):
+    """A config's [atlas] grid is checked as sphks atlas checks it: one line, exit 2."""
+    assert main(["validate", str(ROOT / "configs" / "quick.toml"), "--set", setting]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"sphks: config error: {key} = ") and \
+        not captured.out, err
