@@ -942,6 +942,7 @@ def _atlas(args) -> int:
 
 def _atlas_lookup(args) -> int:
     from .analysis.atlas_map import AtlasMap
+    from .hydraulic_laws import n_from_ks_loglaw
     from .io.atlas_file import read_finished_atlas
 
     data = read_finished_atlas(args.source)
@@ -964,8 +965,11 @@ def _atlas_lookup(args) -> int:
             f"H = {h:g} m, S = {s:g}: " + ("none" if math.isnan(a) else f"{a:.4f} - {b:.4f}")
             for h in atlas.depths for s in ([args.slope] if args.slope else atlas.slopes)
             for a, b in [atlas.reachable(float(h), float(s))])
-        raise ConfigError(flag, target, f"no one-flow layout of the atlas meets it; its n "
-                          f"with one flow: {ranges}")
+        meant = "" if args.target_ks is None else " (n " + ", ".join(
+            f"{n_from_ks_loglaw(args.target_ks, float(h)):.4f} at H = {h:g} m"
+            for h in atlas.depths) + " by eq. 7)"
+        raise ConfigError(flag, target, f"no one-flow layout of the atlas meets it{meant}; "
+                          f"its n with one flow: {ranges}")
     print(f"{len(found)} layouts of {args.source} inside the one-flow region meet {flag} "
           f"{target:g} (interpolated; 95 % half-width):")
     for c in sorted(found, key=lambda c: (c.depth, c.slope)):   # stable: best first in each

@@ -187,6 +187,19 @@ def test_the_lookup_lists_by_slope_and_says_which_layout_is_a_grid_point(tmp_pat
     assert all("between e/s = " in line for line in lines if line not in points)
 
 
+def test_a_ks_lookup_outside_the_atlas_says_the_n_it_stands_for(tmp_path, capsys):
+    from sphks.hydraulic_laws import n_from_ks_loglaw
+
+    path = tmp_path / "synthetic.h5"
+    _synthetic_file(path)
+    assert main(["atlas", str(path), "--target-ks", "0.002"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    n = n_from_ks_loglaw(0.002, 0.1)
+    assert n < 0.0208   # below the one-flow range: no layout
+    assert len(err) == 1 and "--target-ks = 0.002" in err[0]
+    assert f"(n {n:.4f} at H = 0.1 m by eq. 7)" in err[0] and "0.0208 - 0.0395" in err[0]
+
+
 def test_a_lookup_names_what_is_wrong_with_its_file(tmp_path, capsys):
     """A damaged atlas, another sphks file or a missing one: one line naming the file and
     what it is, not "not a config"; the lookup's flags: one of --target-n, --target-ks."""
