@@ -26,6 +26,7 @@ from .analysis.run_file import analyze_run
 from .config import ConfigError, PhysicsWarning
 from .hydraulic_laws import DEPTH
 from .io.checks import BadFile, FileNote
+from .io.provenance import set_options
 from .io.paths import (OutputError, check_given_output, check_output, check_outputs, derived,
                         derived_files, resumed_output)
 from .process import setup_process
@@ -659,6 +660,11 @@ def _validate(args) -> int:
     if targeted:   # the checks sphks calibrate makes before it runs (its outputs aside)
         settings, cfgs = checked_settings(args.config, args.overrides, cfg)
         checked_cells(settings, cfgs)
+    if cfg["atlas"]["elevation"] is not None or cfg["atlas"]["spacing"] is not None:
+        from .atlas.grid import check_grid
+        from .config import atlas_settings
+
+        check_grid(cfg, atlas_settings(cfg))   # the grid against the cell, as sphks atlas
     case = build_case(cfg)
     run = cfg["run"]
     _check_duration("run.end_time", run["end_time"], case)
@@ -777,7 +783,7 @@ def _run(args) -> int:
     every = cfg["run"]["checkpoint_every"]
     args.saved = lambda: (
         f"the last checkpoint is {checkpoint}; continue with: sphks run {args.config} "
-        f"{_sets(args.overrides)}--resume {output}" if os.path.isfile(checkpoint) else
+        f"{set_options(args.overrides)}--resume {output}" if os.path.isfile(checkpoint) else
         "nothing was written (no checkpoint yet: run.checkpoint_every = "
         f"{every} chunk(s))")
     print(f"sphks run: {case.n_fluid} fluid + {case.n_boundary} boundary particles, "
@@ -797,10 +803,6 @@ def _run(args) -> int:
         return EXIT_UNSTABLE
     print(output)
     return 0
-
-
-def _sets(overrides) -> str:
-    return "".join(f"--set '{o}' " for o in overrides)
 
 
 def _sweep(args) -> int:
@@ -916,11 +918,13 @@ def _atlas(args) -> int:
     from .atlas import job_from_config, run
     from .batch import default_devices
     from .driver import SimulationUnstable
-    from .io.atlas_file import is_atlas_file
+    from .io.atlas_file import is_hdf5_file
 
-    if is_atlas_file(args.source):
-        return _atlas_lookup(args)
-    if args.target_n is not None or args.target_ks is not None:
+    lookup = args.target_n is not None or args.target_ks is not None
+    missing = not os.path.isfile(args.source)
+    if is_hdf5_file(args.source) or (missing and (lookup or args.source.endswith(".h5"))):
+        return _atlas_lookup(args)   # an atlas file, or what is wrong with it
+    if lookup:
         raise ConfigError("--target-n", args.target_n, "a lookup reads a finished atlas file "
                           "(sphks atlas ATLAS.h5 --target-n N), not a config")
     job = job_from_config(args.source, args.overrides, output=args.output, resume=args.resume,
@@ -929,7 +933,7 @@ def _atlas(args) -> int:
     done = [0 if job.resumed is None else job.resumed["done"]]
     args.saved = lambda: (f"{done[0]} of {len(job.batches)} batches are in {job.output}; "
                           f"continue with: sphks atlas {args.source} "
-                          f"{' '.join(repr(o) for o in args.overrides)} --resume {job.output}"
+                          f"{set_options(args.overrides)}--resume {job.output}"
                           if done[0] else "no batch had finished; nothing was written")
     live, started = _LiveLine(sys.stderr), time.perf_counter()
     first = [None]
@@ -958,28 +962,30 @@ def _atlas(args) -> int:
     live.end()
     from .atlas.report import reachable
     for depth, slope, low, high, count in reachable(result.points):
-        span = f"n {low:.4f} - {high:.4f} ({count} points)" if count else "no point"
-        print(f"H = {depth:g} m, S = {slope:g}: one flow at {span}")
+        span = (f"one flow at n {low:.4f} - {high:.4f} ({count} points)" if count else
+                "no point with one flow")
+        print(f"H = {depth:g} m, S = {slope:g}: {span}")
     print("\n".join(result.paths))
     return 0
 
 
 def _atlas_lookup(args) -> int:
     from .analysis.atlas_map import AtlasMap
-    from .io.atlas_file import read_atlas_file
+    from .hydraulic_laws import n_from_ks_loglaw
+    from .io.atlas_file import read_finished_atlas
 
-    data = read_atlas_file(args.source)
-    if not data["complete"]:
-        raise BadFile(args.source, f"an unfinished atlas ({data['done']} of "
-                      f"{len(data['batches'])} batches); continue it with sphks atlas CONFIG "
-                      f"--resume {args.source}")
-    if (args.target_n is None) == (args.target_ks is None):
-        raise ConfigError("--target-n", args.target_n, "a lookup takes one of --target-n N or "
-                          "--target-ks K")
+    data = read_finished_atlas(args.source)
+    if args.target_n is None and args.target_ks is None:
+        raise ConfigError("--target-n", "missing", "a lookup in an atlas file takes "
+                          "--target-n N or --target-ks K")
+    if args.target_n is not None and args.target_ks is not None:
+        raise ConfigError("--target-ks", args.target_ks, "a lookup takes --target-n N or "
+                          "--target-ks K, not both")
     atlas = AtlasMap(data["points"])
     lo, hi = float(atlas.slopes[0]), float(atlas.slopes[-1])
     if args.slope is not None and not lo * (1 - 1e-9) <= args.slope <= hi * (1 + 1e-9):
-        raise ConfigError("--slope", args.slope, f"a slope within the atlas's [{lo:g}, {hi:g}]")
+        raise ConfigError("--slope", args.slope, f"the atlas's slope {lo:g}" if lo == hi else
+                          f"a slope within the atlas's [{lo:g}, {hi:g}]")
     found = atlas.candidates(args.target_n, slope=args.slope, target_ks=args.target_ks)
     flag, target = (("--target-n", args.target_n) if args.target_ks is None
                     else ("--target-ks", args.target_ks))
@@ -988,14 +994,21 @@ def _atlas_lookup(args) -> int:
             f"H = {h:g} m, S = {s:g}: " + ("none" if math.isnan(a) else f"{a:.4f} - {b:.4f}")
             for h in atlas.depths for s in ([args.slope] if args.slope else atlas.slopes)
             for a, b in [atlas.reachable(float(h), float(s))])
-        raise ConfigError(flag, target, f"no one-flow layout of the atlas meets it; its n "
-                          f"with one flow: {ranges}")
+        meant = "" if args.target_ks is None else " (n " + ", ".join(
+            f"{n_from_ks_loglaw(args.target_ks, float(h)):.4f} at H = {h:g} m"
+            for h in atlas.depths) + " by eq. 7)"
+        raise ConfigError(flag, target, f"no one-flow layout of the atlas meets it{meant}; "
+                          f"its n with one flow: {ranges}")
     print(f"{len(found)} layouts of {args.source} inside the one-flow region meet {flag} "
           f"{target:g} (interpolated; 95 % half-width):")
-    for c in found:
+    for c in sorted(found, key=lambda c: (c.depth, c.slope)):   # stable: best first in each
+        (e0, s0), (e1, s1) = c.edge
+        where = ("a grid point, the target within its 95 % interval" if c.edge[0] == c.edge[1]
+                 else f"between e/s = {e0 * 1e3:.3g}/{s0 * 1e3:.3g} and "
+                 f"{e1 * 1e3:.3g}/{s1 * 1e3:.3g} mm")
         print(f"  H = {c.depth:g} m  S = {c.slope:<6g} e = {c.elevation * 1e3:6.2f} mm  "
               f"s = {c.spacing * 1e3:6.2f} mm  n = {c.manning_n:.4f} +- {c.half_width:.4f}  "
-              f"(between e, s = {', '.join(f'{a * 1e3:.3g}/{b * 1e3:.3g}' for a, b in c.edge)} mm)")
+              f"({where})")
     return 0
 
 

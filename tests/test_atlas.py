@@ -2,6 +2,7 @@
 against a synthetic atlas with a known answer, a tiny atlas end to end (2 x 2 layouts, short
 windows) and its resume after SIGKILL, which gives the same file."""
 
+import json
 import math
 import os
 import signal
@@ -170,6 +171,111 @@ def test_a_lookup_outside_the_atlas_names_the_flag_and_the_range(tmp_path, capsy
     assert "--slope" in capsys.readouterr().err
     assert main(["atlas", str(path), "--target-n", "0.03"]) == 0
     assert "layouts" in capsys.readouterr().out
+
+
+def test_the_lookup_lists_by_slope_and_says_which_layout_is_a_grid_point(tmp_path, capsys):
+    path = tmp_path / "synthetic.h5"
+    _synthetic_file(path)
+    target = 0.01 + 2 * 0.008 + 0.004 * math.log(2.0)   # the grid point (8 mm, 80 mm), S = 0.01
+    assert main(["atlas", str(path), "--target-n", f"{target:.6f}"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()[1:]
+    slopes = [float(line.split("S = ")[1].split()[0]) for line in lines]
+    assert slopes == sorted(slopes) and set(slopes) == {0.01, 0.02}
+    points = [line for line in lines if "a grid point" in line]
+    assert len(points) == 1 and "S = 0.01 " in points[0] and "e =   8.00 mm" in points[0]
+    assert "s =  80.00 mm" in points[0]
+    assert all("between e/s = " in line for line in lines if line not in points)
+
+
+def test_a_ks_lookup_outside_the_atlas_says_the_n_it_stands_for(tmp_path, capsys):
+    from sphks.hydraulic_laws import n_from_ks_loglaw
+
+    path = tmp_path / "synthetic.h5"
+    _synthetic_file(path)
+    assert main(["atlas", str(path), "--target-ks", "0.002"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    n = n_from_ks_loglaw(0.002, 0.1)
+    assert n < 0.0208   # below the one-flow range: no layout
+    assert len(err) == 1 and "--target-ks = 0.002" in err[0]
+    assert f"(n {n:.4f} at H = 0.1 m by eq. 7)" in err[0] and "0.0208 - 0.0395" in err[0]
+
+
+def test_a_lookup_names_what_is_wrong_with_its_file(tmp_path, capsys):
+    """A damaged atlas, another sphks file or a missing one: one line naming the file and
+    what it is, not "not a config"; the lookup's flags: one of --target-n, --target-ks."""
+    good = tmp_path / "atlas.h5"
+    _synthetic_file(good)
+    damaged = tmp_path / "damaged.h5"
+    damaged.write_bytes(good.read_bytes()[:2000])
+    other = tmp_path / "run.h5"
+    with h5py.File(other, "w") as f:
+        f.attrs["format"] = "sphks-run"
+    for path, why in ((damaged, "damaged"), (other, "'sphks-run'"),
+                      (tmp_path / "none.h5", "no such file")):
+        for flags in (["--target-n", "0.03"], []):
+            assert main(["atlas", str(path), *flags]) == 2
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and str(path) in err[0] and why in err[0], err
+            assert "not a config" not in err[0]
+    assert main(["atlas", str(good)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--target-n" in err and "--target-ks" in err and "None" not in err
+    assert main(["atlas", str(good), "--target-n", "0.03", "--target-ks", "0.001"]) == 2
+    assert "not both" in capsys.readouterr().err
+
+
+def test_an_unfinished_atlas_says_the_command_that_continues_it(tmp_path, capsys):
+    """The lookup and --start-from on an unfinished atlas print the resume command with the
+    atlas's own --set values, quoted for the shell: pasted, it parses back to them."""
+    import shlex
+
+    from sphks.cli import _parser
+
+    overrides = ["atlas.elevation=[0.006, 0.01]", "calibration.replicas=1"]
+    path = tmp_path / "unfinished.h5"
+    _synthetic_file(path, overrides=json.dumps(overrides))
+    with h5py.File(path, "a") as f:
+        f.attrs.update(complete=False, done=1, batches="[[0], [1]]")
+    for command in (["atlas", str(path), "--target-n", "0.03"],
+                    ["calibrate", QUICK_CONFIG, "--start-from", str(path)]):
+        assert main(command) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "1 of 2 batches" in err[0], err
+        pasted = shlex.split(err[0].split("continue it first: sphks ")[1])
+        args = _parser().parse_args([QUICK_CONFIG if a == "CONFIG" else a for a in pasted])
+        assert args.command == "atlas" and args.overrides == overrides
+        assert args.resume == str(path)
+
+
+def test_the_reports_transfer_command_runs_on_a_preset_config(tmp_path):
+    """The report's command for one layout's block and particles works on a config of the
+    study's preset rows (R4) too, and writes that layout's rows in the atlas's cell."""
+    import shlex
+
+    from sphks.atlas.report import TRANSFER
+
+    config = os.path.join(os.path.dirname(QUICK_CONFIG), "study", "R4_S001.toml")
+    out = tmp_path / "layout.csv"
+    command = shlex.split(TRANSFER.replace("CONFIG", config).replace("=e ", "=0.01 ")
+                          .replace("=s ", "=0.16 ").replace("layout.csv", str(out)))
+    assert command[0] == "sphks" and main(command[1:]) == 0
+    assert out.read_text().splitlines()[1:] == ["0.08,0.01,0", "0.24,0.01,1"]   # L = 0.32 m
+
+
+def test_the_report_counts_its_starts_and_replicas_in_words():
+    import dataclasses
+    from types import SimpleNamespace
+
+    from sphks.atlas.report import markdown
+
+    settings = atlas_settings(loads(open(QUICK_CONFIG).read(), ["atlas.max_extensions=0"]))
+    one = SimpleNamespace(settings=settings, calibration=SimpleNamespace(replicas=1))
+    text = markdown(one, [])
+    assert "x 1 replica;" in text and "(not extended)" in text
+    three = SimpleNamespace(settings=dataclasses.replace(settings, max_extensions=1),
+                            calibration=SimpleNamespace(replicas=3))
+    text = markdown(three, [])
+    assert "x 3 replicas;" in text and "extended up to 1 time while drifting" in text
 
 
 TINY = GRID + ["calibration.replicas=1", "atlas.spin_up=0.1", "atlas.average=0.2",
