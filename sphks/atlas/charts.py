@@ -61,10 +61,14 @@ def plot_map(points: list[dict], path: str, pdf: bool = False) -> list[str]:
             if pick.any():
                 ax.scatter(x[pick], y[pick], s=60, color=colour, label=state, zorder=3,
                            edgecolor="k", linewidth=0.5)
-        for xi, yi, ni in zip(x, y, n):
-            if math.isfinite(ni):
-                ax.annotate(f"{ni:.3f}", (xi, yi), textcoords="offset points", xytext=(5, 4),
-                            fontsize=8)
+        for xi, yi, p in zip(x, y, group):
+            # one flow: its n; otherwise each start's (their mean is no flow's n)
+            values = [p["manning_n"]] if p["flow_state"] == ONE else list(
+                np.atleast_1d(p["start_n"]))
+            text = "/".join(f"{v:.3f}" for v in values if math.isfinite(v))
+            if text:
+                ax.annotate(text, (xi, yi), textcoords="offset points", xytext=(5, 4),
+                            fontsize=7 if len(values) > 1 else 8)
         ax.set_yscale("log")
         ax.yaxis.set_major_formatter(ScalarFormatter())
         ax.yaxis.set_minor_formatter(ScalarFormatter())
@@ -73,7 +77,8 @@ def plot_map(points: list[dict], path: str, pdf: bool = False) -> list[str]:
         ax.set_ylabel("row spacing s / e")
         ax.set_title(f"S = {slope:g}, H = {depth:g} m")
         ax.legend(fontsize=9, loc="upper right")
-    fig.suptitle("flow state and Manning n (contours over the one-flow points)", fontsize=11)
+    fig.suptitle("flow state and Manning n (contours over the one-flow points; a/b: each "
+                 "start's n where they disagree)", fontsize=10)
     fig.tight_layout()
     return save_figure(fig, path, pdf)
 

@@ -82,16 +82,21 @@ def markdown(job, points: list[dict], case=None) -> str:
         lines.append(f"| {depth:g} | {slope:g} | {span} | {count} |")
     counts = ", ".join(f"{sum(p['flow_state'] == st for p in points)} {st}" for st in STATES)
     lines += ["", f"Points: {counts}.", "", "## Every point", "",
+              "n, its 95 % half-width and n_f are given where the point is one flow; elsewhere "
+              "each start's n (their mean is no flow's n).", "",
               "| H | S | e (mm) | s (mm) | e/r0 | s/e | n | +- | n_f | starts' n | state | "
               "regimes | profile | ks fit (mm) | ks eq. 7 (mm) | ks eq. 8 (mm) |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for p in points:
         starts = ", ".join(f"{v:.4f}" for v in p["start_n"])
+        # a mean over starts that disagree is no point's n: the starts' n say what there is
+        one = p["flow_state"] == ONE
+        n, hw, nf = ((f"{p['manning_n']:.4f}", f"{p['manning_half_width']:.4f}",
+                      f"{p['friction_n']:.4f}") if one else ("-", "-", "-"))
         lines.append(
             f"| {p['depth_nominal']:g} | {p['slope']:g} | {1e3 * p['elevation']:.3g} | "
             f"{1e3 * p['spacing']:.3g} | {p['elevation_over_range']:.2f} | "
-            f"{p['spacing_over_elevation']:.3g} | {p['manning_n']:.4f} | "
-            f"{p['manning_half_width']:.4f} | {p['friction_n']:.4f} | {starts} | "
+            f"{p['spacing_over_elevation']:.3g} | {n} | {hw} | {nf} | {starts} | "
             f"{p['flow_state']}: {p['flow_state_reason']} | {p['regimes']} | "
             f"{p['profile_shapes']} | {_cell(1e3 * p['ks_fit'])} | "
             f"{1e3 * p['ks_loglaw_from_n']:.3g} | {1e3 * p['ks_strickler_from_n']:.3g} |")
