@@ -111,6 +111,11 @@ def stack(trees):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
 
 
+def member_of(tree, k: int):
+    """Member ``k`` of a stacked pytree (``stack``'s inverse for one member), unbatched."""
+    return jax.tree_util.tree_map(lambda x: x[k], tree)
+
+
 def batched_advance(sim, n_steps: int):
     """(states, nbrs, params) -> (states, nbrs): ``n_steps`` steps of a stacked batch.
 

@@ -80,7 +80,9 @@ class Settings:
     the "surface" stands higher as the surface particles spread apart
     (``SteadyFlow.dilation``). ``replicas``: every steady n is the mean of that many
     seeded replicas run as one batch (``calibration.ensemble``), with a 95 % interval from
-    their spread; the confirmation is as many fresh starts; the adjoint needs 1.
+    their spread; the confirmation is as many fresh starts; the adjoint's gradient is then
+    the mean of the replicas' gradients (each from its own ``gradient_windows`` windows),
+    with a 95 % interval from their spread.
     ``control``: what the loop moves (``moved``): the rows' layout (``optimise``), or the
     log-law wall's roughness k_s alone on the smooth bed (the config's rows parked below
     the bed; wall = "lennard_jones+log_law"); "auto" takes the wall control with that wall
@@ -145,9 +147,10 @@ class Settings:
     checkpoint_steps: int = parameter(20, doc="adjoint: steps between stored states (must "
                                       "divide window_steps)", rule=integer(1),
                                       section=CALIBRATION)
-    gradient_windows: int = parameter(32, doc="adjoint: windows averaged (at most the chunk "
-                                      "ends in one average; ~512 for +-1 per m on the quick "
-                                      "cell)", rule=integer(1), section=CALIBRATION)
+    gradient_windows: int = parameter(32, doc="adjoint: windows averaged per replica (at most "
+                                      "the chunk ends in one average; ~512 in all for +-1 per "
+                                      "m on the quick cell)", rule=integer(1),
+                                      section=CALIBRATION)
     max_step: float = parameter(0.35, doc="largest move per iteration, fraction of each bound "
                                 "range", rule=number_range(0.0, 1.0, lo_open=True),
                                 section=CALIBRATION)
@@ -173,7 +176,8 @@ class Settings:
     # most half its 3 % tolerance (docs/calibration_log.md, "The ensemble on the quick cell")
     replicas: int = parameter(
         6, doc="replicas B of every steady measurement, run as one batch (their mean is the "
-        "n; their spread its interval); 1: one trajectory, the windows' own error only",
+        "n; their spread its interval; the adjoint gradient their gradients' mean, with its "
+        "95 % interval); 1: one trajectory, the windows' own error only",
         rule=integer(1, 4096), section=CALIBRATION)
     seed: int = parameter(0, doc="seed of the replicas' perturbations of the initial "
                           "positions and velocities (reproducible)", rule=integer(0),

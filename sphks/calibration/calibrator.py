@@ -17,7 +17,8 @@ The gradient dn/d(e, s) comes from one of:
   flip the gradient's sign or the step stalls.
 - ``"adjoint"``: the force-balance rule of ``calibration.gradient`` from checkpointed
   reverse-mode windows started at the steady state (see docs/gradients.md for how well it
-  agrees with finite differences at this resolution).
+  agrees with finite differences at this resolution); with B replicas the mean of the
+  replicas' gradients, with a 95 % interval from their spread.
 
 The loop stops when |n - n_target| / n_target < tolerance, or after ``max_iterations``;
 then an ensemble of B fresh starts from the reference cell's initial state confirms the
@@ -92,7 +93,12 @@ def _batched(settings: Settings) -> bool:
 
 
 def check_settings(settings: Settings, cell: LayoutCell) -> None:
-    """Raise ValueError (naming the setting, value and what is allowed) for bad settings."""
+    """Raise ValueError (naming the setting, value and what is allowed) for bad settings:
+    each field's own rule, the control and the bounds, the gradients' conditions ("log_law"
+    and "adjoint" one slope and depth, the atlas's first gradient with finite differences)
+    and the adjoint's windows (at most the chunk ends of one average; any number of
+    replicas: with B > 1 the gradient is the mean over the replicas,
+    ``GradientEstimator.over_replicas``)."""
     check_fields(settings)   # each setting's own rule, as the config checks it
     problem = settings.control_problem(cell.case.model.wall,
                                        float(cell.case.params.wall_roughness))
@@ -113,7 +119,7 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
                              f"{list(values)}: use \"finite_difference\"")
         if settings.gradient == "adjoint" and values:
             raise ValueError(f"calibration.{key} = {list(values)}: the adjoint gradient "
-                             f"follows one trajectory at one {what}; use calibration.gradient "
+                             f"is one condition's, at one {what}; use calibration.gradient "
                              f"= \"finite_difference\" with several {what}s")
     if settings.initial_gradient is not None and (
             settings.gradient != "finite_difference"
@@ -121,10 +127,6 @@ def check_settings(settings: Settings, cell: LayoutCell) -> None:
         raise ValueError(f"calibration.initial_gradient = {list(settings.initial_gradient)}: "
                          "the rows' first gradient with calibration.gradient = "
                          "\"finite_difference\" (its later ones are secant updates)")
-    if settings.gradient == "adjoint" and settings.replicas > 1:
-        raise ValueError(f"calibration.replicas = {settings.replicas}: the adjoint gradient "
-                         "follows one trajectory; use calibration.replicas = 1 with "
-                         "calibration.gradient = \"adjoint\"")
     if settings.gradient == "adjoint":
         # the windows start at the chunk ends of one averaging window
         dt = float(cell.case.params.dt)

@@ -147,6 +147,16 @@ class Ensemble(NamedTuple):
         return self.mean - self.half_width, self.mean + self.half_width
 
 
+def between_replicas(values) -> Ensemble:
+    """The ``Ensemble`` of replica ``values`` from their spread alone: the mean, s / sqrt(B)
+    and its 95 % half-width with Student's t at B - 1 degrees of freedom (NaN for one)."""
+    x = np.asarray(values, float)
+    b = len(x)
+    se = float(np.std(x, ddof=1) / math.sqrt(b)) if b > 1 else math.nan
+    half = t_quantile(b - 1) * se if b > 1 else math.nan
+    return Ensemble(float(np.mean(x)), se, half, b - 1, "replicas", tuple(x))
+
+
 def summarise(values, relative_errors) -> Ensemble:
     """The ``Ensemble`` of replica ``values`` with their within-window relative standard
     errors (NaN: unknown). Between replicas: s / sqrt(B), t at B - 1; within windows:
@@ -156,9 +166,9 @@ def summarise(values, relative_errors) -> Ensemble:
     mean = float(np.mean(x))
     within = np.asarray(relative_errors, float) * np.abs(x)
     se_w = float(np.sqrt(np.sum(within**2)) / b) if np.all(np.isfinite(within)) else math.nan
-    se_b = float(np.std(x, ddof=1) / math.sqrt(b)) if b > 1 else math.nan
-    if b > 1 and not se_w > se_b:
-        return Ensemble(mean, se_b, t_quantile(b - 1) * se_b, b - 1, "replicas", tuple(x))
+    spread = between_replicas(x)
+    if b > 1 and not se_w > spread.standard_error:
+        return spread
     if math.isfinite(se_w):
         dof = (WINDOW_BLOCKS - 1) * b
         return Ensemble(mean, se_w, t_quantile(dof) * se_w, dof, "window", tuple(x))

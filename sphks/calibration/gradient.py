@@ -27,7 +27,10 @@ width in 2D), from the wall impulse, exact for the leapfrog. The window is a sca
 ``jax.checkpoint``-ed chunks: the reverse pass stores the state once per chunk and
 recomputes inside a chunk, so its memory grows with K / c + c for K steps in chunks of c,
 not with K. Several windows started from different steady states are averaged (ratio of
-the means) to beat the turbulence's noise.
+the means) to beat the turbulence's noise. With B replicas (``calibration.replicas``)
+each replica's windows give its own gradient (``GradientEstimator.over_replicas``: the
+replicas' windows at each sample run as one vmapped reverse pass); the estimate is their
+mean, with a 95 % interval from their spread (Student t at B - 1 degrees of freedom).
 
 The window must be long enough for the near-bed flow to respond: on the quick cell a
 window sees the impulsive response of a frozen fluid (the opposite sign) for ~50 steps,
@@ -38,6 +41,7 @@ blow up (docs/gradients.md).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import jax
@@ -45,11 +49,13 @@ import jax.numpy as jnp
 from jax import lax
 from jax_md import dataclasses
 
+from ..batch import member_of, stack
 from ..calibration_settings import CLOSURES
 from ..case import Params, State
 from ..geometry.cell import LayoutCell
 from ..geometry.roughness import RoughnessLayout
 from ..step import Simulation
+from .ensemble import Ensemble, between_replicas
 
 
 @dataclasses.dataclass
@@ -148,6 +154,37 @@ class SteadyGradient(NamedTuple):
     dropped: int = 0
 
 
+class ReplicaGradient(NamedTuple):
+    """The adjoint gradient averaged over B replicas: per partial derivative the
+    ``Ensemble`` of the replicas' values (``ensemble.between_replicas``: their mean, its
+    standard error and 95 % half-width, t at B - 1 degrees of freedom; each replica's value
+    in ``values``): elevation dn/de (1/m), spacing dn/ds (1/m), wall_strength dn/dD
+    (s^2/m^2). replicas: each replica's ``SteadyGradient`` (the replicas whose windows all
+    overflowed left out, counted in ``dropped_replicas``)."""
+
+    elevation: Ensemble
+    spacing: Ensemble
+    wall_strength: Ensemble
+    replicas: tuple
+    dropped_replicas: int = 0
+
+    @property
+    def dn_de(self) -> float:
+        return self.elevation.mean
+
+    @property
+    def dn_ds(self) -> float:
+        return self.spacing.mean
+
+    @property
+    def dn_dD(self) -> float:
+        return self.wall_strength.mean
+
+
+def _finite(grads) -> bool:
+    return all(bool(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(grads))
+
+
 class GradientEstimator:
     """Compiles the windowed value-and-gradient once; ``__call__`` averages it over samples."""
 
@@ -157,8 +194,12 @@ class GradientEstimator:
             raise ValueError(f"closure = {closure!r}: one of {list(CLOSURES)}")
         self.sim, self.cell, self.closure = sim, cell, closure
         self.window_steps, self.checkpoint_steps = window_steps, checkpoint_steps
-        drag = bed_drag_fn(sim, cell, window_steps, checkpoint_steps)
-        self.value_and_grad = jax.jit(jax.value_and_grad(drag, has_aux=True))
+        drag = jax.value_and_grad(bed_drag_fn(sim, cell, window_steps, checkpoint_steps),
+                                  has_aux=True)
+        self.value_and_grad = jax.jit(drag)
+        # the windows of several samples at once: stacked controls, states, lists (of one
+        # capacity) and parameters (the layout the states are at shared)
+        self.batched = jax.jit(jax.vmap(drag, in_axes=(0, 0, None, 0, 0)))
 
     def window(self, controls, state, layout, nbrs, base):
         """(f, df/dcontrols) of one window; reallocates the list if the window overflowed."""
@@ -170,31 +211,86 @@ class GradientEstimator:
                                      extra_capacity=max(nbrs.max_occupancy // 2, 1))
         raise RuntimeError("the neighbour list keeps overflowing inside a gradient window")
 
+    def windows(self, controls, samples, layout, base) -> list:
+        """(f, df/dcontrols) of the windows started at ``samples`` ((state, nbrs) pairs),
+        as one vmapped reverse pass when their lists stack (one capacity) and none
+        overflows; else window by window (``window``: a list that overflowed reallocated)."""
+        shapes = {tuple(x.shape for x in jax.tree_util.tree_leaves(nbrs)) for _, nbrs in samples}
+        if len(samples) > 1 and len(shapes) == 1:
+            states, lists = (stack(part) for part in zip(*samples))
+            count = len(samples)
+            (drags, out), grads = self.batched(stack([controls] * count), states, layout,
+                                               lists, stack([base] * count))
+            if not bool(jnp.any(out.did_buffer_overflow)):
+                return [(float(drags[k]), member_of(grads, k)) for k in range(len(samples))]
+        return [self.window(controls, state, layout, nbrs, base) for state, nbrs in samples]
+
     def __call__(self, samples, layout: RoughnessLayout, base: Params,
                  manning: float) -> SteadyGradient:
         """The steady-state gradient of Manning n from windows started at ``samples``."""
         controls = controls_at(layout, base)
-        drags, grads, dropped = [], [], 0
-        for state, nbrs in samples:
-            f, g = self.window(controls, state, layout, nbrs, base)
-            if not all(bool(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(g)):
-                dropped += 1   # its sensitivities outgrew the float range: no information
-                continue
-            drags.append(f)
-            grads.append(g)
-        if not grads:
-            raise FloatingPointError(f"all {dropped} gradient windows overflowed: shorten "
-                                     "calibration.window_steps")
-        stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *grads)
-        mean = jax.tree_util.tree_map(lambda x: float(jnp.mean(x)), stacked)
-        count = len(grads)
-        sem = jax.tree_util.tree_map(
-            lambda x: float(jnp.std(x, ddof=1) / jnp.sqrt(count)) if count > 1 else float("nan"),
-            stacked)
-        drag = float(sum(drags) / count)
-        df_dlambda = 2.0 * drag if self.closure == "manning" else mean.velocity_scale
-        scale = manning / df_dlambda
-        return SteadyGradient(
-            dn_de=scale * mean.elevation, dn_ds=scale * mean.spacing,
-            dn_dD=scale * mean.wall_strength, drag=drag, ddrag=mean,
-            spread=sem, n_windows=count, window_steps=self.window_steps, dropped=dropped)
+        return steady_gradient([self.window(controls, state, layout, nbrs, base)
+                                for state, nbrs in samples], manning, closure=self.closure,
+                               window_steps=self.window_steps)
+
+    def over_replicas(self, samples: Sequence, layout: RoughnessLayout, base: Params,
+                      manning: float) -> ReplicaGradient:
+        """The gradient averaged over replicas: ``samples`` holds each replica's (state,
+        nbrs) pairs (one batch's: their lists share one capacity), as many for each. The
+        replicas' windows at each sample run as one vmapped pass (``windows``); each
+        replica's gradient is the ratio of its windows' means at the n ``manning``
+        (``__call__``'s), the estimate their mean with its 95 % interval."""
+        counts = {len(s) for s in samples}
+        if len(counts) != 1:
+            raise ValueError(f"the replicas hold {sorted(counts)} samples: as many each")
+        controls = controls_at(layout, base)
+        each = [[] for _ in samples]
+        for at in zip(*samples):   # the replicas' k-th samples, one pass
+            for windows, result in zip(each, self.windows(controls, list(at), layout, base)):
+                windows.append(result)
+        return replica_gradient(each, manning, closure=self.closure,
+                                window_steps=self.window_steps)
+
+
+def steady_gradient(windows: list, manning: float, *, closure: str = "manning",
+                    window_steps: int = 0) -> SteadyGradient:
+    """The ``SteadyGradient`` of windows' (f, df/dcontrols) at the n ``manning``: the ratio
+    of their means, dn/dtheta = n mean(df/dtheta) / df/dlambda with df/dlambda = 2 mean(f)
+    (``closure`` "manning") or the windows' mean df/dlambda ("measured"); the windows whose
+    sensitivities overflowed are left out and counted (FloatingPointError when all did).
+    ``window_steps``: the windows' length, recorded."""
+    drags = [f for f, g in windows if _finite(g)]
+    grads = [g for f, g in windows if _finite(g)]
+    dropped = len(windows) - len(grads)   # outgrew the float range: no information
+    if not grads:
+        raise FloatingPointError(f"all {dropped} gradient windows overflowed: shorten "
+                                 "calibration.window_steps")
+    stacked = stack(grads)
+    mean = jax.tree_util.tree_map(lambda x: float(jnp.mean(x)), stacked)
+    count = len(grads)
+    sem = jax.tree_util.tree_map(
+        lambda x: float(jnp.std(x, ddof=1) / jnp.sqrt(count)) if count > 1 else float("nan"),
+        stacked)
+    drag = float(sum(drags) / count)
+    df_dlambda = 2.0 * drag if closure == "manning" else mean.velocity_scale
+    scale = manning / df_dlambda
+    return SteadyGradient(
+        dn_de=scale * mean.elevation, dn_ds=scale * mean.spacing,
+        dn_dD=scale * mean.wall_strength, drag=drag, ddrag=mean,
+        spread=sem, n_windows=count, window_steps=window_steps, dropped=dropped)
+
+
+def replica_gradient(windows: Sequence[list], manning: float, *, closure: str = "manning",
+                     window_steps: int = 0) -> ReplicaGradient:
+    """The ``ReplicaGradient`` of each replica's windows' (f, df/dcontrols): each replica's
+    ``steady_gradient``, their mean and 95 % interval (``ensemble.between_replicas``); a
+    replica whose windows all overflowed is left out and counted."""
+    gradients = [steady_gradient(w, manning, closure=closure, window_steps=window_steps)
+                 for w in windows if any(_finite(g) for _, g in w)]
+    if not gradients:
+        raise FloatingPointError(f"every gradient window of all {len(windows)} replicas "
+                                 "overflowed: shorten calibration.window_steps")
+    return ReplicaGradient(*(between_replicas([getattr(g, name) for g in gradients])
+                             for name in ("dn_de", "dn_ds", "dn_dD")),
+                           replicas=tuple(gradients),
+                           dropped_replicas=len(windows) - len(gradients))

@@ -1,5 +1,5 @@
 """The calibration's lines: an iterate's progress line (one condition: ``_iterate_line``;
-several: ``iterate_line``), a central difference, a point of the
+several: ``iterate_line``), a gradient's 95 % band, a central difference, a point of the
 loop, the conditions' labels and misses (for log lines and status texts)."""
 
 from __future__ import annotations
@@ -14,10 +14,15 @@ def _iterate_line(it: Iterate, target: float, wall: bool = False) -> str:
     """The progress line of one iterate: where it stands (k_s alone when ``wall``, the wall
     roughness being the control and the rows parked; else e and s, and k_s if not 0), its n,
     V and gradient."""
-    moved = (("k_s", it.dn_dks),) if wall else (("e", it.dn_de), ("s", it.dn_ds),
-                                                ("k_s", it.dn_dks))
-    parts = [f"dn/d{p} = {v:.3g}/m" for p, v in moved if not math.isnan(v)]
-    grad = f"  {'  '.join(parts)} ({it.gradient_source})" if parts else ""
+    nan = math.nan
+    moved = (("k_s", it.dn_dks, nan),) if wall else (
+        ("e", it.dn_de, it.dn_de_half_width), ("s", it.dn_ds, it.dn_ds_half_width),
+        ("k_s", it.dn_dks, nan))
+    parts = [f"dn/d{p} = {v:.3g}{gradient_band(half)}/m" for p, v, half in moved
+             if not math.isnan(v)]
+    source = it.gradient_source + (", ± 95 % over the replicas" if any(
+        math.isfinite(half) for _, _, half in moved) else "")
+    grad = f"  {'  '.join(parts)} ({source})" if parts else ""
     count = len(it.replica_n)
     ensemble = (f"± {it.n_half_width:.1%} (95 %, {count} replicas: "
                 f"{' '.join(f'{v:.4f}' for v in it.replica_n)}; {_regimes(it)})"
@@ -32,6 +37,11 @@ def _iterate_line(it: Iterate, target: float, wall: bool = False) -> str:
             f"{target:.5f}, {it.relative_error:+.2%})  "
             f"V = {it.bulk_velocity:.3f} m/s{_flow_word(it)}{grad}  "
             f"[{it.wall_seconds:.0f} s]")
+
+
+def gradient_band(half_width: float) -> str:
+    """" ± 0.8" of a gradient's finite 95 % half-width (1/m), else nothing."""
+    return f" ± {half_width:.2g}" if math.isfinite(half_width) else ""
 
 
 def _regimes(it: Iterate) -> str:

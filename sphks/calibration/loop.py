@@ -109,7 +109,9 @@ def optimise(evaluate: Callable[[dict, str], Measured], settings: Settings, init
     from its last flow that was not speeding up), "difference" (a finite-difference side)
     or "corner" (a bound corner, for the reachable range); "iterate", "settle" and
     "bisect" calls move the warm start. ``adjoint(values, n)`` returns dn/dp when
-    ``settings.gradient`` is "adjoint" (or "log_law": the law's own dn/dk_s; one condition).
+    ``settings.gradient`` is "adjoint" (or "log_law": the law's own dn/dk_s; one condition),
+    and may add under "half_width" {p: the 95 % half-width of dn/dp} (the adjoint over B
+    replicas; ``Iterate.dn_de_half_width``, ``dn_ds_half_width``).
     ``evaluate_many(list_of_values, "difference")``, if given, measures all the sides of
     the central differences at once (a batched run) and returns their ``Measured`` in
     order. ``on_iterate(history)`` runs after every finished iterate (the report is saved
@@ -181,6 +183,7 @@ class _Loop:
         self.opt_state = self.optimiser.init(self.u)
         self.history: list[Iterate] = []
         self.gradients = None    # per condition: dn_c/dp (1/m)
+        self.half_widths = {}    # p -> 95 % half-width of dn/dp (1/m): the replicas' adjoint
         self.previous = None     # (values, n per condition) of the previous iterate (secant)
         self.purpose = "iterate"  # of the next evaluation
         # (values, n per condition, u) of every iterate at which no condition sped up (the
@@ -260,8 +263,11 @@ class _Loop:
                 f"dn/d{p[0]} = {given[p]:.4g} /m" for p in self.names))
             return "atlas"
         if self.settings.gradient in ("adjoint", "log_law"):   # one condition (Settings)
-            self.gradients = [self.adjoint(dict(self.values), at.conditions[0].manning_n)]
+            answer = dict(self.adjoint(dict(self.values), at.conditions[0].manning_n))
+            self.half_widths = answer.pop("half_width", {})
+            self.gradients = [answer]
             return self.settings.gradient
+        self.half_widths = {}
         self.gradients, source = self.differences(at, self.previous, self.gradients)
         if not self.one and source == "secant" and getattr(self.model(at.n), "stalled", False):
             # a stop rests on measured differences, not on a secant estimate
@@ -294,6 +300,8 @@ class _Loop:
             energy_slope=m.energy_slope, steady=all(c.steady for c in conds),
             runaway=at.runaway, dn_de=g.get("elevation", math.nan) if g else math.nan,
             dn_ds=g.get("spacing", math.nan) if g else math.nan, gradient_source=source,
+            dn_de_half_width=self.half_widths.get("elevation", math.nan),
+            dn_ds_half_width=self.half_widths.get("spacing", math.nan),
             wall_seconds=wall, simulated=max(c.simulated for c in conds),
             cavity_regime=m.cavity_regime, cavity_exchange_rate=m.cavity_exchange_rate,
             n_half_width=m.half_width, replica_n=tuple(m.replica_n),

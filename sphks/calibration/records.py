@@ -128,6 +128,9 @@ class Iterate(NamedTuple):
     conditions: tuple[ConditionIterate, ...] = ()
     wall_roughness: float = 0.0             # m, the log-law wall's k_s (Settings.control)
     dn_dks: float = math.nan                # 1/m, dn/dk_s when the wall control moves
+    # 1/m, the 95 % half-widths of dn/de and dn/ds: the adjoint's over B replicas (t at B - 1)
+    dn_de_half_width: float = math.nan
+    dn_ds_half_width: float = math.nan
 
 
     def flat(self) -> dict:

@@ -28,7 +28,7 @@ from ..io.paths import derived
 from ..io.provenance import origin
 from ..io.transfer import transfer_block, transfer_text, write_layout_csv
 from .confirm import confirmation_problems
-from .lines import condition_label
+from .lines import condition_label, gradient_band
 from .records import Confirmation, Iterate, Result
 
 
@@ -206,7 +206,9 @@ def _history_rows(result: Result, wall: bool) -> list[str]:
     for it in result.history:
         at = (f"{it.wall_roughness * 1e3:.4g}" if wall else
               f"{it.elevation * 1e3:.3f} | {it.spacing * 1e3:.3f}")
-        slope = f"{it.dn_dks:.4g}" if wall else f"{it.dn_de:.4g} | {it.dn_ds:.4g}"
+        slope = (f"{it.dn_dks:.4g}" if wall else   # "± 95 %" with the replicas' adjoint
+                 f"{it.dn_de:.4g}{gradient_band(it.dn_de_half_width)} | "
+                 f"{it.dn_ds:.4g}{gradient_band(it.dn_ds_half_width)}")
         lines.append(
             f"| {it.iteration} | {at} | "
             f"{it.manning_n:.5f} | {it.n_error:.1%} | {it.n_half_width:.1%} | "

@@ -24,7 +24,7 @@ from ..analysis.bed import effective_bed
 from ..analysis.channel_run import analyze_channel, free_surface_level, steady_state, volume_depth
 from ..analysis.hydraulics import channel_section, energy_slope, manning_n
 from ..analysis.verdict import wall_viscosity
-from ..batch import BatchRunner, Member, member_params
+from ..batch import BatchRunner, Member, member_of, member_params
 from ..calibration_settings import DEPTHS
 from ..case import Params, State
 from ..driver import Guards
@@ -296,7 +296,7 @@ class SteadyRunner:
         flows = []
         for k, m in enumerate(member):
             params = member_params(self.cell, m)
-            final, nbrs = (_member(x, k) for x in last[0])
+            final, nbrs = (member_of(x, k) for x in last[0])
             shape, reasons, ks = self._profile_verdict(
                 window.time, window.positions[:, k], window.velocities[:, k],
                 window.wall_impulse[:, k], window.masses[k], params, m.slope)
@@ -304,7 +304,7 @@ class SteadyRunner:
                 window.time, window.bulk_velocity[:, k], window.wall_impulse[:, k],
                 window.positions[:, k], drifts[k], params, float(np.sum(window.masses[k])),
                 slope=m.slope, simulated=float(final.time) - started, state=final, nbrs=nbrs,
-                samples=tuple((_member(kept[first + i][0], k), _member(kept[first + i][1], k))
+                samples=tuple((member_of(kept[first + i][0], k), member_of(kept[first + i][1], k))
                               for i in picks),
                 profile_shape=shape, profile_verdict_reasons=reasons, profile_ks=ks))
         return flows
@@ -407,8 +407,3 @@ def _standard_error(values) -> float:
     if len(values) < 2 or np.mean(values) == 0:
         return math.nan
     return float(np.std(values, ddof=1) / np.sqrt(len(values)) / abs(np.mean(values)))
-
-
-def _member(tree, k: int):
-    """Member ``k`` of a stacked pytree (states, lists), unbatched."""
-    return jax.tree_util.tree_map(lambda x: x[k], tree)

@@ -13,6 +13,7 @@ from ..analysis.channel_run import volume_depth
 from ..calibration_settings import ROUGHNESS_SCALE, WALL_CONTROL, Settings, roughness_of
 from ..geometry.cell import LayoutCell
 from ..physics.wall_models.log_law import roughness_elasticity
+from .ensemble import EnsembleFlow
 from .gradient import GradientEstimator
 from .loop import combined
 from .measure import DepthBatch
@@ -103,7 +104,9 @@ class WarmStarts:
 
 def adjoint_gradient(warm: WarmStarts, cell: LayoutCell, settings: Settings):
     """The loop's ``adjoint(values, n)`` of reverse-mode windows started at the current
-    steady state (``GradientEstimator``): dn/de and dn/ds."""
+    steady state (``GradientEstimator``): dn/de and dn/ds; with B replicas their mean over
+    the replicas (``GradientEstimator.over_replicas``) and under "half_width" each one's
+    95 % half-width (1/m)."""
     estimator = GradientEstimator(warm.groups[0].runner.sim, cell,
                                   window_steps=settings.window_steps,
                                   checkpoint_steps=settings.checkpoint_steps,
@@ -112,8 +115,14 @@ def adjoint_gradient(warm: WarmStarts, cell: LayoutCell, settings: Settings):
 
     def adjoint(values: dict, n: float) -> dict:
         flow, layout = warm.flow[0], warm.layout
-        g = estimator(flow.samples, layout, cell.params(layout, base_params), n)
-        return {"elevation": g.dn_de, "spacing": g.dn_ds}
+        params = cell.params(layout, base_params)
+        if not isinstance(flow, EnsembleFlow):   # one trajectory
+            g = estimator(flow.samples, layout, params, n)
+            return {"elevation": g.dn_de, "spacing": g.dn_ds}
+        g = estimator.over_replicas([f.samples for f in flow.flows], layout, params, n)
+        return {"elevation": g.dn_de, "spacing": g.dn_ds,
+                "half_width": {"elevation": g.elevation.half_width,
+                               "spacing": g.spacing.half_width}}
 
     return adjoint
 

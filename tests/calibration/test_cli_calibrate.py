@@ -97,14 +97,20 @@ def test_more_replicas_than_memory_allows_is_a_config_error(tmp_path, monkeypatc
     assert len(err.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == []
 
 
-def test_adjoint_with_replicas_is_a_config_error(tmp_path, monkeypatch, capsys):
-    monkeypatch.chdir(tmp_path)
-    code = main(["calibrate", QUICK_CONFIG, "--set", "calibration.gradient=\"adjoint\"",
-                 "--set", "calibration.replicas=4", "-o", str(tmp_path / "cal.h5")])
-    err = capsys.readouterr().err
-    assert code == EXIT_CONFIG
-    assert err.startswith("sphks: config error: calibration.replicas = 4: the adjoint")
-    assert list(tmp_path.iterdir()) == []
+def test_the_adjoint_with_replicas_is_accepted_with_one_slope_only():
+    # the adjoint over B replicas (their gradients' mean); still one condition
+    from dataclasses import replace
+
+    from sphks.calibration import check_settings, layout_cell
+    from sphks.config import build_case, calibration_settings, load
+
+    cfg, _ = load(QUICK_CONFIG)
+    cell = layout_cell(build_case(cfg, variable_box=True))
+    settings = replace(calibration_settings(cfg), gradient="adjoint", replicas=4,
+                       gradient_windows=4)
+    check_settings(settings, cell)
+    with pytest.raises(ValueError, match=r"^calibration.slopes = \[0.005, 0.01\]: the adjoint"):
+        check_settings(replace(settings, slopes=(0.005, 0.01)), cell)
 
 
 def test_more_adjoint_windows_than_chunk_ends_is_a_config_error(tmp_path, monkeypatch, capsys):

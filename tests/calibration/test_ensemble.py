@@ -197,3 +197,32 @@ def test_the_iterate_line_shows_each_replica_and_the_verdict():
         in line
     single = it._replace(replica_regimes="confined,confined,confined", regime_verdict="single")
     assert "all confined" in _iterate_line(single, 0.03)
+
+
+def test_the_adjoint_over_replicas_is_the_mean_of_each_replicas_ratio_of_means():
+    """Synthetic windows: replica r's windows give drags f and df/de, df/ds; its gradient
+    is n mean(df) / (2 mean(f)) (the Manning closure), the estimate the replicas' mean with
+    t at B - 1 on their spread; a replica whose windows all overflowed is left out."""
+    from sphks.calibration.gradient import Controls, replica_gradient
+
+    windows = [   # per replica: (f, df/de, df/ds) per window
+        [(10.0, 300.0, 100.0), (12.0, 500.0, 140.0)],
+        [(11.0, 200.0, 90.0), (9.0, 260.0, 70.0)],
+        [(10.0, 420.0, 130.0), (10.0, 380.0, 110.0)],
+        [(10.0, math.inf, 1.0), (10.0, math.nan, 1.0)],   # every window overflowed
+    ]
+    n = 0.035
+    g = replica_gradient([[(f, Controls(*map(jnp.asarray, (de, ds, 0.0, 0.0))))
+                           for f, de, ds in w] for w in windows], n)
+    expected = {name: [n * np.mean([x[i] for x in w]) / (2 * np.mean([x[0] for x in w]))
+                       for w in windows[:3]]
+                for i, name in ((1, "elevation"), (2, "spacing"))}
+    assert g.dropped_replicas == 1 and len(g.replicas) == 3
+    for name, values in expected.items():
+        e = getattr(g, name)
+        assert e.values == pytest.approx(values, rel=1e-12)
+        assert e.mean == pytest.approx(np.mean(values), rel=1e-12)
+        assert e.half_width == pytest.approx(
+            stats.t.ppf(0.975, 2) * np.std(values, ddof=1) / math.sqrt(3), rel=1e-12)
+        assert e.dof == 2 and e.source == "replicas"
+    assert (g.dn_de, g.dn_ds) == (g.elevation.mean, g.spacing.mean)

@@ -310,3 +310,32 @@ def test_an_initial_gradient_replaces_the_first_central_differences():
     assert not [p for _, p in evaluate.calls if p == "difference"]
     assert out.history[0].gradient_source == "atlas"
     assert out.history[0].dn_de == pytest.approx(exact[0])
+
+
+def test_the_adjoints_interval_over_replicas_reaches_the_iterate_and_its_line():
+    """An ``adjoint`` answering a "half_width" per parameter (the mean over replicas): the
+    step uses the gradient alone, each iterate records the half-widths and its line shows
+    them; without them (one trajectory) the fields stay NaN and the line as it was."""
+    from sphks.calibration.lines import _iterate_line
+    from sphks.calibration.records import Iterate
+
+    h = 1e-7
+
+    def exact(v):
+        return {p: (law(dict(v, **{p: v[p] + h})) - law(dict(v, **{p: v[p] - h}))) / (2 * h)
+                for p in ("elevation", "spacing")}
+
+    start = {"elevation": 0.008, "spacing": 0.04}
+    with_band = optimise(Recorder(), settings(gradient="adjoint"), start, adjoint=lambda v, n: {
+        **exact(v), "half_width": {"elevation": 0.4, "spacing": 0.1}})
+    plain = optimise(Recorder(), settings(gradient="adjoint"), start,
+                     adjoint=lambda v, n: exact(v))
+    assert with_band.converged and [it.elevation for it in with_band.history] == \
+        [it.elevation for it in plain.history]
+    first = with_band.history[0]
+    assert (first.dn_de_half_width, first.dn_ds_half_width) == (0.4, 0.1)
+    assert f"dn/de = {first.dn_de:.3g} ± 0.4/m" in _iterate_line(first, 0.03)
+    assert "± 95 % over the replicas" in _iterate_line(first, 0.03)
+    assert math.isnan(plain.history[0].dn_de_half_width)
+    assert "±" not in _iterate_line(plain.history[0], 0.03).split("V =")[1]
+    assert Iterate.of_flat(first.flat()) == first   # the reports keep the new fields

@@ -120,7 +120,8 @@ def test_a_history_of_several_conditions_in_the_flat_layout_resumes():
 
     base = iterate()._asdict()
     base.pop("conditions")
-    flat = {k: [v, v] for k, v in base.items() if k not in ("wall_roughness", "dn_dks")}
+    after = ("wall_roughness", "dn_dks", "dn_de_half_width", "dn_ds_half_width")
+    flat = {k: [v, v] for k, v in base.items() if k not in after}
     flat.update(   # as read_progress gives them: lists, the verdicts one string each
         condition_slope=[[0.005, 0.01], [0.005, 0.01]], condition_depth=[[0.08, 0.1], [0.08, 0.1]],
         condition_target_n=[[0.03, 0.031], [0.03, 0.031]],
@@ -129,7 +130,8 @@ def test_a_history_of_several_conditions_in_the_flat_layout_resumes():
         condition_half_width=[[0.01, 0.02], [0.01, 0.015]],
         condition_bulk_velocity=[[0.6, 0.7], [0.61, 0.69]],
         condition_verdict=["single | ambiguous: 2 confined, 2 flushing", "single | -"],
-        wall_roughness=[0.0, 0.0], dn_dks=[math.nan, math.nan])   # the fields' order as written
+        wall_roughness=[0.0, 0.0], dn_dks=[math.nan, math.nan],   # the fields' order as written
+        dn_de_half_width=[math.nan, math.nan], dn_ds_half_width=[math.nan, math.nan])
     first, second = _recorded(flat, 2)
     assert first.conditions == (
         ConditionIterate(0.005, 0.08, 0.03, 0.0301, 0.0301 / 0.03 - 1, 0.01, 0.6, "single"),

@@ -13,7 +13,7 @@ import pytest
 
 from sphks import Model, PhysicsOptions, RoughnessLayout, channel
 from sphks.calibration import bed_drag_fn, layout_cell
-from sphks.calibration.gradient import checkpointed_advance, controls_at
+from sphks.calibration.gradient import GradientEstimator, checkpointed_advance, controls_at
 from sphks.driver import advance_fn
 from sphks.step import make_simulation
 
@@ -36,19 +36,16 @@ def window():
     state, nbrs = jax.jit(advance_fn(sim, 600))(state, nbrs, case.params)
     drag = bed_drag_fn(sim, cell, STEPS, CHECKPOINT)
     f = jax.jit(lambda c: drag(c, state, cell.reference, nbrs, case.params)[0])
-
-    def value_and_grad(controls, state, nbrs, params):
-        """((f, nbrs), df/d(controls)) of the window from ``state`` with ``params``."""
-        return jax.value_and_grad(lambda c: drag(c, state, cell.reference, nbrs, params),
-                                  has_aux=True)(controls)
-
-    value_and_grad = jax.jit(value_and_grad)
-    (value, out), grads = value_and_grad(controls_at(cell.reference, case.params), state, nbrs,
-                                         case.params)
+    # the calibrator's estimator: its value-and-gradient, ((f, nbrs), df/d(controls)) of
+    # the window from a state at the reference layout, and its vmapped form compile once
+    # for every test of the module (the vmapped one for batches of 2)
+    estimator = GradientEstimator(sim, cell, window_steps=STEPS, checkpoint_steps=CHECKPOINT)
+    controls = controls_at(cell.reference, case.params)
+    (value, out), grads = estimator.value_and_grad(controls, state, cell.reference, nbrs,
+                                                   case.params)
     assert not bool(out.did_buffer_overflow)
-    return dict(f=f, value=value, grads=grads, controls=controls_at(cell.reference, case.params),
-                sim=sim, state=state, nbrs=nbrs, case=case, cell=cell,
-                value_and_grad=value_and_grad)
+    return dict(f=f, value=value, grads=grads, controls=controls, sim=sim, state=state,
+                nbrs=nbrs, case=case, cell=cell, estimator=estimator)
 
 
 @pytest.mark.parametrize("name,eps", [("elevation", 1e-7), ("spacing", 1e-7),
@@ -95,13 +92,66 @@ def test_vmapped_gradient_equals_members_one_by_one(window):
     members = [Member(0.01, e, s, 10.0, 0.01), Member(0.02, e, s, 6.0, 0.01)]
     params = [member_params(cell, m) for m in members]
     controls = [controls_at(cell.reference, p) for p in params]
-    vg = window["value_and_grad"]
-    batched = jax.jit(jax.vmap(vg.__wrapped__))(stack(controls), stack([state, state]),
-                                                stack([nbrs, nbrs]), stack(params))
+    est, layout = window["estimator"], cell.reference
+    batched = est.batched(stack(controls), stack([state, state]), layout, stack([nbrs, nbrs]),
+                          stack(params))
     for k in range(2):
-        (f, _), g = vg(controls[k], state, nbrs, params[k])
+        (f, _), g = est.value_and_grad(controls[k], state, layout, nbrs, params[k])
         assert float(batched[0][0][k]) == pytest.approx(float(f), rel=1e-10)
         for name in ("elevation", "spacing", "wall_strength", "velocity_scale"):
             assert float(getattr(batched[1], name)[k]) == pytest.approx(
                 float(getattr(g, name)), rel=1e-8, abs=1e-10)
     assert abs(float(batched[0][0][0]) - float(batched[0][0][1])) > 1e-6   # members differ
+
+
+# The adjoint over replicas: the replicas' windows at one sample run as one vmapped pass
+# (their lists share one capacity); each replica's gradient is the ratio of its windows'
+# means, the estimate their mean with a 95 % interval from their spread (t at B - 1).
+
+
+@pytest.fixture(scope="module")
+def replicas(window):
+    """2 replicas' samples, 2 each: perturbed copies of the settled state
+    (``ensemble.perturb``, replica k of seed 1 and 2) sharing its list."""
+    from sphks.calibration.ensemble import perturb
+
+    cell, state, nbrs = window["cell"], window["state"], window["nbrs"]
+    length = float(cell.reference_length)
+    samples = [[(perturb(state, k, seed=seed, spacing=0.01, length=length), nbrs)
+                for seed in (1, 2)] for k in (1, 2)]
+    return dict(estimator=window["estimator"], samples=samples, params=window["case"].params,
+                layout=cell.reference)
+
+
+def test_the_vmapped_windows_equal_the_windows_one_by_one(replicas, monkeypatch):
+    est, params, layout = replicas["estimator"], replicas["params"], replicas["layout"]
+    controls = controls_at(layout, params)
+    pairs = [s[0] for s in replicas["samples"]]
+    one_by_one = [est.window(controls, state, layout, nbrs, params) for state, nbrs in pairs]
+    calls = []
+    monkeypatch.setattr(est, "window", lambda *a: calls.append(a))   # the loop: not taken
+    batched = est.windows(controls, pairs, layout, params)
+    assert calls == [] and len(batched) == 2
+    for (f, g), (f1, g1) in zip(batched, one_by_one):
+        assert f == pytest.approx(f1, rel=1e-10)
+        for name in ("elevation", "spacing", "wall_strength", "velocity_scale"):
+            assert float(getattr(g, name)) == pytest.approx(float(getattr(g1, name)),
+                                                            rel=1e-8, abs=1e-10)
+    assert abs(batched[0][0] - batched[1][0]) > 1e-6   # the replicas differ
+
+
+def test_the_replica_gradient_is_each_replicas_own_then_their_mean(replicas):
+    from sphks.calibration.ensemble import t_quantile
+
+    est, params, layout = replicas["estimator"], replicas["params"], replicas["layout"]
+    g = est.over_replicas(replicas["samples"], layout, params, 0.035)
+    for mine, samples in zip(g.replicas, replicas["samples"]):
+        alone = est(samples, layout, params, 0.035)   # one trajectory's windows in a loop
+        assert mine.n_windows == alone.n_windows == 2
+        assert mine.dn_de == pytest.approx(alone.dn_de, rel=1e-8)
+        assert mine.dn_ds == pytest.approx(alone.dn_ds, rel=1e-8)
+    values = np.array([r.dn_de for r in g.replicas])
+    assert g.dn_de == pytest.approx(values.mean(), rel=1e-12)
+    assert g.elevation.half_width == pytest.approx(
+        t_quantile(1) * values.std(ddof=1) / np.sqrt(2), rel=1e-12)
+    assert g.elevation.half_width > 0 and g.elevation.dof == 1
