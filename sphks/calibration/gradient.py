@@ -186,7 +186,8 @@ def _finite(grads) -> bool:
 
 
 class GradientEstimator:
-    """Compiles the windowed value-and-gradient once; ``__call__`` averages it over samples."""
+    """Compiles the windowed value-and-gradient once, alone and vmapped; ``__call__``
+    averages it over one trajectory's samples, ``over_replicas`` over each replica's."""
 
     def __init__(self, sim: Simulation, cell: LayoutCell, *, window_steps: int = 400,
                  checkpoint_steps: int = 20, closure: str = "manning"):
