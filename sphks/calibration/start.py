@@ -80,9 +80,9 @@ def atlas_start(path: str, cfg: dict, target_n: float, several: bool) -> tuple[l
                            "neighbour to move towards: run it (sphks run) or refine the atlas")
     gradient = atlas.gradient(sheet, e0, s0)
     rows = max(1, round(float(geo["length"]) / s0))
-    overrides = [f"geometry.roughness=\"custom\"", f"geometry.roughness_elevation={e0!r}",
+    overrides = ["geometry.roughness=\"custom\"", f"geometry.roughness_elevation={e0!r}",
                  f"geometry.roughness_spacing={s0!r}", f"geometry.length={rows * s0!r}",
-                 f"calibration.control=\"rows\"",
+                 "calibration.control=\"rows\"",
                  f"calibration.optimise={moved!r}".replace("'", '"')]
     if "elevation" in moved:
         overrides.append(f"calibration.elevation_bounds={[e_lo, e_hi]!r}")
