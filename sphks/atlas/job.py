@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 from ..atlas_settings import AtlasSettings
 from ..calibration_settings import Settings
-from ..config import ConfigError, atlas_settings, load
+from ..config import ConfigError, atlas_settings, load, loads
 from ..driver import Guards
 from ..io.atlas_file import read_atlas_file, write_atlas_file
 from ..io.paths import check_given_output, check_outputs, derived, resumed_output
@@ -22,7 +22,10 @@ from .points import point_rows
 from .report import write_outputs
 from .run import DepthCell, records_table, table_records
 
-PER_DEVICE, MOST = 2, 16   # the automatic batch: members per device, at most
+# the automatic batch: members per device, at most. On 2 CPU cores (2026-12-22,
+# benchmarks/bench_atlas.py, same process) batches of 1/2/4/8/16 quick-cell members ran
+# 1.00/1.22/1.56/2.46/2.20 x one member's particle-steps per second: 8 (4 per device) is best
+PER_DEVICE, MOST = 4, 16
 CHARTS = ("_map", "_discharge", "_ks")
 
 
@@ -109,11 +112,17 @@ def job_from_config(path: str, overrides=(), *, output: str | None = None,
     resumed = None
     if resume is not None:
         resumed = read_atlas_file(resume)
-        if (resumed["config"], resumed["overrides"]) != (text, list(overrides)) or \
-                resumed["batches"] != batches:
+        # a resumed atlas runs the batches it was started with (the automatic batch size
+        # may differ on this machine or in this version)
+        stored = [list(b) for b in resumed["batches"]]
+        # the same config: its values with the same --set values (its comments may differ)
+        if resumed["overrides"] != list(overrides) or loads(
+                resumed["config"], resumed["overrides"], source=resume) != cfg or \
+                sorted(k for b in stored for k in b) != list(range(len(members))):
             raise ConfigError("--resume", resume, "an atlas of another config, --set "
                               "overrides or grid; resume with the config and --set values it "
                               "was started with")
+        batches, size = stored, max(len(b) for b in stored)
     check_outputs(flag, outputs_of(out, pdf), inputs=(path,),
                   overwrite=overwrite or resume is not None)
     run = cfg["run"]
