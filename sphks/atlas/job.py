@@ -7,6 +7,7 @@ markdown summary and the charts.
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -153,12 +154,13 @@ class Progress(NamedTuple):
 
 
 def _save(job: AtlasJob, records: list[dict], done: int, capacities: dict,
-          points: list | None) -> str:
+          points: list | None, wall_seconds: float) -> str:
     return write_atlas_file(
         job.output, config_text=job.text, overrides=job.overrides,
         settings={k: v for k, v in dataclasses.asdict(job.settings).items()},
         grid=[p._asdict() for p in job.points], batches=[list(b) for b in job.batches],
-        done=done, capacities=capacities, members=records_table(records), points=points)
+        done=done, capacities=capacities, members=records_table(records), points=points,
+        wall_seconds=wall_seconds)
 
 
 def run(job: AtlasJob, on_progress: Callable | None = None,
@@ -166,10 +168,12 @@ def run(job: AtlasJob, on_progress: Callable | None = None,
     """Run the batches not yet finished (each saved as it ends), then the points' rows and
     the files. ``on_progress(Progress)``: after every chunk; ``on_batch(k, records)``: after
     batch k (0-based) with its members' records."""
-    records, done, capacities = [], 0, {}
+    records, done, capacities, before = [], 0, {}, 0.0
     if job.resumed is not None:
         records = table_records(job.resumed["members"])
         done, capacities = job.resumed["done"], dict(job.resumed["capacities"])
+        before = job.resumed.get("wall_seconds", 0.0)
+    started = time.perf_counter()
     cells: dict[float, DepthCell] = {}
     total = len(job.batches)
     for k in range(done, total):
@@ -189,7 +193,7 @@ def run(job: AtlasJob, on_progress: Callable | None = None,
         new = cell.run(batch, list(job.points), job.batch_size, on_time=timed)
         records.extend(new)
         capacities[repr(depth)] = cell.runner.batch.capacities
-        _save(job, records, k + 1, capacities, None)
+        _save(job, records, k + 1, capacities, None, before + time.perf_counter() - started)
         if on_batch is not None:
             on_batch(k, new)
     cell = next(iter(cells.values()), None) or DepthCell(
@@ -198,7 +202,9 @@ def run(job: AtlasJob, on_progress: Callable | None = None,
     points = point_rows(list(job.points), records, agreement=job.settings.agreement,
                         wall_range=float(cell.cell.case.params.wall_range),
                         spacing=cell.spacing)
-    path = _save(job, records, total, capacities, points)
+    wall = before + time.perf_counter() - started
+    path = _save(job, records, total, capacities, points, wall)
     return AtlasDone(points, records, [path, *write_outputs(job, points, records,
-                                                            case=cell.cell.case, pdf=job.pdf)])
+                                                            case=cell.cell.case, pdf=job.pdf,
+                                                            wall_seconds=wall)])
 

@@ -61,7 +61,7 @@ def transfer_section(job, case) -> list[str]:
             "docs/transfer.md).", "", "```", transfer_text(block).rstrip(), "```", ""]
 
 
-def markdown(job, points: list[dict], case=None) -> str:
+def markdown(job, points: list[dict], case=None, wall_seconds: float | None = None) -> str:
     s = job.settings
     lines = [
         "# Roughness atlas", "",
@@ -74,8 +74,11 @@ def markdown(job, points: list[dict], case=None) -> str:
         + (f"extended up to {_count(s.max_extensions, 'time')} while drifting"
            if s.max_extensions else "not extended") +
         "). n: Manning's with the bed slope and the volume depth, s/m^(1/3), "
-        "mean over the members with its 95 % interval.", "",
-        "## Where the rows give one flow", "",
+        "mean over the members with its 95 % interval."
+        + ("" if wall_seconds is None else
+           f" {len(job.members)} members in {len(job.batches)} batches of {job.batch_size}: "
+           f"{wall_seconds / 60:.1f} min of wall time (every run of a resumed atlas added)."),
+        "", "## Where the rows give one flow", "",
         "| H (m) | S | n with one flow | one-flow points |", "|---|---|---|---|"]
     for depth, slope, low, high, count in reachable(points):
         span = f"{low:.4f} - {high:.4f}" if count else "none"
@@ -106,12 +109,12 @@ def markdown(job, points: list[dict], case=None) -> str:
 
 
 def write_outputs(job, points: list[dict], records: list[dict], case=None,
-                  pdf: bool = False) -> list[str]:
+                  pdf: bool = False, wall_seconds: float | None = None) -> list[str]:
     """STEM.csv, STEM.md (with the transfer block of ``case``, the atlas's cell) and the
     charts of a finished atlas; their paths."""
     csv_path, md_path = derived(job.output, ".csv"), derived(job.output, ".md")
     write_csv(csv_path, POINT_COLUMNS, [[_cell(p[k]) for k in POINT_COLUMNS] for p in points])
-    write_text(md_path, markdown(job, points, case))
+    write_text(md_path, markdown(job, points, case, wall_seconds))
     paths = [csv_path, md_path]
     for suffix, chart in CHARTS.items():
         paths += chart(points, derived(job.output, f"{suffix}.png"), pdf)

@@ -5,7 +5,8 @@ STEM.h5: attrs format = "sphks-atlas", provenance (JSON), config (the TOML text)
 (JSON), settings (the [atlas] settings, JSON), grid (its points, JSON), batches (the member
 indices of each batch, JSON), done (batches finished), capacities (each depth's neighbour
 list capacities after the last finished batch, JSON: a resumed atlas takes them, so its
-lists have the shapes, and its members the digits, of an uninterrupted run), complete;
+lists have the shapes, and its members the digits, of an uninterrupted run), complete,
+wall_seconds (the wall time of the batches so far, every run of a resumed atlas added);
 /members/<column> (M,) in member order; /points/<column> (P,) or (P, starts) when complete.
 The file is rewritten whole, atomically, after every batch (it holds scalars only).
 """
@@ -35,7 +36,7 @@ def _column(values):
 
 def write_atlas_file(path: str, *, config_text: str, overrides, settings: dict, grid: list,
                      batches: list, done: int, capacities: dict, members: dict,
-                     points: list[dict] | None) -> str:
+                     points: list[dict] | None, wall_seconds: float = 0.0) -> str:
     """Write the atlas file ``path`` atomically (see the module's docstring); ``members``:
     column -> values of the finished members; ``points``: the points' rows, or None while
     batches remain."""
@@ -50,6 +51,7 @@ def write_atlas_file(path: str, *, config_text: str, overrides, settings: dict, 
         f.attrs["done"] = int(done)
         f.attrs["capacities"] = json.dumps({str(k): v for k, v in capacities.items()})
         f.attrs["complete"] = points is not None
+        f.attrs["wall_seconds"] = float(wall_seconds)
         for key, values in members.items():
             f[f"members/{key}"] = _column(list(values))
         for key in (points[0] if points else ()):
@@ -69,7 +71,8 @@ def read_atlas_file(path: str) -> dict:
         out = {key: json.loads(f.attrs[key]) for key in
                ("overrides", "settings", "grid", "batches", "capacities", "provenance")}
         out.update(config=str(f.attrs["config"]), done=int(f.attrs["done"]),
-                   complete=bool(f.attrs["complete"]))
+                   complete=bool(f.attrs["complete"]),
+                   wall_seconds=float(f.attrs.get("wall_seconds", 0.0)))
         for group in ("members", "points"):
             table = {}
             if group in f:
