@@ -1081,7 +1081,7 @@ def _measuring(live: _LiveLine, finished: list):
     def on_chunk(what, members, simulated, planned):
         now = time.perf_counter()
         if what != at["what"] or simulated <= at["simulated"]:   # a new measurement
-            at.update(what=what, started=at["last"], first=None)
+            at.update(what=what, started=at["last"], first=None, planned=planned)
         eta = _eta(at["started"], at["first"], simulated, at["first_done"], planned)
         if at["first"] is None:
             at.update(first=now, first_done=simulated)
@@ -1089,8 +1089,10 @@ def _measuring(live: _LiveLine, finished: list):
         k = finished[0]
         label = {"confirmation": "confirmation", "iterate": f"iterate {k}",
                  "difference": f"iterate {k} difference sides"}.get(what, f"iterate {k} ({what})")
+        # a window extended while the flow drifts plans more seconds: say so
+        longer = ", window extended: the flow still drifts" if planned > at["planned"] else ""
         live.show(f"{label}: {members} member{'s' * (members != 1)}, t = {simulated:.2f} of "
-                  f"{planned:.2f} s simulated, {eta}")
+                  f"{planned:.2f} s simulated{longer}, {eta}")
 
     return on_chunk
 

@@ -303,3 +303,19 @@ def test_cpu_threads_setting(monkeypatch, capsys):
         main(["--cpu-threads", "-1", "validate", "x.toml"])
     assert exit_info.value.code == 2
     assert "--cpu-threads: '-1' is not a whole number" in capsys.readouterr().err
+
+
+def test_the_calibration_live_line_says_when_a_window_is_extended():
+    """The planned seconds grow when a drifting window is extended: the live line says so
+    instead of letting its total change without a word."""
+    import io
+
+    from sphks.cli import _LiveLine, _measuring
+
+    stream = io.StringIO()
+    on_chunk = _measuring(_LiveLine(stream), [2])
+    on_chunk("iterate", 4, 1.0, 4.5)
+    assert "window extended" not in stream.getvalue()
+    on_chunk("iterate", 4, 5.0, 7.5)   # the same measurement, 3 s more planned
+    last = stream.getvalue().split("\r")[-1]
+    assert "iterate 2: 4 members, t = 5.00 of 7.50 s simulated, window extended" in last
