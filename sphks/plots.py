@@ -123,6 +123,16 @@ def _no_ks_text(rows) -> str:
             f"fitted only under a log-law verdict;\nthe members' profiles: {shapes})")
 
 
+def _colours(count: int) -> list:
+    """One colour per layout: tab10's up to 10, tab20's up to 20, else a continuous map (an
+    atlas has dozens of layouts; zipping with tab10 dropped all but the first 10)."""
+    if count <= 10:
+        return list(plt.cm.tab10.colors)
+    if count <= 20:
+        return list(plt.cm.tab20.colors)
+    return [plt.cm.viridis(k / max(count - 1, 1)) for k in range(count)]
+
+
 def _say(ax, text: str) -> None:
     """``text`` in the middle of ``ax``: why the panel has nothing (else) to draw."""
     ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize=9,
@@ -144,7 +154,8 @@ def plot_ks_against_n(rows, path: str, pdf: bool = False,
     ax.plot(n_line, ks_from_n_strickler(n_line), "k--", label="Manning–Strickler, eq. 8")
     markers = "os^vD<>p"
     slopes = sorted({r["slope"] for r in rows})
-    for (layout, group), colour in zip(_groups(rows).items(), plt.cm.tab10.colors):
+    groups = _groups(rows)
+    for (layout, group), colour in zip(groups.items(), _colours(len(groups))):
         for r in group:
             if _has_ks(r):
                 ax.plot(r["manning_n"], r["ks_fit"], markers[slopes.index(r["slope"]) % 8],
@@ -166,8 +177,11 @@ def plot_against_discharge(rows, path: str, pdf: bool = False,
                            hollow: str = "not steady") -> list[str]:
     """The study's figure 10: ks and n against the unit discharge q, one line per layout;
     a row whose ``steady`` is false is drawn hollow (the titles: ``hollow``)."""
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    for (layout, group), colour in zip(_groups(rows).items(), plt.cm.tab10.colors):
+    groups = _groups(rows)
+    many = len(groups) > 10   # one legend below both panels instead of one in each
+    legend_rows = math.ceil(len(groups) / 4) if many else 0
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4 + 0.18 * legend_rows))
+    for (layout, group), colour in zip(groups.items(), _colours(len(groups))):
         group = sorted(group, key=lambda r: r["unit_discharge"])
         q = [r["unit_discharge"] for r in group]
         ax1.plot(q, [_ks(r) for r in group], "-", color=colour, label=layout)
@@ -189,7 +203,12 @@ def plot_against_discharge(rows, path: str, pdf: bool = False,
         ax.set_xlabel("unit discharge q (m$^2$/s)")
         ax.set_ylabel(label)
         ax.set_title(f"{what} against q (figure 10; hollow: {hollow})")
-        if ax is ax2 or with_ks:
-            ax.legend(fontsize=9)
+        if not many and (ax is ax2 or with_ks):
+            _legend(ax, len(groups))
     fig.tight_layout()
+    if many:
+        height = 4 + 0.18 * legend_rows
+        fig.subplots_adjust(bottom=(0.9 + 0.18 * legend_rows) / height)
+        fig.legend(*ax2.get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=7,
+                   frameon=False)
     return save_figure(fig, path, pdf)
