@@ -204,7 +204,7 @@ def plot_against_discharge(rows, path: str, pdf: bool = False,
         ax.set_ylabel(label)
         ax.set_title(f"{what} against q (figure 10; hollow: {hollow})")
         if not many and (ax is ax2 or with_ks):
-            _legend(ax, len(groups))
+            ax.legend(fontsize=9)
     fig.tight_layout()
     if many:
         height = 4 + 0.18 * legend_rows
