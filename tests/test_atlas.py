@@ -378,3 +378,18 @@ def test_a_calibration_starts_from_the_atlas(tmp_path, capsys):
     assert main(["calibrate", QUICK_CONFIG, "--target-n", "0.03", "--start-from",
                  str(other), "-o", str(out)]) == 2
     assert "wall_strength" in capsys.readouterr().err and not out.exists()
+
+
+def test_the_interpolant_gradient_follows_the_grid_line_through_the_layout():
+    """At a layout on the last spacing of the grid the e-derivative is taken along that
+    spacing's line (not the line below it, where a two-flows point would hide it), and the
+    lookup puts a layout whose interpolated n is the target before a grid point whose wide
+    interval merely holds it."""
+    atlas = AtlasMap(_synthetic_points(two_flows=((0.012, 0.08),)))
+    sheet = atlas.sheet(0.1, 0.01)
+    assert atlas.gradient(sheet, 0.010, 0.16)["elevation"] == pytest.approx(2.0)
+    assert atlas.gradient(sheet, 0.010, 0.08)["elevation"] != atlas.gradient(
+        sheet, 0.010, 0.08)["elevation"]   # (8, 80) - (12, 80) crosses a two-flows point: NaN
+    target = 0.01 + 2 * 0.0101 + 0.004 * math.log(4.0)   # on the 160 mm line, near 10 mm
+    first = atlas.candidates(target, slope=0.01)[0]
+    assert first.manning_n == pytest.approx(target) and first.edge[0] != first.edge[1]

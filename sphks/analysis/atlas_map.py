@@ -91,12 +91,17 @@ class AtlasMap:
         """The layouts on one-flow grid edges whose interpolated n equals the target (or the
         eq. 7 n of ``target_ks`` at each depth), nearest the grid's one-flow points first
         (smallest half-width); every slope and depth of the atlas unless given."""
-        out = []
+        out, targets = [], {}
         for h in ([depth] if depth is not None else self.depths):
             target = n_from_ks_loglaw(target_ks, h) if target_ks is not None else target_n
             for s in ([slope] if slope is not None else self.slopes):
+                targets[(float(h), float(s))] = float(target)
                 out += _edge_hits(self.sheet(float(h), float(s)), float(target))
-        return sorted(out, key=lambda c: (c.half_width / c.manning_n if c.manning_n else 1.0))
+        # the layouts whose interpolated n is the target first (a grid point is a candidate
+        # when the target lies within its interval, which can be wide), then the narrowest
+        return sorted(out, key=lambda c: (abs(c.manning_n - targets[(c.depth, c.slope)])
+                                          / targets[(c.depth, c.slope)],
+                                          c.half_width / c.manning_n if c.manning_n else 1.0))
 
     def reachable(self, depth: float, slope: float) -> tuple[float, float]:
         """(lowest, highest) n of the one-flow points of a sheet (NaN, NaN: none)."""
@@ -115,17 +120,26 @@ class AtlasMap:
                 _run(sheet.spacings, sheet.one[i, :], spacing))
 
     def gradient(self, sheet: Sheet, elevation: float, spacing: float) -> dict:
-        """dn/de and dn/ds (1/m) of the bilinear interpolant in (e, ln s) in the grid cell
-        holding (e, s) (NaN for an axis whose cell has an end that is not one flow)."""
+        """dn/de and dn/ds (1/m) of the interpolant at (e, s): along e on the grid line of
+        the spacing nearest s (in ln s), between the two grid elevations around e; along s
+        (linear in ln s) on the line of the elevation nearest e, between the two spacings
+        around s. NaN for an axis whose two grid points are not both one flow (the
+        calibrator then measures that derivative)."""
         e, s = sheet.elevations, sheet.spacings
-        i = int(np.clip(np.searchsorted(e, elevation) - 1, 0, max(len(e) - 2, 0)))
-        j = int(np.clip(np.searchsorted(s, spacing) - 1, 0, max(len(s) - 2, 0)))
+        near_e = int(np.argmin(abs(e - elevation)))
+        near_s = int(np.argmin(abs(np.log(s) - math.log(spacing))))
         out = {"elevation": math.nan, "spacing": math.nan}
-        if len(e) > 1 and sheet.one[i, j] and sheet.one[i + 1, j]:
-            out["elevation"] = float((sheet.n[i + 1, j] - sheet.n[i, j]) / (e[i + 1] - e[i]))
-        if len(s) > 1 and sheet.one[i, j] and sheet.one[i, j + 1]:
-            d_ln_s = math.log(s[j + 1] / s[j])
-            out["spacing"] = float((sheet.n[i, j + 1] - sheet.n[i, j]) / d_ln_s / spacing)
+        if len(e) > 1:
+            i = int(np.clip(np.searchsorted(e, elevation, side="right") - 1, 0, len(e) - 2))
+            j = near_s
+            if sheet.one[i, j] and sheet.one[i + 1, j]:
+                out["elevation"] = float((sheet.n[i + 1, j] - sheet.n[i, j]) / (e[i + 1] - e[i]))
+        if len(s) > 1:
+            j = int(np.clip(np.searchsorted(s, spacing, side="right") - 1, 0, len(s) - 2))
+            i = near_e
+            if sheet.one[i, j] and sheet.one[i, j + 1]:
+                d_ln_s = math.log(s[j + 1] / s[j])
+                out["spacing"] = float((sheet.n[i, j + 1] - sheet.n[i, j]) / d_ln_s / spacing)
         return out
 
 
