@@ -26,7 +26,7 @@ from .analysis.run_file import analyze_run
 from .config import ConfigError, PhysicsWarning
 from .hydraulic_laws import DEPTH
 from .io.checks import BadFile, FileNote
-from .io.provenance import set_options
+from .io.provenance import code_commit, set_options
 from .io.paths import (OutputError, check_given_output, check_output, check_outputs, derived,
                         derived_files, resumed_output)
 from .process import setup_process
@@ -451,6 +451,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"sphks: error: ${_xla_cpu.THREADS}: {err}", file=sys.stderr)
             return EXIT_CONFIG
     setup_process(args.cpu_threads)  # before JAX starts its backends
+    code_commit()   # the commit of the code this process runs, asked before any work
     args.saved = lambda: "nothing was written"   # what an interrupted command leaves
     try:
         with warnings.catch_warnings(), _interrupts_delivered():

@@ -174,3 +174,23 @@ def test_csv_headers_carry_units_and_read_back_bare(tmp_path):
                          ("run", "manning_n", "wall_roughness_mm"), str(tmp_path / "e"))
     assert (tmp_path / "e.csv").read_text().splitlines()[0] == (
         "run,manning_n [s/m^(1/3)],wall_roughness_mm [mm]")
+
+
+def test_a_process_records_the_commit_it_started_with(monkeypatch):
+    """``origin()``'s commit is asked of git once per process: a long job's later files
+    name the code it runs, not a commit made in the checkout while it ran."""
+    from sphks.io import provenance
+
+    provenance.code_commit.cache_clear()
+    calls = []
+
+    def fake_run(args, **kw):
+        calls.append(args)
+        import subprocess
+        return subprocess.CompletedProcess(args, 0, stdout=f"abc{len(calls)}\n", stderr="")
+
+    monkeypatch.setattr(provenance.subprocess, "run", fake_run)
+    first = provenance.origin(["sphks"])["commit"]
+    assert provenance.origin(["sphks"])["commit"] == first
+    assert len(calls) == 2   # rev-parse and status, once
+    provenance.code_commit.cache_clear()

@@ -7,6 +7,7 @@ number can be traced to the code and the command that made it; files written bef
 
 from __future__ import annotations
 
+import functools
 import shlex
 import subprocess
 import sys
@@ -19,9 +20,12 @@ import jax
 _PACKAGE = Path(__file__).resolve().parent.parent
 
 
+@functools.cache
 def code_commit() -> str:
     """The checkout's commit, with "+dirty" when it has uncommitted changes to tracked files,
-    or "unknown" outside a git checkout (an installed wheel)."""
+    or "unknown" outside a git checkout (an installed wheel). Asked once per process (the
+    command primes it when it starts): the code a long job runs is the code it imported,
+    not what the checkout holds when a later batch is saved."""
     try:
         def git(*args):
             return subprocess.run(["git", "-C", str(_PACKAGE), *args], capture_output=True,
