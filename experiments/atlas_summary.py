@@ -27,8 +27,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+import sphks  # noqa: E402
 from sphks.analysis.cavity import FLUSHING_EXCHANGES  # noqa: E402
+from sphks.atlas.grid import Point  # noqa: E402
+from sphks.atlas.points import point_rows  # noqa: E402
+from sphks.config import build_case, loads  # noqa: E402
 from sphks.io.atlas_file import read_atlas_file  # noqa: E402
+
+sphks.setup_process(compilation_cache=False)
 
 STUDY = {"R1": (0.01, 0.08), "R2": (0.01, 0.16), "R3": (0.02, 0.16), "R4": (0.02, 0.08)}
 STUDY_RANKING = {0.005: ("R4", "R1", "R3", "R2"), 0.01: ("R4", "R2", "R3", "R1"),
@@ -41,6 +47,17 @@ def _rows(table: dict) -> list[dict]:
     return [{k: v[i] for k, v in table.items()} for i in range(count)]
 
 
+def points_section(points: list[dict]) -> list[str]:
+    lines = ["## Every point", "", "| S | e (mm) | s (mm) | state | starts' n | reason |",
+             "|---|---|---|---|---|---|"]
+    for p in points:
+        starts = ", ".join(f"{v:.4f}" for v in np.atleast_1d(p["start_n"]))
+        lines.append(f"| {p['slope']:g} | {1e3 * p['elevation']:.3g} | "
+                     f"{1e3 * p['spacing']:.3g} | {p['flow_state']} | {starts} | "
+                     f"{p['flow_state_reason']} |")
+    return lines + [""]
+
+
 def regimes_section(points: list[dict], members: list[dict]) -> list[str]:
     lines = ["## Regimes and n", "",
              f"The threshold: a member is flushing at >= {FLUSHING_EXCHANGES} exchanges per "
@@ -49,8 +66,13 @@ def regimes_section(points: list[dict], members: list[dict]) -> list[str]:
              "| S | e (mm) | s (mm) | state | members: start, exchanges, regime, n |",
              "|---|---|---|---|---|"]
     split_apart, split_together = [], []
-    for k, p in enumerate(points):
-        own = [m for m in members if int(m["point"]) == k and not m["unstable"]]
+    index = {(p["slope"], p["elevation"], p["spacing"], p["depth_nominal"]): k
+             for k, p in enumerate(points)}
+    for p in points:
+        own = [m for m in members if not m["unstable"] and (m["slope"], m["elevation"],
+               m["spacing"], m["depth_nominal"]) in index and index[(
+                   m["slope"], m["elevation"], m["spacing"], m["depth_nominal"])] ==
+               index[(p["slope"], p["elevation"], p["spacing"], p["depth_nominal"])]]
         regimes = {m["cavity_regime"] for m in own}
         if len(regimes) < 2 and p["flow_state"] == "one flow":
             continue
@@ -109,12 +131,28 @@ def main():
     parser.add_argument("--study", action="store_true")
     args = parser.parse_args()
     data = read_atlas_file(args.atlas)
-    if not data["complete"]:
-        sys.exit(f"{args.atlas}: unfinished ({data['done']} of {len(data['batches'])} batches)")
-    points, members = _rows(data["points"]), _rows(data["members"])
+    members = _rows(data["members"])
+    for m in members:   # the records as the atlas's points take them
+        m.update(point=int(m["point"]), start=int(m["start"]), steady=bool(m["steady"]),
+                 speeding_up=bool(m["speeding_up"]))
+    if data["complete"]:
+        points, note = _rows(data["points"]), ""
+    else:   # the points of the finished batches, as the atlas would give them
+        grid = [Point(**p) for p in data["grid"]]
+        settings = data["settings"]
+        cfg = loads(data["config"], data["overrides"])
+        case = build_case(cfg)
+        points = point_rows(grid, members, agreement=settings["agreement"],
+                            wall_range=float(case.params.wall_range),
+                            spacing=float(case.info.spacing))
+        note = (f" Unfinished: {data['done']} of {len(data['batches'])} batches, "
+                f"{len(points)} of {len(grid)} points; their rows computed here as the "
+                "atlas computes them.")
     lines = [f"# {os.path.basename(args.atlas)}: regimes and n"
              + (", the study's layouts" if args.study else ""), "",
-             f"From {args.atlas} (commit {data['provenance'].get('commit', '?')}).", ""]
+             f"From {args.atlas} (commit {data['provenance'].get('commit', '?')}, "
+             f"{data.get('wall_seconds', 0.0) / 60:.0f} min recorded).{note}", ""]
+    lines += points_section(points)
     lines += regimes_section(points, members)
     if args.study:
         lines += study_section(points)
