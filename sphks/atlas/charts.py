@@ -70,6 +70,11 @@ def plot_map(points: list[dict], path: str, pdf: bool = False) -> list[str]:
                 ax.annotate(text, (xi, yi), textcoords="offset points", xytext=(5, 4),
                             fontsize=7 if len(values) > 1 else 8)
         ax.set_yscale("log")
+        # the grid's edge points whole, with room for their labels (contours stick the
+        # limits to the data: set them)
+        pad = 0.12 * (x.max() - x.min()) if x.max() > x.min() else 0.1 * x.max()
+        ax.set_xlim(x.min() - pad, x.max() + 1.6 * pad)
+        ax.set_ylim(y.min() / 1.2, y.max() * 1.25)
         ax.yaxis.set_major_formatter(ScalarFormatter())
         ax.yaxis.set_minor_formatter(ScalarFormatter())
         ax.tick_params(axis="y", which="minor", labelsize=7)
