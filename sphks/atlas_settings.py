@@ -82,7 +82,7 @@ class AtlasSettings:
     agreement: float = parameter(
         0.03, doc="two starts whose n differ by less than this (relative) are one flow",
         rule=number_range(0.0, 1.0), section=ATLAS)
-    batch: int = parameter(0, doc="members per batch (0: as many as fit, at most 2 per "
+    batch: int = parameter(0, doc="members per batch (0: as many as fit, at most 4 per "
                            "device and 16)", rule=integer(0, 100000), section=ATLAS)
 
     @property
