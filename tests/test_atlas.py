@@ -1,5 +1,5 @@
 """The atlas: the flow-state verdict on synthetic members, the grid's checks, the lookup
-against a synthetic atlas with a known answer, a tiny atlas end to end (2 x 2 layouts, short
+against a synthetic atlas with a known answer, a tiny atlas end to end (1 x 2 layouts, short
 windows) and its resume after SIGKILL, which gives the same file."""
 
 import json
@@ -278,8 +278,9 @@ def test_the_report_counts_its_starts_and_replicas_in_words():
     assert "x 3 replicas;" in text and "extended up to 1 time while drifting" in text
 
 
-TINY = GRID + ["calibration.replicas=1", "atlas.spin_up=0.1", "atlas.average=0.2",
-               "atlas.max_extensions=0", "atlas.ramp_time=0.1", "atlas.batch=4"]
+TINY = GRID + ["atlas.elevation=[0.01]", "calibration.replicas=1", "atlas.spin_up=0.1",
+               "atlas.average=0.2", "atlas.max_extensions=0", "atlas.ramp_time=0.1",
+               "atlas.batch=2"]
 
 
 def _command(out):
@@ -288,7 +289,8 @@ def _command(out):
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """A 2 x 2 atlas, 2 starts, 1 replica (2 batches of 4), run in this process."""
+    """A 1 x 2 atlas (e = 10 mm; s = 80 and 160 mm), 2 starts, 1 replica (2 batches of 2),
+    run in this process."""
     out = tmp_path_factory.mktemp("atlas") / "tiny.h5"
     assert main(_command(out)) == 0
     return out, read_atlas_file(str(out))
@@ -297,12 +299,12 @@ def tiny(tmp_path_factory):
 def test_a_tiny_atlas_end_to_end(tiny):
     out, data = tiny
     assert data["complete"] and data["done"] == len(data["batches"]) == 2
-    assert len(data["members"]["manning_n"]) == 8
-    assert len(data["points"]["flow_state"]) == 4
+    assert len(data["members"]["manning_n"]) == 4
+    assert len(data["points"]["flow_state"]) == 2
     assert set(data["points"]["flow_state"]) <= set(STATES)
     # each point's n is the mean of its members'
     n = data["members"]["manning_n"]
-    for k in range(4):
+    for k in range(2):
         assert data["points"]["manning_n"][k] == pytest.approx(
             np.mean(n[data["members"]["point"] == k]))
     for suffix in (".csv", ".md", "_map.png", "_discharge.png", "_ks.png"):

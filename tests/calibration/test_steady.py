@@ -158,7 +158,8 @@ def test_depth_is_the_volume_the_mass_fills(flow):
 @pytest.mark.parametrize("depth", ["volume", "surface"])
 def test_analysis_and_the_calibrator_report_the_same_energy_slope(runner, flow, depth):
     from sphks.analysis.channel_run import analyze_channel
-    from sphks.calibration.steady import SteadyRunner, _member
+    from sphks.batch import member_of as _member
+    from sphks.calibration.steady import SteadyRunner
 
     case, f = flow
     dt = float(case.params.dt)
