@@ -113,16 +113,22 @@ def study_section(points: list[dict]) -> list[str]:
         for name, p in found.items():
             mark = " (the study's anomaly)" if (round(slope, 4), name) in ANOMALIES else ""
             starts = ", ".join(f"{v:.4f}" for v in np.atleast_1d(p["start_n"]))
-            lines.append(f"| {slope:g} | {name}{mark} | {p['manning_n']:.4f} | "
-                         f"{p['manning_half_width']:.4f} | {p['flow_state']}: "
+            one = p["flow_state"] == "one flow"   # else the starts' mean is no flow's n
+            n = f"{p['manning_n']:.4f} | {p['manning_half_width']:.4f}" if one else "- | -"
+            lines.append(f"| {slope:g} | {name}{mark} | {n} | {p['flow_state']}: "
                          f"{p['flow_state_reason']} | {p['regimes']} | {starts} |")
-        ours = tuple(sorted(found, key=lambda k: -found[k]["manning_n"]))
         theirs = STUDY_RANKING.get(round(slope, 4))
-        if theirs:
-            ranking_lines.append(f"- S = {slope:g}: here {', '.join(ours)}; the study "
-                                 f"{', '.join(theirs)}"
+        if not theirs or not found:
+            continue
+        count = len(np.atleast_1d(next(iter(found.values()))["start_n"]))
+        for k in range(count):   # each start's own ranking (one flow or not)
+            ours = tuple(sorted(found, key=lambda m: -np.atleast_1d(found[m]["start_n"])[k]))
+            ranking_lines.append(f"- S = {slope:g}, start {k + 1}: here {', '.join(ours)}; "
+                                 f"the study {', '.join(theirs)}"
                                  + (" (the same)" if ours == theirs else ""))
-    return lines + ["", "Ranking by n, most resistant first:", ""] + ranking_lines + [""]
+    return lines + ["", "Ranking by each start's n, most resistant first (start 1 the slow "
+                    "one; n and its interval are given only where the point is one flow):",
+                    ""] + ranking_lines + [""]
 
 
 def main():
