@@ -145,6 +145,12 @@ _depths = _number_list("depth", "a depth > 0 in m, or a comma list of distinct d
                        "a finite number > 0")
 
 
+def _add_overrides(parser, help_text: str) -> None:
+    """The repeatable ``--set SECTION.KEY=VALUE`` of a command that reads a config."""
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="SECTION.KEY=VALUE", help=help_text)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="sphks",
@@ -163,9 +169,7 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a case from a TOML config and write an HDF5 file",
                          description="Run a case and write its snapshots and metadata to HDF5.")
     run.add_argument("config", metavar="CONFIG", help="TOML config file (keys: docs/config.md)")
-    run.add_argument("--set", dest="overrides", action="append", default=[],
-                     metavar="SECTION.KEY=VALUE",
-                     help="override a config value, e.g. --set run.end_time=0.5 (repeatable)")
+    _add_overrides(run, "override a config value, e.g. --set run.end_time=0.5 (repeatable)")
     run.add_argument("--output", "-o", default=None,
                      help="HDF5 output file (default: the config's run.output)")
     run.add_argument("--quiet", action="store_true", help="no progress bar (default: shown on stderr)")
@@ -266,8 +270,7 @@ def _parser() -> argparse.ArgumentParser:
                      "calibrates one layout for every depth x slope: each depth its own cell "
                      "(geometry.depth set to it) and batch of its slopes x replicas, the "
                      "batches run in turn (calibration.depths)")
-    cal.add_argument("--set", dest="overrides", action="append", default=[],
-                     metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
+    _add_overrides(cal, "override a config value (repeatable)")
     cal.add_argument("--output", "-o", default=None,
                      help="report file STEM.h5 (default: calibration.output)")
     cal.add_argument("--quiet", action="store_true", help="no progress lines (default: on stderr)")
@@ -293,8 +296,7 @@ def _parser() -> argparse.ArgumentParser:
         "ks, n, ... per member).")
     swp.add_argument("config", metavar="CONFIG", help="TOML config of a channel with evenly spaced rows and a "
                      "[sweep] section")
-    swp.add_argument("--set", dest="overrides", action="append", default=[],
-                     metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
+    _add_overrides(swp, "override a config value (repeatable)")
     swp.add_argument("--output", "-o", default=None,
                      help="sweep file STEM.h5 (default: sweep.output)")
     swp.add_argument("--quiet", action="store_true", help="no progress line (default: shown)")
@@ -318,8 +320,7 @@ def _parser() -> argparse.ArgumentParser:
         "--target-n N: the layouts inside the one-flow region whose interpolated n meets N.")
     atl.add_argument("source", metavar="CONFIG|ATLAS.h5",
                      help="a TOML config with an [atlas] section, or a finished atlas file")
-    atl.add_argument("--set", dest="overrides", action="append", default=[],
-                     metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
+    _add_overrides(atl, "override a config value (repeatable)")
     atl.add_argument("--output", "-o", default=None, help="atlas file STEM.h5 (default: "
                      "atlas.output)")
     atl.add_argument("--resume", metavar="ATLAS.h5", default=None,
@@ -346,9 +347,7 @@ def _parser() -> argparse.ArgumentParser:
         "one periodic cell's row particles as CSV (x, z or x, y, z in m, the bed at z = 0).")
     tra.add_argument("source", metavar="CONFIG_OR_CALIBRATION.json",
                      help="TOML config of a channel, or a calibration's STEM.json")
-    tra.add_argument("--set", dest="overrides", action="append", default=[],
-                     metavar="SECTION.KEY=VALUE",
-                     help="override a config value (repeatable; a config only)")
+    _add_overrides(tra, "override a config value (repeatable; a config only)")
     tra.add_argument("--output", "-o", default=None, metavar="OUT.csv",
                      help="write the rows' particles of one periodic cell to OUT.csv "
                      "(default: none written)")
@@ -357,8 +356,7 @@ def _parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="check a config without running it",
                          description="Check a config (and build its particles) without running.")
     val.add_argument("config", metavar="CONFIG", help="TOML config file")
-    val.add_argument("--set", dest="overrides", action="append", default=[],
-                     metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)")
+    _add_overrides(val, "override a config value (repeatable)")
     val.add_argument("--cost", action="store_true",
                      help="price the run and the calibration at this machine's speed, "
                      "measured by running the config's case for about 1.5 s after compiling it "
